@@ -1,0 +1,60 @@
+"""Initial data collection D0 (paper §3, App. C): random actions from the start state."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from moderl_ocp.envs.quadcopter import QuadcopterNavigation
+from moderl_ocp.envs.transitions import Transitions
+
+
+def _unwrap(env: gym.Env) -> QuadcopterNavigation:
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, QuadcopterNavigation):
+        raise TypeError(f"env must be a QuadcopterNavigation (or a wrapper of one); got {type(base).__name__}")
+    return base
+
+
+def collect_initial_dataset(
+    env: gym.Env, num_trajectories: int = 50, width: float = 1.0, seed: int | None = None
+) -> Transitions:
+    """Random-action trajectories from s0, each stopped when it leaves S0 = s0 ± width.
+
+    Each trajectory starts at the scenario's start state and takes uniformly random
+    actions in the action box. It stops after the transition that leaves S0 (so
+    every recorded *state* lies in S0), when the episode ends, or after T steps.
+
+    Args:
+        env: a ``QuadcopterNavigation`` (possibly wrapped).
+        num_trajectories: number of random trajectories N0 (≥ 1).
+        width: half-width of the box S0 around the start state (> 0).
+        seed: seeds both the environment noise and the random actions.
+
+    Returns:
+        The ``Transitions`` (states, actions, next_states, hidden modes).
+    """
+    if int(num_trajectories) != num_trajectories or num_trajectories < 1:
+        raise ValueError(f"num_trajectories must be an integer >= 1; got {num_trajectories!r}")
+    if not (np.isfinite(width) and width > 0):
+        raise ValueError(f"width must be a positive number; got {width!r}")
+    base = _unwrap(env)
+    scenario = base.scenario
+    rng = np.random.default_rng(seed)
+    low, high = np.array(scenario.action_low), np.array(scenario.action_high)
+    s0 = np.array(scenario.start)
+    states, actions, next_states, modes = [], [], [], []
+    for i in range(int(num_trajectories)):
+        obs, info = env.reset(seed=None if seed is None else int(seed) * 100_003 + i)
+        for _ in range(scenario.horizon):
+            a = rng.uniform(low, high)
+            mode = scenario.mode_at(obs)
+            nxt, _, terminated, truncated, info = env.step(a)
+            states.append(obs)
+            actions.append(info.get("clipped_action", a))
+            next_states.append(nxt)
+            modes.append(mode)
+            obs = nxt
+            if terminated or truncated or np.any(np.abs(nxt - s0) >= width):
+                break
+    return Transitions(np.array(states), np.array(actions), np.array(next_states), np.array(modes))

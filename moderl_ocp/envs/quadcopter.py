@@ -1,0 +1,116 @@
+"""The velocity-controlled 2D quadcopter with hidden, spatially switching dynamic modes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from moderl_ocp.envs.scenario import Scenario, paper_scenario
+
+
+class QuadcopterNavigation(gym.Env):
+    """Mode-constrained quadcopter navigation (paper App. B).
+
+    State s = (x, y), action a = (v_x, v_y) clipped to the scenario's box, and
+    s' = s + a·dt + ε with ε ~ N(μ_k, diag(σ²_k)), k = α(s) the true mode at s.
+
+    * Observation: the state alone, float64 (2,).
+    * Reward: −(s − s_f)ᵀQ(s − s_f) − aᵀRa for the state s the action is taken in;
+      the final step (truncation after ``horizon`` steps, or termination on leaving
+      the domain) adds −(s_T − s_f)ᵀH(s_T − s_f).
+    * ``info["mode"]``: the true mode at the returned state; ``info["transition_mode"]``:
+      the mode that governed the step. For evaluation only, never for learning.
+    * On leaving the domain the episode terminates and the observation is the state
+      actually reached (which lies outside ``observation_space``).
+
+    Args:
+        scenario: the task; defaults to :func:`paper_scenario`.
+        render_mode: ``None`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(self, scenario: Scenario | None = None, render_mode: str | None = None) -> None:
+        if scenario is None:
+            scenario = paper_scenario()
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"scenario must be a moderl_ocp.envs.Scenario; got {type(scenario).__name__}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}"
+            )
+        self.scenario = scenario
+        self.render_mode = render_mode
+        self.observation_space = spaces.Box(
+            low=np.array(scenario.domain_low), high=np.array(scenario.domain_high), dtype=np.float64
+        )
+        self.action_space = spaces.Box(
+            low=np.array(scenario.action_low), high=np.array(scenario.action_high), dtype=np.float64
+        )
+        self._noise_mean = np.array(scenario.noise_mean)
+        self._noise_std = np.sqrt(np.array(scenario.noise_var))
+        self._state = np.array(scenario.start, dtype=np.float64)
+        self._t = 0
+        self._trajectory: list[np.ndarray] = [self._state.copy()]
+
+    @property
+    def state(self) -> np.ndarray:
+        """(2,) the current state (a copy)."""
+        return self._state.copy()
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """(t+1, 2) states visited in the current episode."""
+        return np.array(self._trajectory)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset to the start state (or ``options["state"]``)."""
+        super().reset(seed=seed)
+        start = np.array(self.scenario.start, dtype=np.float64)
+        if options and "state" in options:
+            start = np.asarray(options["state"], dtype=np.float64).reshape(-1)
+            if start.shape != (2,) or not self.scenario.in_domain(start):
+                raise ValueError(f"options['state'] must be a (2,) state inside the domain; got {options['state']!r}")
+        self._state = start
+        self._t = 0
+        self._trajectory = [start.copy()]
+        return start.copy(), {"mode": self.scenario.mode_at(start), "t": 0}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,); got {np.shape(action)}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite; got {a}")
+        a = np.clip(a, self.action_space.low, self.action_space.high)
+        s = self._state
+        k = self.scenario.mode_at(s)
+        eps = self._noise_mean[k] + self._noise_std[k] * self.np_random.standard_normal(2)
+        s_next = s + a * self.scenario.dt + eps
+        reward = self.scenario.reward(s, a)
+        self._t += 1
+        terminated = not self.scenario.in_domain(s_next)
+        truncated = (not terminated) and self._t >= self.scenario.horizon
+        if terminated or truncated:
+            reward += self.scenario.terminal_reward(s_next)
+        self._state = s_next
+        self._trajectory.append(s_next.copy())
+        info = {
+            "mode": self.scenario.mode_at(s_next),
+            "transition_mode": k,
+            "t": self._t,
+            "clipped_action": a.copy(),
+        }
+        return s_next.copy(), float(reward), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from moderl_ocp.envs.render import render_rgb
+
+        return render_rgb(self.scenario, self.trajectory)
