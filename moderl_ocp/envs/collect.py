@@ -12,7 +12,9 @@ from moderl_ocp.envs.transitions import Transitions
 def _unwrap(env: gym.Env) -> QuadcopterNavigation:
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, QuadcopterNavigation):
-        raise TypeError(f"env must be a QuadcopterNavigation (or a wrapper of one); got {type(base).__name__}")
+        raise TypeError(
+            f"env must be a QuadcopterNavigation (or a wrapper of one); got {type(base).__name__}"
+        )
     return base
 
 

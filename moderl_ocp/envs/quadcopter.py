@@ -37,7 +37,9 @@ class QuadcopterNavigation(gym.Env):
         if scenario is None:
             scenario = paper_scenario()
         if not isinstance(scenario, Scenario):
-            raise TypeError(f"scenario must be a moderl_ocp.envs.Scenario; got {type(scenario).__name__}")
+            raise TypeError(
+                f"scenario must be a moderl_ocp.envs.Scenario; got {type(scenario).__name__}"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}"
@@ -75,7 +77,9 @@ class QuadcopterNavigation(gym.Env):
         if options and "state" in options:
             start = np.asarray(options["state"], dtype=np.float64).reshape(-1)
             if start.shape != (2,) or not self.scenario.in_domain(start):
-                raise ValueError(f"options['state'] must be a (2,) state inside the domain; got {options['state']!r}")
+                raise ValueError(
+                    f"options['state'] must be a (2,) state inside the domain; got {options['state']!r}"
+                )
         self._state = start
         self._t = 0
         self._trajectory = [start.copy()]

@@ -12,7 +12,9 @@ from matplotlib.patches import Polygon  # noqa: E402
 from moderl_ocp.envs.scenario import Scenario  # noqa: E402
 
 
-def draw_scenario(ax, scenario: Scenario, *, label_regions: bool = True, initial_region: bool = True) -> None:
+def draw_scenario(
+    ax, scenario: Scenario, *, label_regions: bool = True, initial_region: bool = True
+) -> None:
     """Draw the domain, the mode regions (dashed red), S0, start and target on ``ax``."""
     lo, hi = scenario.domain_low, scenario.domain_high
     for i, region in enumerate(scenario.regions):

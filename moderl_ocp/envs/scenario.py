@@ -57,7 +57,9 @@ def _mat(name: str, value, size: int) -> tuple[Vec, ...]:
     if arr.ndim == 1:
         arr = np.diag(arr)
     if arr.shape != (size, size):
-        raise ValueError(f"Scenario.{name} must be ({size},{size}) or a diagonal of {size}; got {arr.shape}")
+        raise ValueError(
+            f"Scenario.{name} must be ({size},{size}) or a diagonal of {size}; got {arr.shape}"
+        )
     if not np.allclose(arr, arr.T):
         raise ValueError(f"Scenario.{name} must be symmetric; got {arr.tolist()}")
     if np.linalg.eigvalsh(arr).min() < -1e-12:
@@ -113,17 +115,22 @@ class Scenario:
             set_(self, name, _vec(name, getattr(self, name), 2))
         dl, dh = np.array(self.domain_low), np.array(self.domain_high)
         if np.any(dl >= dh):
-            raise ValueError(f"Scenario.domain_low {self.domain_low} must be < domain_high {self.domain_high}")
+            raise ValueError(
+                f"Scenario.domain_low {self.domain_low} must be < domain_high {self.domain_high}"
+            )
         al, ah = np.array(self.action_low), np.array(self.action_high)
         if np.any(al > ah):
-            raise ValueError(f"Scenario.action_low {self.action_low} must be <= action_high {self.action_high}")
+            raise ValueError(
+                f"Scenario.action_low {self.action_low} must be <= action_high {self.action_high}"
+            )
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"Scenario.dt must be a positive number; got {self.dt!r}")
         if int(self.horizon) != self.horizon or self.horizon < 1:
             raise ValueError(f"Scenario.horizon must be an integer >= 1; got {self.horizon!r}")
         set_(self, "horizon", int(self.horizon))
         regions = tuple(
-            r if isinstance(r, ModeRegion) else ModeRegion(int(r[0]), tuple(r[1])) for r in self.regions
+            r if isinstance(r, ModeRegion) else ModeRegion(int(r[0]), tuple(r[1]))
+            for r in self.regions
         )
         set_(self, "regions", regions)
         means = tuple(_vec(f"noise_mean[{k}]", m, 2) for k, m in enumerate(self.noise_mean))
@@ -163,7 +170,9 @@ class Scenario:
                 f"not the operable/desired mode {self.desired_mode}"
             )
         if not 0 <= self.desired_mode < num_modes:
-            raise ValueError(f"Scenario.desired_mode must be in 0..{num_modes - 1}; got {self.desired_mode}")
+            raise ValueError(
+                f"Scenario.desired_mode must be in 0..{num_modes - 1}; got {self.desired_mode}"
+            )
 
     # ---------------------------------------------------------------- arrays
     @property
@@ -242,7 +251,9 @@ class Scenario:
             "horizon": self.horizon,
             "start": list(self.start),
             "target": list(self.target),
-            "regions": [{"mode": r.mode, "vertices": [list(v) for v in r.vertices]} for r in self.regions],
+            "regions": [
+                {"mode": r.mode, "vertices": [list(v) for v in r.vertices]} for r in self.regions
+            ],
             "noise_mean": [list(m) for m in self.noise_mean],
             "noise_var": [list(v) for v in self.noise_var],
             "Q": [list(r) for r in self.Q],
@@ -256,7 +267,9 @@ class Scenario:
     def from_dict(cls, data: dict) -> Scenario:
         """Inverse of :meth:`to_dict`."""
         d = dict(data)
-        d["regions"] = tuple(ModeRegion(r["mode"], tuple(map(tuple, r["vertices"]))) for r in d["regions"])
+        d["regions"] = tuple(
+            ModeRegion(r["mode"], tuple(map(tuple, r["vertices"]))) for r in d["regions"]
+        )
         return cls(**d)
 
 
@@ -301,7 +314,11 @@ def obstacle_scenario() -> Scenario:
         horizon=15,
         start=(0.0, -2.5),
         target=(0.0, 2.5),
-        regions=(ModeRegion(1, ((-1.0, -0.8), (1.0, -0.8), (1.2, 0.0), (1.0, 0.8), (-1.0, 0.8), (-1.2, 0.0))),),
+        regions=(
+            ModeRegion(
+                1, ((-1.0, -0.8), (1.0, -0.8), (1.2, 0.0), (1.0, 0.8), (-1.0, 0.8), (-1.2, 0.0))
+            ),
+        ),
         noise_mean=(_OPERABLE_NOISE[0], _TURBULENT_NOISE[0]),
         noise_var=(_OPERABLE_NOISE[1], _TURBULENT_NOISE[1]),
     )
