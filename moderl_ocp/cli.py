@@ -1,0 +1,189 @@
+"""The ``moderl-ocp`` command line: run, plot, sweep, solve, export, rollout, demo.
+
+Heavy modules (TensorFlow, CasADi, Ray) are imported only by the command that needs them,
+so ``moderl-ocp --help`` is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+STRATEGIES = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1; got {text}")
+    return value
+
+
+def _unit_interval(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in the open interval (0, 1); got {text}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0; got {text}")
+    return value
+
+
+def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None) -> None:
+    from moderl_ocp.envs.scenario import SCENARIOS
+
+    p.add_argument("--scenario", default="paper", choices=sorted(SCENARIOS), help="task scenario")
+    p.add_argument("--strategy", default="moderl", choices=STRATEGIES, help="planning strategy")
+    p.add_argument(
+        "--delta", type=_unit_interval, default=None, help="constraint level δ (default 0.3)"
+    )
+    p.add_argument(
+        "--delta-schedule", type=float, default=None, metavar="RATE",
+        help="tighten δ exponentially: δ_i = δ0 · RATE^(i/10) (default: constant δ)",
+    )  # fmt: skip
+    p.add_argument(
+        "--beta",
+        type=_non_negative,
+        default=None,
+        help="initial exploration weight β0 (default 10)",
+    )
+    p.add_argument(
+        "--episodes", type=_positive_int, default=episodes_default,
+        help="total number of episodes of the run (with --resume: continue until this count)",
+    )  # fmt: skip
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--mpc", action="store_true", help="execute plans with receding-horizon MPC")
+    p.add_argument(
+        "--out", default=None, help="run directory (default runs/<scenario>-<strategy>-s<seed>)"
+    )
+    p.add_argument(
+        "--resume", default=None, metavar="DIR", help="continue a killed run from its last episode"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``moderl-ocp``."""
+    parser = argparse.ArgumentParser(
+        prog="moderl-ocp",
+        description="Mode-constrained model-based RL (ModeRL) with GP dynamics exported to CasADi.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("run", help="run the ModeRL loop (Algorithm 1): the main job")
+    _add_run_options(p, episodes_default=None)
+
+    p = sub.add_parser("demo", help="the `make demo` job: a short ModeRL run on the paper scenario")
+    _add_run_options(p, episodes_default=None)
+
+    p = sub.add_parser("plot", help="draw a run's figures (PNG and PDF) into its directory")
+    p.add_argument("run_dir", help="a run directory written by `moderl-ocp run`")
+    p.add_argument(
+        "--episodes", type=int, nargs="*", default=None, help="episodes for the Fig. 2 panels"
+    )
+
+    p = sub.add_parser(
+        "sweep", help="run a grid of seeds × δ as Ray tasks, then aggregate and plot"
+    )
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    p.add_argument("--delta", type=_unit_interval, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5])
+    p.add_argument("--strategy", nargs="+", default=["moderl"], choices=STRATEGIES)
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--episodes", type=_positive_int, default=20)
+    p.add_argument("--mpc", action="store_true")
+    p.add_argument(
+        "--out", default="runs/sweep", help="sweep directory (one run directory per cell)"
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address, e.g. ray://host:10001 (default: local)",
+    )
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs for local Ray (default: all)")
+
+    p = sub.add_parser(
+        "solve", help="solve one mode-constrained trajectory problem and print the result"
+    )
+    p.add_argument(
+        "--model", required=True, help="an exported model directory, e.g. models/paper_d0"
+    )
+    p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"), default=None)
+    p.add_argument("--target", type=float, nargs=2, metavar=("X", "Y"), default=None)
+    p.add_argument("--delta", type=_unit_interval, default=0.3)
+    p.add_argument("--beta", type=_non_negative, default=0.0)
+    p.add_argument("--strategy", default="moderl", choices=STRATEGIES)
+    p.add_argument("--horizon", type=_positive_int, default=None)
+    p.add_argument("--json", action="store_true", help="print the result record as JSON")
+
+    p = sub.add_parser("export", help="export a trained model to CasADi files, C code and JSON")
+    p.add_argument("model_dir", help="a dynamics save directory or a snapshot/export directory")
+    p.add_argument("--out", required=True, help="output directory")
+
+    p = sub.add_parser("rollout", help="collect D0 and draw a naive rollout (no learning)")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--out", default="runs/rollout")
+    p.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``moderl-ocp``; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return _dispatch(args)
+    except (ValueError, TypeError, FileNotFoundError) as err:
+        print(f"moderl-ocp {args.command}: error: {err}", file=sys.stderr)  # noqa: T201
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)  # noqa: T201
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "rollout":
+        import json
+
+        from moderl_ocp.rollout import rollout_demo
+
+        print(json.dumps(rollout_demo(args.scenario, args.out, args.seed), indent=2))  # noqa: T201
+        return 0
+    if args.command in ("run", "demo"):
+        from moderl_ocp.agent.cli import run_command
+
+        return run_command(args, demo=args.command == "demo")
+    if args.command == "plot":
+        from moderl_ocp.agent.cli import plot_command
+
+        return plot_command(args)
+    if args.command == "sweep":
+        from moderl_ocp.agent.cli import sweep_command
+
+        return sweep_command(args)
+    if args.command == "solve":
+        from moderl_ocp.ocp.cli import run_solve
+
+        return run_solve(
+            model=args.model, start=args.start, target=args.target, delta=args.delta,
+            beta=args.beta, strategy=args.strategy, as_json=args.json, horizon=args.horizon,
+        )  # fmt: skip
+    if args.command == "export":
+        from moderl_ocp.export.cli import run_export
+
+        return run_export(args.model_dir, args.out)
+    raise AssertionError(f"unhandled command {args.command}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
