@@ -1,0 +1,359 @@
+"""The ModeRL loop (paper Algorithm 1) with crash-safe checkpoints and per-episode metrics.
+
+Each episode i: train the dynamics on D_{0:i} (continuing from the last parameters) →
+snapshot it → solve the strategy's problem from s0, warm-started from the last plan →
+execute the plan in the environment (open loop, or with MPC) → append the transitions →
+checkpoint everything and append one line to ``metrics.jsonl``.
+
+Run directory layout::
+
+    settings.json        the AgentSettings of the run
+    metrics.jsonl        one JSON object per completed episode
+    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
+                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
+                         swapped in atomically after every episode
+    episodes/ep_XXX.npz  the plan (actions, predicted means/covariances, mode probabilities)
+                         and the executed trajectory (states, true modes)
+    snapshots/ep_XXX/    the exported model used to plan that episode (numpy, no TF)
+    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moderl_ocp.agent.checkpoint import (
+    atomic_write_json,
+    atomic_write_npz,
+    atomic_write_text,
+    replace_directory,
+    to_jsonable,
+)
+from moderl_ocp.agent.planning import Plan, Planner
+from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.envs import QuadcopterNavigation, Transitions, collect_initial_dataset, get_scenario
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT = "checkpoint"
+
+
+@dataclass
+class _State:
+    """What a checkpoint holds besides the data and the model."""
+
+    completed_episodes: int
+    metrics: list[dict]
+    last_actions: list | None
+    env_rng: dict
+    consecutive_solved: int
+    desired_mode: int
+
+    def to_dict(self) -> dict:
+        return {
+            "completed_episodes": self.completed_episodes,
+            "metrics": self.metrics,
+            "last_actions": self.last_actions,
+            "env_rng": self.env_rng,
+            "consecutive_solved": self.consecutive_solved,
+            "desired_mode": self.desired_mode,
+        }
+
+
+def default_run_dir(settings: AgentSettings) -> Path:
+    """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]``."""
+    mpc = "-mpc" if settings.use_mpc else ""
+    return (
+        Path("runs")
+        / f"{settings.scenario}-{settings.strategy}-d{settings.delta:g}-s{settings.seed}{mpc}"
+    )
+
+
+class ModeRLRun:
+    """One ModeRL run in a directory; create with :meth:`start` or :meth:`resume`.
+
+    Args:
+        settings: the run's settings.
+        run_dir: its directory (created if missing).
+    """
+
+    def __init__(self, settings: AgentSettings, run_dir: str | Path) -> None:
+        self.settings = settings
+        self.run_dir = Path(run_dir)
+        self.scenario = get_scenario(settings.scenario)
+        self.env = QuadcopterNavigation(scenario=self.scenario)
+        self.model = None
+        self.data: Transitions | None = None
+        self.state: _State | None = None
+        self.planner = Planner(self.scenario, settings)
+
+    # --------------------------------------------------------------- set-up
+    @classmethod
+    def start(cls, settings: AgentSettings, run_dir: str | Path | None = None) -> ModeRLRun:
+        """A new run. Refuses a directory that already holds a checkpoint (use resume)."""
+        run_dir = Path(run_dir) if run_dir is not None else default_run_dir(settings)
+        if _checkpoint_dir(run_dir) is not None:
+            raise ValueError(
+                f"run directory {run_dir} already holds a run; continue it with "
+                f"`moderl-ocp run --resume {run_dir}` or choose another --out"
+            )
+        run = cls(settings, run_dir)
+        run.run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
+        run.env.reset(seed=settings.seed)
+        d0 = collect_initial_dataset(
+            run.env,
+            num_trajectories=settings.num_initial_trajectories,
+            width=run.scenario.initial_width,
+            seed=settings.seed,
+        )
+        run.data = d0
+        d0.save(run.run_dir / "d0.npz")
+        run.state = _State(
+            completed_episodes=0,
+            metrics=[],
+            last_actions=None,
+            env_rng=to_jsonable(run.env.np_random.bit_generator.state),
+            consecutive_solved=0,
+            desired_mode=run.scenario.desired_mode,
+        )
+        return run
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, episodes: int | None = None) -> ModeRLRun:
+        """Continue a run from its last completed episode; ``episodes`` raises its total."""
+        run_dir = Path(run_dir)
+        settings_path = run_dir / "settings.json"
+        if not settings_path.exists():
+            raise FileNotFoundError(f"{run_dir} is not a run directory (no settings.json)")
+        settings = AgentSettings.from_dict(json.loads(settings_path.read_text()))
+        if episodes is not None and episodes != settings.episodes:
+            settings = settings.replace(episodes=episodes)
+            atomic_write_json(settings_path, settings.to_dict())
+        run = cls(settings, run_dir)
+        ckpt = _checkpoint_dir(run_dir)
+        if ckpt is None:
+            # killed before the first episode finished: start over from D0
+            d0_path = run_dir / "d0.npz"
+            if not d0_path.exists():
+                raise FileNotFoundError(f"{run_dir} has neither a checkpoint nor d0.npz")
+            run.env.reset(seed=settings.seed)
+            collect_initial_dataset(
+                run.env,
+                settings.num_initial_trajectories,
+                run.scenario.initial_width,
+                settings.seed,
+            )
+            run.data = Transitions.load(d0_path)
+            run.state = _State(0, [], None, to_jsonable(run.env.np_random.bit_generator.state), 0,
+                               run.scenario.desired_mode)  # fmt: skip
+            return run
+        from moderl_ocp.dynamics import load
+
+        raw = json.loads((ckpt / "state.json").read_text())
+        run.state = _State(**raw)
+        run.data = Transitions.load(ckpt / "data.npz")
+        run.model = load(ckpt / "model")
+        run.env.reset(seed=settings.seed)
+        run.env.np_random.bit_generator.state = run.state.env_rng
+        run._write_metrics()  # drop lines of an episode that did not complete
+        log.info("resumed %s after episode %d", run_dir, run.state.completed_episodes - 1)
+        return run
+
+    # ------------------------------------------------------------------ loop
+    @property
+    def finished(self) -> bool:
+        s = self.state
+        solved = (
+            self.settings.solved_consecutive > 0
+            and s.consecutive_solved >= self.settings.solved_consecutive
+        )
+        return s.completed_episodes >= self.settings.episodes or solved
+
+    def run(self, callback=None) -> list[dict]:
+        """Run episodes until the total is reached or the task is solved; returns all metrics."""
+        while not self.finished:
+            metrics = self.run_episode()
+            if callback is not None:
+                callback(metrics)
+        return self.state.metrics
+
+    def run_episode(self) -> dict:
+        """Train, plan, execute, record and checkpoint one episode."""
+        i = self.state.completed_episodes
+        beta = self.settings.beta_schedule(i)
+        delta = self.settings.delta_schedule(i)
+        train_time, train_status = self._train(i)
+        snap = self._snapshot(i)
+        t0 = time.perf_counter()
+        plan = self.planner.plan(snap, beta=beta, delta=delta, warm_start=self.state.last_actions)
+        solve_time = time.perf_counter() - t0
+        executed = self._execute(plan, snap, beta, delta)
+        solve_time += executed["mpc_solve_time_s"]
+        new = executed["transitions"]
+        self.data = self.data.concatenate(new)
+        metrics = self._metrics(
+            i, plan, executed, beta, delta, train_time, train_status, solve_time
+        )
+        atomic_write_npz(
+            self.run_dir / "episodes" / f"ep_{i:03d}.npz",
+            actions=plan.actions, pred_means=plan.means, pred_covs=plan.covariances,
+            pred_mode_probs=plan.mode_probs, states=executed["states"],
+            executed_actions=executed["actions"], modes=executed["modes"],
+        )  # fmt: skip
+        if plan.usable:
+            self.state.last_actions = np.asarray(plan.actions).tolist()
+        self.state.metrics.append(metrics)
+        self.state.completed_episodes = i + 1
+        self.state.consecutive_solved = (
+            self.state.consecutive_solved + 1 if metrics["reached_target"] else 0
+        )
+        self.state.env_rng = to_jsonable(self.env.np_random.bit_generator.state)
+        self._checkpoint()
+        return metrics
+
+    # --------------------------------------------------------------- pieces
+    def _train(self, episode: int) -> tuple[float, str]:
+        from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, load, train
+
+        s = self.settings
+        t0 = time.perf_counter()
+        if self.model is None:
+            self.model = MixtureOfSVGPExperts.from_transitions(
+                self.data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
+                num_inducing_gating=s.num_inducing_gating, seed=s.seed,
+            )  # fmt: skip
+        settings = TrainingSettings(
+            max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
+            progress=s.progress,
+        )  # fmt: skip
+        status = "ok"
+        try:
+            history = np.asarray(train(self.model, self.data, settings), dtype=float)
+            if history.size and not np.isfinite(history[-1]):
+                raise FloatingPointError(f"training loss became {history[-1]}")
+        except (FloatingPointError, ValueError, RuntimeError) as err:  # tf errors subclass these
+            log.warning(
+                "episode %d: training failed (%s); keeping the previous model", episode, err
+            )
+            status = f"failed: {err}"
+            ckpt = _checkpoint_dir(self.run_dir)
+            if ckpt is not None:
+                self.model = load(ckpt / "model")
+        return time.perf_counter() - t0, status
+
+    def _snapshot(self, episode: int):
+        from moderl_ocp.export import save_snapshot, snapshot
+
+        snap = snapshot(self.model, scenario=self.scenario)
+        save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
+        return snap
+
+    def _execute(self, plan: Plan, snap, beta: float, delta: float) -> dict[str, Any]:
+        env = self.env
+        obs, info = env.reset()
+        states, actions, modes = [obs], [], [info["mode"]]
+        next_states = []
+        mpc_time = 0.0
+        policy = (
+            self.planner.mpc_policy(snap, plan, beta=beta, delta=delta)
+            if self.settings.use_mpc
+            else None
+        )
+        total = 0.0
+        for t in range(self.scenario.horizon):
+            if policy is not None:
+                t0 = time.perf_counter()
+                a = policy(obs)
+                mpc_time += time.perf_counter() - t0
+            else:
+                a = np.asarray(plan.actions[t])
+            nxt, reward, terminated, truncated, info = env.step(a)
+            total += reward
+            actions.append(info["clipped_action"])
+            next_states.append(nxt)
+            states.append(nxt)
+            modes.append(info["mode"])
+            obs = nxt
+            if terminated or truncated:
+                break
+        states_arr = np.array(states)
+        transitions = Transitions(
+            states_arr[:-1], np.array(actions), np.array(next_states), np.array(modes[:-1])
+        )
+        return {
+            "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
+            "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
+            "terminated": bool(terminated),
+        }  # fmt: skip
+
+    def _metrics(
+        self, i, plan: Plan, ex, beta, delta, train_time, train_status, solve_time
+    ) -> dict:
+        final = ex["states"][-1]
+        dist = float(np.linalg.norm(final - np.array(self.scenario.target)))
+        k_star = self.scenario.desired_mode
+        return to_jsonable({
+            "episode": i,
+            "return": float(ex["return"]),
+            "violated": bool(np.any(ex["modes"] != k_star)),
+            "reached_target": bool(dist <= self.settings.solved_distance and not ex["terminated"]),
+            "final_distance": dist,
+            "min_pred_mode_prob": float(np.min(plan.mode_probs)) if len(plan.mode_probs) else math.nan,
+            "train_time_s": float(train_time),
+            "solve_time_s": float(solve_time),
+            "solver_status": plan.status,
+            "solver_success": bool(plan.success),
+            "iterations": int(plan.iterations),
+            "train_status": train_status,
+            "dataset_size": len(self.data),
+            "steps": int(len(ex["actions"])),
+            "beta": float(beta),
+            "delta": float(delta),
+            "entropy": float(plan.entropy),
+            "max_violation": float(plan.max_violation),
+        })  # fmt: skip
+
+    def _checkpoint(self) -> None:
+        from moderl_ocp.dynamics import save
+
+        tmp = self.run_dir / f".{CHECKPOINT}.tmp"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir(parents=True)
+        self.data.save(tmp / "data.npz")
+        save(self.model, tmp / "model")
+        atomic_write_json(tmp / "state.json", self.state.to_dict())
+        replace_directory(tmp, self.run_dir / CHECKPOINT)
+        self._write_metrics()
+
+    def _write_metrics(self) -> None:
+        lines = "".join(json.dumps(m) + "\n" for m in self.state.metrics)
+        atomic_write_text(self.run_dir / "metrics.jsonl", lines)
+
+
+def _checkpoint_dir(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint (also after a kill between the two renames)."""
+    run_dir = Path(run_dir)
+    for name in (CHECKPOINT, f".{CHECKPOINT}.old"):
+        d = run_dir / name
+        if (d / "state.json").exists():
+            return d
+    return None
+
+
+def read_metrics(run_dir: str | Path) -> list[dict]:
+    """The metrics of a run directory (one dict per completed episode)."""
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]

@@ -1,0 +1,97 @@
+"""The agent's planner: builds the strategy's trajectory problem from a model snapshot,
+solves it warm-started, and turns a failed solve into a usable (or explicitly unusable) plan."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.envs import Scenario
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the agent executes and records for one episode.
+
+    Attributes:
+        actions: (T, Du) open-loop actions.
+        means: (T+1, Ds) predicted state means under the desired mode's GP.
+        covariances: (T+1, Ds, Ds) predicted state covariances.
+        mode_probs: (T+1,) predicted Pr(α_t = k*).
+        status: solver status text.
+        success: the solver reported success.
+        usable: the plan may be executed and reused as the next warm start.
+        iterations: solver iterations.
+        entropy: the strategy's exploration term at the plan.
+        max_violation: the largest violation of the mode constraint / bounds.
+    """
+
+    actions: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    mode_probs: np.ndarray
+    status: str
+    success: bool
+    usable: bool
+    iterations: int
+    entropy: float
+    max_violation: float
+
+
+class Planner:
+    """Solves one episode's problem per :class:`AgentSettings` (strategy, δ, β, variant)."""
+
+    def __init__(self, scenario: Scenario, settings: AgentSettings) -> None:
+        self.scenario = scenario
+        self.settings = settings
+
+    def _problem(self, beta: float, delta: float):
+        from moderl_ocp.ocp import OCPProblem
+
+        return OCPProblem.from_scenario(
+            self.scenario, strategy=self.settings.strategy, delta=delta, beta=beta,
+            risk=self.settings.risk, mode_probability=self.settings.mode_probability,
+        )  # fmt: skip
+
+    def _optimizer(self, snapshot, beta: float, delta: float):
+        from moderl_ocp.ocp import ModelFunctions, TrajectoryOptimizer
+
+        model = ModelFunctions.from_snapshot(
+            snapshot, mode_probability=self.settings.mode_probability
+        )
+        return TrajectoryOptimizer(model, self._problem(beta, delta))
+
+    def plan(self, snapshot, *, beta: float, delta: float, warm_start=None) -> Plan:
+        """Solve from s0; ``warm_start`` is the previous episode's (T, Du) actions or None."""
+        opt = self._optimizer(snapshot, beta, delta)
+        guess = None if warm_start is None else np.asarray(warm_start, dtype=float)
+        result = opt.solve(initial_guess=guess)
+        tol = 1e-4
+        usable = bool(result.success or result.max_violation <= tol)
+        if not usable:
+            log.warning(
+                "solver status %s with constraint violation %.2e: executing the best iterate, "
+                "not reusing it as a warm start", result.status, result.max_violation,
+            )  # fmt: skip
+        return Plan(
+            actions=np.array(result.actions), means=np.array(result.means),
+            covariances=np.array(result.covariances), mode_probs=np.array(result.mode_probs),
+            status=str(result.status), success=bool(result.success), usable=usable,
+            iterations=int(result.iterations), entropy=float(result.entropy),
+            max_violation=float(result.max_violation),
+        )  # fmt: skip
+
+    def mpc_policy(self, snapshot, plan: Plan, *, beta: float, delta: float):
+        """A closed-loop policy state → action that re-solves every step (warm-started by
+        the open-loop plan, shrinking the horizon towards the episode end)."""
+        from moderl_ocp.ocp import MPC, ModelFunctions
+
+        model = ModelFunctions.from_snapshot(
+            snapshot, mode_probability=self.settings.mode_probability
+        )
+        return MPC(self._problem(beta, delta), model=model, initial_actions=plan.actions)

@@ -1,0 +1,128 @@
+"""Settings of a ModeRL run (Algorithm 1), as one frozen, documented dataclass."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from moderl_ocp.agent.schedules import ExponentialSchedule
+
+STRATEGIES = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+
+
+@dataclass(frozen=True)
+class AgentSettings:
+    """Everything that defines a ModeRL run; saved as ``settings.json`` in the run directory.
+
+    Attributes:
+        scenario: name of a shipped scenario (``paper``, ``obstacle``).
+        strategy: planning strategy: greedy, greedy_constrained, moderl, myopic, aleatoric.
+        episodes: total number of episodes of the run (episode 0 trains on D0 only).
+        seed: seeds D0 collection, the environment noise, and the model initialisation.
+        delta: initial constraint level δ0 ∈ (0, 1) (paper: 0.3).
+        delta_rate: δ_i = δ0 · delta_rate^(i / delta_steps); 1.0 keeps δ constant.
+        delta_steps: episodes per δ decay step.
+        delta_min: δ never falls below this.
+        beta: initial exploration weight β0 ≥ 0 (paper: 10).
+        beta_rate: β_i = β0 · beta_rate^(i / beta_steps) (paper: 0.96).
+        beta_steps: episodes per β decay step (paper: 10).
+        use_mpc: execute the plan with receding-horizon MPC instead of open loop.
+        solved_distance: the task counts as solved in an episode whose final distance to
+            the target is at most this (0.25).
+        solved_consecutive: stop early after this many consecutive solved episodes
+            (0 disables early stopping).
+        num_initial_trajectories: N0, random trajectories in D0 (paper: 50).
+        num_experts: K, number of dynamic modes of the model.
+        num_inducing_experts: M_f, inducing points per expert (paper: 50).
+        num_inducing_gating: M_h, inducing points of the gating network (paper: 90).
+        max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
+        patience: early-stopping patience in epochs (paper: 50).
+        mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
+        risk: ``per_step`` (paper) or ``joint`` (Bonferroni δ/T per step).
+        progress: show progress bars and per-episode lines.
+    """
+
+    scenario: str = "paper"
+    strategy: str = "moderl"
+    episodes: int = 30
+    seed: int = 0
+    delta: float = 0.3
+    delta_rate: float = 1.0
+    delta_steps: int = 10
+    delta_min: float = 0.01
+    beta: float = 10.0
+    beta_rate: float = 0.96
+    beta_steps: int = 10
+    use_mpc: bool = False
+    solved_distance: float = 0.25
+    solved_consecutive: int = 3
+    num_initial_trajectories: int = 50
+    num_experts: int = 2
+    num_inducing_experts: int = 50
+    num_inducing_gating: int = 90
+    max_epochs: int = 20000
+    patience: int = 50
+    mode_probability: str = "paper"
+    risk: str = "per_step"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        from moderl_ocp.envs.scenario import SCENARIOS
+
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}; got {self.scenario!r}")
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}; got {self.strategy!r}")
+        if int(self.episodes) != self.episodes or self.episodes < 1:
+            raise ValueError(f"episodes must be an integer >= 1; got {self.episodes!r}")
+        if not 0.0 < self.delta < 1.0:
+            raise ValueError(f"delta must be in (0, 1); got {self.delta!r}")
+        if not 0.0 < self.delta_min < 1.0:
+            raise ValueError(f"delta_min must be in (0, 1); got {self.delta_min!r}")
+        if self.beta < 0:
+            raise ValueError(f"beta must be >= 0; got {self.beta!r}")
+        for name in ("delta_rate", "beta_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
+        if self.mode_probability not in ("paper", "integrated"):
+            raise ValueError(
+                f"mode_probability must be 'paper' or 'integrated'; got {self.mode_probability!r}"
+            )
+        if self.risk not in ("per_step", "joint"):
+            raise ValueError(f"risk must be 'per_step' or 'joint'; got {self.risk!r}")
+        for name in ("num_initial_trajectories", "num_inducing_experts", "num_inducing_gating"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1; got {getattr(self, name)!r}")
+        if self.num_experts < 2:
+            raise ValueError(f"num_experts must be >= 2; got {self.num_experts!r}")
+        if self.max_epochs < 1 or self.patience < 1:
+            raise ValueError(
+                f"max_epochs and patience must be >= 1; got {self.max_epochs}, {self.patience}"
+            )
+
+    @property
+    def beta_schedule(self) -> ExponentialSchedule:
+        """β_i schedule (exponential decay, paper App. C)."""
+        return ExponentialSchedule(self.beta, self.beta_rate, self.beta_steps)
+
+    @property
+    def delta_schedule(self) -> ExponentialSchedule:
+        """δ_i schedule (constant unless ``delta_rate`` ≠ 1)."""
+        return ExponentialSchedule(
+            self.delta, self.delta_rate, self.delta_steps, minimum=self.delta_min
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> AgentSettings:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown AgentSettings fields: {sorted(unknown)}")
+        return cls(**data)
+
+    def replace(self, **changes) -> AgentSettings:
+        data = self.to_dict()
+        data.update(changes)
+        return AgentSettings(**data)

@@ -1,0 +1,165 @@
+"""Grids of runs (seeds × δ × strategies) as Ray tasks, then an aggregate table and figures."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from moderl_ocp.agent.settings import AgentSettings
+
+log = logging.getLogger(__name__)
+
+
+def cell_name(settings: AgentSettings) -> str:
+    """Directory name of one grid cell."""
+    mpc = "-mpc" if settings.use_mpc else ""
+    sched = f"-sched{settings.delta_rate:g}" if settings.delta_rate != 1.0 else ""
+    return f"{settings.strategy}-d{settings.delta:g}{sched}-s{settings.seed}{mpc}"
+
+
+def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
+    """Run (or resume) one cell to completion; returns its metrics. Executed in a Ray worker."""
+    import moderl_ocp  # noqa: F401  (environment variables before TensorFlow)
+    from moderl_ocp.agent.loop import ModeRLRun, _checkpoint_dir
+
+    settings = AgentSettings.from_dict(settings_dict)
+    run_dir_p = Path(run_dir)
+    if (run_dir_p / "settings.json").exists() and _checkpoint_dir(run_dir_p) is not None:
+        run = ModeRLRun.resume(run_dir_p, episodes=settings.episodes)
+    else:
+        run = ModeRLRun.start(settings, run_dir_p)
+    return run.run()
+
+
+def summarise(metrics: list[dict], solved_distance: float = 0.25) -> dict:
+    """Per-run summary: episodes, first episode that reached the target, violations."""
+    n = len(metrics)
+    reached = [m["episode"] for m in metrics if m["reached_target"]]
+    first = reached[0] if reached else None
+    violated = [bool(m["violated"]) for m in metrics]
+    after = sum(violated[first + 1 :]) if first is not None else None
+    return {
+        "episodes": n,
+        "first_reached": first,
+        "violating_episodes": int(sum(violated)),
+        "violation_fraction": float(np.mean(violated)) if n else float("nan"),
+        "violations_after_first_reached": after,
+        "final_distance_last": metrics[-1]["final_distance"] if n else float("nan"),
+        "mean_train_time_s": float(np.mean([m["train_time_s"] for m in metrics]))
+        if n
+        else float("nan"),
+        "mean_solve_time_s": float(np.mean([m["solve_time_s"] for m in metrics]))
+        if n
+        else float("nan"),
+    }
+
+
+def run_sweep(
+    seeds: Sequence[int],
+    deltas: Sequence[float],
+    strategies: Sequence[str] = ("moderl",),
+    *,
+    base: AgentSettings | None = None,
+    out: str | Path = "runs/sweep",
+    address: str | None = None,
+    num_cpus: int | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run every (strategy, δ, seed) cell as a Ray task; write ``aggregate.csv``/``.md`` and
+    the Fig. 5/8 plots into ``out``. Cells already complete in ``out`` are resumed, not redone.
+
+    Args:
+        seeds: random seeds.
+        deltas: constraint levels δ0.
+        strategies: planning strategies.
+        base: settings shared by all cells (episodes, MPC, schedules, ...).
+        out: sweep directory; one run directory per cell.
+        address: Ray address (``ray://host:10001`` or ``auto``); None starts local Ray.
+        num_cpus: CPUs for local Ray (None = all).
+        progress: tqdm bar over finished cells.
+
+    Returns:
+        The path of ``aggregate.md``.
+    """
+    import ray
+    from tqdm.auto import tqdm
+
+    base = base or AgentSettings()
+    cells = [
+        base.replace(strategy=s, delta=float(d), seed=int(seed), progress=False)
+        for s, d, seed in itertools.product(strategies, deltas, seeds)
+    ]  # validates every cell before any work starts
+    if not cells:
+        raise ValueError("the sweep grid is empty: give at least one seed, delta and strategy")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if address is None:
+        ray.init(
+            num_cpus=num_cpus,
+            include_dashboard=False,
+            ignore_reinit_error=True,
+            log_to_driver=False,
+        )
+    else:
+        ray.init(address=address, ignore_reinit_error=True)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=1)(run_cell)
+        futures = {remote.remote(c.to_dict(), str(out / cell_name(c))): c for c in cells}
+        results: dict[str, list[dict]] = {}
+        pending = list(futures)
+        with tqdm(total=len(pending), desc="sweep cells", disable=not progress) as bar:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    cell = futures[ref]
+                    try:
+                        results[cell_name(cell)] = ray.get(ref)
+                    except Exception as err:  # a failed cell is reported, the sweep goes on
+                        log.error("cell %s failed: %s", cell_name(cell), err)
+                        results[cell_name(cell)] = []
+                    bar.update(1)
+    finally:
+        ray.shutdown()
+    return write_aggregate(out, cells, results)
+
+
+def write_aggregate(
+    out: Path, cells: Sequence[AgentSettings], results: dict[str, list[dict]]
+) -> Path:
+    """Aggregate table (CSV and Markdown) and the Fig. 5/8 plots of a sweep."""
+    from moderl_ocp.plotting import plot_training_curves, save_figure
+
+    rows = []
+    groups: dict[str, list[list[dict]]] = {}
+    for c in cells:
+        metrics = results.get(cell_name(c), [])
+        rows.append({"strategy": c.strategy, "delta": c.delta, "seed": c.seed, "mpc": c.use_mpc,
+                     **summarise(metrics, c.solved_distance)})  # fmt: skip
+        groups.setdefault(f"{c.strategy} δ={c.delta:g}", []).append(metrics)
+    with open(out / "aggregate.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    header = list(rows[0])
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        lines.append("| " + " | ".join(_fmt(r[h]) for h in header) + " |")
+    md = out / "aggregate.md"
+    md.write_text("\n".join(lines) + "\n")
+    fig_r, fig_v = plot_training_curves(groups)
+    save_figure(fig_r, out / "fig5_returns")
+    save_figure(fig_v, out / "fig8_violations")
+    return md
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)

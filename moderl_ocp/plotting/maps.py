@@ -1,0 +1,53 @@
+"""Gating-network maps over the state domain, from a model snapshot (numpy only)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import norm
+
+
+@dataclass(frozen=True)
+class GatingMaps:
+    """Gating quantities on a regular grid.
+
+    Attributes:
+        x: (nx,) grid abscissae.
+        y: (ny,) grid ordinates.
+        mode_prob: (ny, nx) Pr(α = k* | s).
+        h_mean: (ny, nx) mean of the desired mode's gating function (sign-adjusted).
+        h_var: (ny, nx) its variance (epistemic uncertainty).
+        epistemic_entropy: (ny, nx) ½ log(2πe σ²_h), entropy of h_{k*}(s).
+        aleatoric_entropy: (ny, nx) Bernoulli entropy of the mode indicator α.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    mode_prob: np.ndarray
+    h_mean: np.ndarray
+    h_var: np.ndarray
+    epistemic_entropy: np.ndarray
+    aleatoric_entropy: np.ndarray
+
+
+def gating_maps(snapshot, low, high, resolution: int = 80) -> GatingMaps:
+    """Evaluate the gating GP of ``snapshot`` on a ``resolution``² grid over [low, high]."""
+    from moderl_ocp.export.numeric import sparse_gp_moments
+
+    x = np.linspace(low[0], high[0], resolution)
+    y = np.linspace(low[1], high[1], resolution)
+    X, Y = np.meshgrid(x, y)
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    mean, var = sparse_gp_moments(snapshot.gating, pts)
+    mean = snapshot.gating_sign * mean[:, 0]
+    var = var[:, 0]
+    p = norm.cdf(mean / np.sqrt(1.0 + var))
+    pc = np.clip(p, 1e-12, 1 - 1e-12)
+    aleatoric = -(pc * np.log(pc) + (1 - pc) * np.log(1 - pc))
+    epistemic = 0.5 * np.log(2 * np.pi * np.e * var)
+    shape = X.shape
+    return GatingMaps(
+        x, y, p.reshape(shape), mean.reshape(shape), var.reshape(shape),
+        epistemic.reshape(shape), aleatoric.reshape(shape),
+    )  # fmt: skip
