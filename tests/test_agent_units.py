@@ -1,0 +1,129 @@
+"""Unit tests of the agent's pieces that need no trained model: schedules, settings,
+atomic checkpoint files, run summaries and the training-curve figure."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
+from moderl_ocp.agent.loop import _checkpoint_dir, read_metrics
+from moderl_ocp.agent.schedules import ExponentialSchedule
+from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.agent.sweep import summarise
+from moderl_ocp.cli import build_parser
+
+
+def test_beta_schedule_matches_paper_decay():
+    s = AgentSettings().beta_schedule  # β0 = 10, rate 0.96 every 10 episodes
+    assert s(0) == 10.0
+    assert s(10) == pytest.approx(9.6)
+    assert s(25) == pytest.approx(10 * 0.96**2.5)
+    stair = ExponentialSchedule(10.0, 0.96, 10, staircase=True)
+    assert stair(19) == pytest.approx(9.6) and stair(20) == pytest.approx(10 * 0.96**2)
+
+
+def test_delta_schedule_tightens_and_is_clipped():
+    s = AgentSettings(delta=0.4, delta_rate=0.5, delta_steps=10, delta_min=0.1).delta_schedule
+    assert s(0) == 0.4 and s(10) == pytest.approx(0.2)
+    assert s(100) == 0.1
+    assert AgentSettings().delta_schedule(50) == 0.3  # constant by default
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("delta", 1.0, "delta must be in"),
+        ("delta", 0.0, "delta must be in"),
+        ("beta", -1.0, "beta must be >= 0"),
+        ("strategy", "random", "strategy must be one of"),
+        ("episodes", 0, "episodes must be"),
+        ("scenario", "moon", "scenario must be one of"),
+        ("num_experts", 1, "num_experts"),
+        ("risk", "bonferroni", "risk must be"),
+    ],
+)
+def test_settings_validation(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        AgentSettings(**{field: value})
+
+
+def test_settings_round_trip_and_unknown_fields():
+    s = AgentSettings(strategy="myopic", delta=0.2, use_mpc=True)
+    assert AgentSettings.from_dict(json.loads(json.dumps(s.to_dict()))) == s
+    with pytest.raises(ValueError, match="unknown AgentSettings fields"):
+        AgentSettings.from_dict({**s.to_dict(), "typo": 1})
+
+
+def test_replace_directory_survives_interrupted_swap(tmp_path):
+    run = tmp_path / "run"
+    first = tmp_path / "run" / ".checkpoint.tmp"
+    first.mkdir(parents=True)
+    atomic_write_json(first / "state.json", {"completed_episodes": 1})
+    replace_directory(first, run / "checkpoint")
+    assert json.loads((run / "checkpoint" / "state.json").read_text())["completed_episodes"] == 1
+    # simulate a kill between the two renames: only the old copy exists
+    (run / "checkpoint").rename(run / ".checkpoint.old")
+    assert _checkpoint_dir(run) == run / ".checkpoint.old"
+    second = run / ".checkpoint.tmp"
+    second.mkdir()
+    atomic_write_json(second / "state.json", {"completed_episodes": 2})
+    replace_directory(second, run / "checkpoint")
+    assert _checkpoint_dir(run) == run / "checkpoint"
+    assert json.loads((run / "checkpoint" / "state.json").read_text())["completed_episodes"] == 2
+    assert not (run / ".checkpoint.old").exists()
+
+
+def _metrics(distances, violated):
+    return [
+        {"episode": i, "return": -d * 100, "violated": v, "reached_target": d <= 0.25,
+         "final_distance": d, "train_time_s": 1.0, "solve_time_s": 0.5}
+        for i, (d, v) in enumerate(zip(distances, violated, strict=True))
+    ]  # fmt: skip
+
+
+def test_summarise_counts_first_success_and_later_violations():
+    m = _metrics([3.0, 2.0, 0.2, 0.1, 0.3, 0.2], [False, True, False, False, True, False])
+    s = summarise(m)
+    assert s["first_reached"] == 2
+    assert s["violating_episodes"] == 2 and s["violation_fraction"] == pytest.approx(2 / 6)
+    assert s["violations_after_first_reached"] == 1
+    assert s["final_distance_last"] == 0.2
+    none = summarise(_metrics([3.0, 2.0], [True, True]))
+    assert none["first_reached"] is None and none["violations_after_first_reached"] is None
+
+
+def test_training_curves_mean_and_interval():
+    from moderl_ocp.plotting.figures import _mean_ci, plot_training_curves
+
+    x, mean, ci = _mean_ci([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
+    np.testing.assert_allclose(mean, [2.0, 3.0, 3.5])  # the short run holds its last value
+    assert ci[0] == pytest.approx(1.96 * np.std([1.0, 3.0], ddof=1) / math.sqrt(2))
+    fig_r, fig_v = plot_training_curves({"a": [_metrics([1, 0.2], [True, False])] * 2})
+    line = fig_v.axes[0].get_lines()[0]
+    np.testing.assert_allclose(line.get_ydata(), [1.0, 1.0])  # accumulated violations
+
+
+def test_read_metrics_of_missing_run_is_empty(tmp_path):
+    assert read_metrics(tmp_path) == []
+
+
+def test_cli_rejects_bad_arguments_before_work(capsys):
+    parser = build_parser()
+    for argv in (["run", "--delta", "1.5"], ["run", "--episodes", "0"], ["run", "--strategy", "x"]):
+        with pytest.raises(SystemExit) as err:
+            parser.parse_args(argv)
+        assert err.value.code == 2
+    assert "must be in the open interval (0, 1); got 1.5" in capsys.readouterr().err
+
+
+def test_every_command_has_help(capsys):
+    parser = build_parser()
+    for cmd in ("run", "demo", "plot", "sweep", "solve", "export", "rollout"):
+        with pytest.raises(SystemExit) as err:
+            parser.parse_args([cmd, "--help"])
+        assert err.value.code == 0
+    assert "usage" in capsys.readouterr().out
