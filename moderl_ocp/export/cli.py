@@ -1,0 +1,40 @@
+"""``moderl-ocp export MODEL_DIR --out DIR``: snapshot a model directory and export it."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from moderl_ocp.export.codegen import export_model
+from moderl_ocp.export.io import SNAPSHOT_META, load_snapshot
+
+__all__ = ["run_export"]
+
+logger = logging.getLogger(__name__)
+
+
+def run_export(model_dir: str, out_dir: str) -> int:
+    """Export ``model_dir`` into ``out_dir``; returns a process exit code (0 on success).
+
+    ``model_dir`` is either a snapshot/export directory (``snapshot.json`` present; no
+    TensorFlow is loaded) or a dynamics save directory (``moderl_ocp.dynamics.save``; the
+    model is loaded with GPflow and snapshotted).
+    """
+    src = Path(model_dir)
+    if not src.is_dir():
+        logger.error("model directory %s does not exist", src)
+        return 2
+    try:
+        if (src / SNAPSHOT_META).is_file():
+            snap = load_snapshot(src)
+        else:
+            from moderl_ocp.dynamics import load
+            from moderl_ocp.export.from_gpflow import snapshot
+
+            snap = snapshot(load(src))
+        out = export_model(snap, out_dir)
+    except (OSError, ValueError, TypeError) as exc:
+        logger.error("export of %s failed: %s", src, exc)
+        return 1
+    logger.info("exported %s to %s", src, out)
+    return 0

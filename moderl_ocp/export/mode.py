@@ -1,0 +1,57 @@
+"""The probit mode constraint Pr(α = k* | ·) as a CasADi Function (paper Eqs. 14–15, 18b, 28)."""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from moderl_ocp.export.moments import _check_snapshot, moment_matching_expr
+from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.sparse_gp import sparse_gp_expr
+
+__all__ = ["MODE_PROBABILITY_VARIANTS", "mode_probability", "normal_cdf"]
+
+MODE_PROBABILITY_VARIANTS = ("paper", "integrated")
+
+
+def normal_cdf(x: ca.MX) -> ca.MX:
+    """Φ(x) = ½ (1 + erf(x / √2))."""
+    return 0.5 * (1.0 + ca.erf(x / ca.sqrt(2.0)))
+
+
+def require_binary_gating(snapshot: ModelSnapshot) -> None:
+    """ValueError unless the model has K = 2 experts and one probit gating GP."""
+    if snapshot.num_experts != 2 or snapshot.gating.output_dim != 1:
+        raise ValueError(
+            "closed-form mode probabilities need K = 2 experts with one probit gating GP; "
+            f"got K = {snapshot.num_experts} and {snapshot.gating.output_dim} gating outputs"
+        )
+
+
+def mode_probability(
+    snapshot: ModelSnapshot, variant: str = "paper", name: str | None = None
+) -> ca.Function:
+    """Pr(α = k* | state distribution) as a CasADi Function.
+
+    Inputs: ``mean`` (Ds, 1), ``cov`` (Ds, Ds). Output: ``prob`` (1, 1).
+
+    * ``paper`` (Eq. 18b): Φ(sign · μ_h(mean) / √(1 + σ²_h(mean))); ``cov`` is unused.
+    * ``integrated`` (Eq. 15): the gating GP h(s) for s ~ N(mean, cov) is moment matched
+      (exact mean and variance of h), then Φ(sign · E[h] / √(1 + Var[h])).
+
+    ``sign`` = ``snapshot.gating_sign`` (+1 when k* = 0, as Pr(α = 0 | h) = Φ(h)).
+    """
+    snapshot = _check_snapshot(snapshot)
+    if variant not in MODE_PROBABILITY_VARIANTS:
+        raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
+    require_binary_gating(snapshot)
+    Ds = snapshot.state_dim
+    mu = ca.MX.sym("mean", Ds, 1)
+    S_in = ca.MX.sym("cov", Ds, Ds)
+    if variant == "paper":
+        m, v = sparse_gp_expr(snapshot.gating, mu)
+    else:
+        m, v, _ = moment_matching_expr(snapshot.gating, mu, 0.5 * (S_in + S_in.T))
+    prob = normal_cdf(snapshot.gating_sign * m / ca.sqrt(1.0 + v))
+    return ca.Function(
+        name or f"mode_probability_{variant}", [mu, S_in], [prob], ["mean", "cov"], ["prob"]
+    )
