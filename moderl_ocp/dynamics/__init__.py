@@ -1,0 +1,29 @@
+"""Dynamics model: a mixture of sparse variational GP experts with a GP gating network.
+
+This is the only package of ``moderl_ocp`` that imports TensorFlow (via GPflow).
+
+Public API:
+
+* :class:`MixtureOfSVGPExperts` — the model (``from_transitions`` builds one from data);
+* :class:`TrainingSettings` and :func:`train` — ELBO maximisation with early stopping;
+* :func:`save` / :func:`load` — ``params.npz`` + ``config.json`` round trip;
+* :mod:`moderl_ocp.dynamics.elbo` — the bound of paper Eq. 12 and its estimators;
+* :mod:`moderl_ocp.dynamics.predictions` — numpy predictions (also model methods).
+"""
+
+from __future__ import annotations
+
+import os as _os
+
+_os.environ.setdefault("TF_USE_LEGACY_KERAS", "1")  # before TensorFlow is first imported
+
+import gpflow as _gpflow  # noqa: E402
+import numpy as _np  # noqa: E402
+
+_gpflow.config.set_default_float(_np.float64)
+
+from moderl_ocp.dynamics.io import load, save  # noqa: E402
+from moderl_ocp.dynamics.model import MixtureOfSVGPExperts  # noqa: E402
+from moderl_ocp.dynamics.training import TrainingSettings, train  # noqa: E402
+
+__all__ = ["MixtureOfSVGPExperts", "TrainingSettings", "load", "save", "train"]

@@ -1,0 +1,124 @@
+"""Numpy-facing predictions of a trained mixture (what planning, simulation and plots need).
+
+Conventions: states (N, Ds), actions (N, Du), inputs ŝ = (s, a) (N, D); K experts,
+P = Ds outputs, G gating functions (1 for K = 2, K otherwise). All outputs are float64
+numpy arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import ndtr
+
+from moderl_ocp.dynamics._checks import as_matrix, positive_int
+from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
+
+
+def experts_f(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Latent f_k at ŝ: mean and *epistemic* variance, both (K, N, P)."""
+    x = as_matrix("inputs", inputs, model.input_dim)
+    moments = [e.predict_f(x, full_cov=False) for e in model.experts]
+    return np.stack([m.numpy() for m, _ in moments]), np.stack([v.numpy() for _, v in moments])
+
+
+def experts_delta(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Δs under each expert: mean (K, N, P) and total variance (K, N, P) = epistemic + σ²_k.
+
+    The aleatoric part alone is :attr:`MixtureOfSVGPExperts.noise_variances` (K, P).
+    """
+    mean, var = experts_f(model, inputs)
+    return mean, var + model.noise_variances[:, None, :]
+
+
+def gating_moments(
+    model: MixtureOfSVGPExperts, states: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gating function(s) h at s: mean and (epistemic) variance, both (N, G)."""
+    s = as_matrix("states", states, model.state_dim)
+    mean, var = model.gating.predict_f(s, full_cov=False)
+    return mean.numpy(), var.numpy()
+
+
+def mode_probability(
+    model: MixtureOfSVGPExperts,
+    states: np.ndarray,
+    num_samples: int = 2000,
+    seed: int = 0,
+) -> np.ndarray:
+    """Pr(α = k | s) marginalising q(h): (N, Ds) → (N, K), rows sum to 1.
+
+    K = 2, closed form: Pr(α = 0 | s) = Φ(μ_h / √(1 + σ²_h)), Pr(α = 1 | s) = 1 − that.
+    K > 2: Monte Carlo over q(h) with ``num_samples`` draws (fixed ``seed``, so the result
+    is deterministic); ``num_samples`` and ``seed`` are ignored for K = 2.
+    """
+    mean, var = gating_moments(model, states)
+    if model.num_experts == 2:
+        p0 = ndtr(mean[:, 0] / np.sqrt(1.0 + var[:, 0]))
+        return np.stack([p0, 1.0 - p0], axis=1)
+    num_samples = positive_int("num_samples", num_samples)
+    rng = np.random.default_rng(seed)
+    probs, done = np.zeros_like(mean), 0
+    while done < num_samples:  # chunks of 500 draws bound the memory
+        chunk = min(500, num_samples - done)
+        h = mean[None] + np.sqrt(var)[None] * rng.standard_normal((chunk, *mean.shape))
+        w = np.exp(h - h.max(axis=-1, keepdims=True))
+        probs += (w / w.sum(axis=-1, keepdims=True)).sum(axis=0)
+        done += chunk
+    return probs / num_samples
+
+
+def mode_entropy(model: MixtureOfSVGPExperts, states: np.ndarray, **kwargs) -> np.ndarray:
+    """(N,) entropy −Σ_k p_k log p_k (nats) of the mode indicator: its aleatoric uncertainty."""
+    p = mode_probability(model, states, **kwargs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, -p * np.log(p), 0.0)
+    return terms.sum(axis=1)
+
+
+def _state_action_inputs(
+    model: MixtureOfSVGPExperts, states: np.ndarray, actions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    s = as_matrix("states", states, model.state_dim)
+    a = as_matrix("actions", actions, model.action_dim)
+    if a.shape[0] != s.shape[0]:
+        raise ValueError(
+            f"states and actions must have the same number of rows; got {s.shape[0]} and {a.shape[0]}"
+        )
+    return s, np.concatenate([s, a], axis=1)
+
+
+def next_state_moments(
+    model: MixtureOfSVGPExperts, states: np.ndarray, actions: np.ndarray, **kwargs
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance (N, Ds) of s' = s + Δs under the full mixture (per dimension).
+
+    mean = s + Σ_k p_k μ_k,  var = Σ_k p_k (v_k + μ_k²) − (Σ_k p_k μ_k)²  with
+    p_k = Pr(α = k | s), μ_k and v_k the mean and total variance of Δs under expert k.
+    """
+    s, x = _state_action_inputs(model, states, actions)
+    p = mode_probability(model, s, **kwargs).T[:, :, None]  # (K, N, 1)
+    mu, var = experts_delta(model, x)
+    mean_delta = (p * mu).sum(axis=0)
+    second = (p * (var + mu**2)).sum(axis=0)
+    return s + mean_delta, np.maximum(second - mean_delta**2, 0.0)
+
+
+def sample_next_state(
+    model: MixtureOfSVGPExperts,
+    states: np.ndarray,
+    actions: np.ndarray,
+    rng: np.random.Generator | int | None = None,
+) -> np.ndarray:
+    """One draw (N, Ds) of s' under the full mixture, independently for every row.
+
+    For each row: α ~ Pr(α | s), then Δs ~ N(μ_α, v_α) with the marginal (epistemic +
+    noise) variance of expert α at ŝ. Rows are independent (no joint function sample).
+    """
+    s, x = _state_action_inputs(model, states, actions)
+    rng = np.random.default_rng(rng)
+    p = mode_probability(model, s)
+    mu, var = experts_delta(model, x)
+    u = rng.uniform(size=(s.shape[0], 1))
+    modes = np.minimum((u > np.cumsum(p, axis=1)).sum(axis=1), model.num_experts - 1)
+    rows = np.arange(s.shape[0])
+    return s + mu[modes, rows] + np.sqrt(var[modes, rows]) * rng.standard_normal(s.shape)
