@@ -230,3 +230,13 @@ def test_transitions_validation():
         collect_initial_dataset(QuadcopterNavigation(), num_trajectories=0)
     with pytest.raises(TypeError, match="QuadcopterNavigation"):
         collect_initial_dataset(gym.make("CartPole-v1"))
+
+
+def test_initial_dataset_min_transitions_and_action_scale():
+    env = QuadcopterNavigation()
+    d0 = collect_initial_dataset(env, num_trajectories=5, seed=1, min_transitions=95)
+    assert len(d0) >= 95
+    sc = env.scenario
+    assert np.all(np.abs(d0.actions) <= 0.5 * np.array(sc.action_high) + 1e-12)
+    with pytest.raises(ValueError, match="action_scale must be in"):
+        collect_initial_dataset(env, action_scale=0.0)

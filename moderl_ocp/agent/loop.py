@@ -115,6 +115,7 @@ class ModeRLRun:
             num_trajectories=settings.num_initial_trajectories,
             width=run.scenario.initial_width,
             seed=settings.seed,
+            min_transitions=_min_d0(settings),
         )
         run.data = d0
         d0.save(run.run_dir / "d0.npz")
@@ -339,6 +340,11 @@ class ModeRLRun:
     def _write_metrics(self) -> None:
         lines = "".join(json.dumps(m) + "\n" for m in self.state.metrics)
         atomic_write_text(self.run_dir / "metrics.jsonl", lines)
+
+
+def _min_d0(settings: AgentSettings) -> int:
+    """D0 must hold at least as many transitions as the largest inducing set."""
+    return max(settings.num_inducing_experts, settings.num_inducing_gating)
 
 
 def _checkpoint_dir(run_dir: Path) -> Path | None:

@@ -19,12 +19,18 @@ def _unwrap(env: gym.Env) -> QuadcopterNavigation:
 
 
 def collect_initial_dataset(
-    env: gym.Env, num_trajectories: int = 50, width: float = 1.0, seed: int | None = None
+    env: gym.Env,
+    num_trajectories: int = 50,
+    width: float = 1.0,
+    seed: int | None = None,
+    action_scale: float = 0.5,
+    min_transitions: int = 0,
 ) -> Transitions:
     """Random-action trajectories from s0, each stopped when it leaves S0 = s0 ± width.
 
     Each trajectory starts at the scenario's start state and takes uniformly random
-    actions in the action box. It stops after the transition that leaves S0 (so
+    actions in the action box shrunk by ``action_scale`` about its centre (full-range
+    actions of ±7 leave S0 in a single step; 0.5 gives D0 sizes like the paper's 109). It stops after the transition that leaves S0 (so
     every recorded *state* lies in S0), when the episode ends, or after T steps.
 
     Args:
@@ -32,6 +38,9 @@ def collect_initial_dataset(
         num_trajectories: number of random trajectories N0 (≥ 1).
         width: half-width of the box S0 around the start state (> 0).
         seed: seeds both the environment noise and the random actions.
+        action_scale: fraction of the action box to sample from, in (0, 1].
+        min_transitions: keep adding trajectories beyond ``num_trajectories`` until D0
+            holds at least this many transitions (e.g. the number of inducing points).
 
     Returns:
         The ``Transitions`` (states, actions, next_states, hidden modes).
@@ -40,13 +49,21 @@ def collect_initial_dataset(
         raise ValueError(f"num_trajectories must be an integer >= 1; got {num_trajectories!r}")
     if not (np.isfinite(width) and width > 0):
         raise ValueError(f"width must be a positive number; got {width!r}")
+    if not (np.isfinite(action_scale) and 0 < action_scale <= 1):
+        raise ValueError(f"action_scale must be in (0, 1]; got {action_scale!r}")
     base = _unwrap(env)
     scenario = base.scenario
     rng = np.random.default_rng(seed)
-    low, high = np.array(scenario.action_low), np.array(scenario.action_high)
+    centre = 0.5 * (np.array(scenario.action_low) + np.array(scenario.action_high))
+    half = 0.5 * (np.array(scenario.action_high) - np.array(scenario.action_low)) * action_scale
+    low, high = centre - half, centre + half
     s0 = np.array(scenario.start)
     states, actions, next_states, modes = [], [], [], []
-    for i in range(int(num_trajectories)):
+    i = -1
+    while i + 1 < num_trajectories or len(states) < min_transitions:
+        i += 1
+        if i > 100 * max(num_trajectories, min_transitions):
+            raise RuntimeError("collect_initial_dataset: could not reach min_transitions")
         obs, info = env.reset(seed=None if seed is None else int(seed) * 100_003 + i)
         for _ in range(scenario.horizon):
             a = rng.uniform(low, high)
