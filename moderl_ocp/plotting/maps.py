@@ -33,13 +33,13 @@ class GatingMaps:
 
 def gating_maps(snapshot, low, high, resolution: int = 80) -> GatingMaps:
     """Evaluate the gating GP of ``snapshot`` on a ``resolution``² grid over [low, high]."""
-    from moderl_ocp.export.numeric import sparse_gp_moments
+    from moderl_ocp.export.numeric import predict
 
     x = np.linspace(low[0], high[0], resolution)
     y = np.linspace(low[1], high[1], resolution)
     X, Y = np.meshgrid(x, y)
     pts = np.column_stack([X.ravel(), Y.ravel()])
-    mean, var = sparse_gp_moments(snapshot.gating, pts)
+    mean, var = predict(snapshot.gating, pts)
     mean = snapshot.gating_sign * mean[:, 0]
     var = var[:, 0]
     p = norm.cdf(mean / np.sqrt(1.0 + var))
