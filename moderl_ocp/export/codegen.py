@@ -6,7 +6,8 @@ Layout of an export directory::
     snapshot.npz/.json    the ModelSnapshot (so load_snapshot works on the directory)
     <name>.casadi         every Function, serialised with Function.save
     moderl_model.c/.h     C code of every Function plus jac_<name> of the step, mode
-                          probability and entropy Functions (generated when c_code=True)
+                          probability and entropy Functions (written when c_code=True,
+                          otherwise generated from the .casadi files on demand)
     libmoderl_model.so    only after compile_library(directory)
 """
 
@@ -37,6 +38,7 @@ __all__ = [
     "MODEL_JSON",
     "compile_library",
     "export_model",
+    "generate_c",
     "load_external",
     "load_functions",
     "model_functions",
@@ -102,6 +104,31 @@ def _with_jacobian(name: str) -> bool:
     return name.startswith(("state_step_", "mode_probability_", "gating_entropy_"))
 
 
+def _c_function_names(fns: dict[str, ca.Function]) -> list[str]:
+    names = []
+    for name in fns:
+        names.append(name)
+        if _with_jacobian(name):
+            names.append(f"jac_{name}")
+    return names
+
+
+def _write_c(out: Path, fns: dict[str, ca.Function]) -> Path:
+    cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
+    for name, f in fns.items():
+        cg.add(f)
+        if _with_jacobian(name):
+            cg.add(f.jacobian())
+    cg.generate(str(out) + os.sep)
+    return out / f"{C_BASENAME}.c"
+
+
+def generate_c(directory: str | os.PathLike) -> Path:
+    """(Re)generate ``moderl_model.c/.h`` of an export directory from its ``.casadi`` files."""
+    path, _ = _read_model_json(directory)
+    return _write_c(path, load_functions(path))
+
+
 def export_model(
     snapshot: ModelSnapshot,
     out_dir: str | os.PathLike,
@@ -112,8 +139,9 @@ def export_model(
 
     Writes ``<name>.casadi`` files, the snapshot, ``model.json`` and (``c_code=True``) the C
     sources ``moderl_model.c`` / ``moderl_model.h`` with each Function and the Jacobian
-    ``jac_<name>`` of the step, mode-probability and entropy Functions. Compile them with
-    :func:`compile_library`. Returns the directory.
+    ``jac_<name>`` of the step, mode-probability and entropy Functions. With
+    ``c_code=False`` the sources are generated later, from the ``.casadi`` files, by
+    :func:`generate_c` or :func:`compile_library`. Returns the directory.
     """
     snapshot = _check_snapshot(snapshot)
     out = Path(out_dir)
@@ -125,25 +153,15 @@ def export_model(
     for name, f in fns.items():
         f.save(str(out / f"{name}.casadi"))
         entries[name] = {"file": f"{name}.casadi", **_io(f)}
-    c_info = None
+    c_info = {
+        "source": f"{C_BASENAME}.c",
+        "header": f"{C_BASENAME}.h",
+        "library": f"lib{C_BASENAME}.so",
+        "functions": _c_function_names(fns),
+        "build": f"gcc -O2 -shared -fPIC {C_BASENAME}.c -o lib{C_BASENAME}.so -lm",
+    }
     if c_code:
-        cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
-        c_functions = []
-        for name, f in fns.items():
-            cg.add(f)
-            c_functions.append(name)
-            if _with_jacobian(name):
-                jac = f.jacobian()
-                cg.add(jac)
-                c_functions.append(jac.name())
-        cg.generate(str(out) + os.sep)
-        c_info = {
-            "source": f"{C_BASENAME}.c",
-            "header": f"{C_BASENAME}.h",
-            "library": f"lib{C_BASENAME}.so",
-            "functions": c_functions,
-            "build": f"gcc -O2 -shared -fPIC {C_BASENAME}.c -o lib{C_BASENAME}.so -lm",
-        }
+        _write_c(out, fns)
     model = {
         "format": EXPORT_FORMAT,
         "version": EXPORT_VERSION,
@@ -210,11 +228,11 @@ def compile_library(
     """Compile the directory's generated C code into ``libmoderl_model.so``; returns its path."""
     path, model = _read_model_json(directory)
     info = model.get("c_code")
-    if not info:
-        raise ExportFormatError(f"{path}: no C code was exported (export_model(c_code=False))")
+    if not info or "source" not in info or "functions" not in info:
+        raise ExportFormatError(f"{path / MODEL_JSON} lacks the 'c_code' table")
     source = path / info["source"]
     if not source.is_file():
-        raise ExportFormatError(f"{path}: the C source {source.name!r} is missing")
+        source = generate_c(path)
     if shutil.which(compiler) is None:
         raise FileNotFoundError(f"C compiler {compiler!r} not found on PATH")
     lib = path / info["library"]
@@ -229,8 +247,8 @@ def load_external(directory: str | os.PathLike, name: str) -> ca.Function:
     """Function ``name`` from the compiled library (compiling it first if needed)."""
     path, model = _read_model_json(directory)
     info = model.get("c_code")
-    if not info:
-        raise ExportFormatError(f"{path}: no C code was exported")
+    if not info or "functions" not in info:
+        raise ExportFormatError(f"{path / MODEL_JSON} lacks the 'c_code' table")
     if name not in info["functions"]:
         raise ValueError(
             f"name must be one of the compiled functions {info['functions']}; got {name!r}"
