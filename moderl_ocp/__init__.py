@@ -14,7 +14,7 @@ import os as _os
 # GPflow 2.11 needs Keras 2 optimisers (tf-keras); this must be set before
 # TensorFlow is first imported, so it lives at the very top of the package.
 _os.environ.setdefault("TF_USE_LEGACY_KERAS", "1")
-_os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+_os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")  # TF C++ start-up chatter (CUDA probing)
 
 from moderl_ocp.envs.registration import register_environments as _register  # noqa: E402
 

@@ -66,6 +66,10 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
         "--resume", default=None, metavar="DIR", help="continue a killed run from its last episode"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+        help="override any AgentSettings field, e.g. --set max_epochs=500 --set risk=joint",
+    )  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -107,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="Ray cluster address, e.g. ray://host:10001 (default: local)",
     )
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs for local Ray (default: all)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+        help="override any AgentSettings field for every cell",
+    )  # fmt: skip
 
     p = sub.add_parser(
         "solve", help="solve one mode-constrained trajectory problem and print the result"
@@ -141,6 +149,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    for noisy in ("matplotlib", "PIL", "ray", "filelock"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
     try:
         return _dispatch(args)
     except (ValueError, TypeError, FileNotFoundError) as err:

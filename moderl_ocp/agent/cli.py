@@ -35,7 +35,7 @@ def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
         args.episodes if args.episodes is not None else (DEMO_EPISODES if demo else s.episodes)
     )
     changes["episodes"] = episodes
-    return s.replace(**changes)
+    return s.replace(**changes).with_overrides(args.overrides)
 
 
 def _episode_line(m: dict) -> str:
@@ -91,6 +91,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     from moderl_ocp.agent.sweep import run_sweep
 
     base = AgentSettings(scenario=args.scenario, episodes=args.episodes, use_mpc=args.mpc)
+    base = base.with_overrides(args.overrides)
     md = run_sweep(
         args.seeds, args.delta, args.strategy, base=base, out=args.out,
         address=args.address, num_cpus=args.num_cpus,

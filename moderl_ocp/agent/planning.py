@@ -51,7 +51,7 @@ class Planner:
         self.settings = settings
 
     def _problem(self, beta: float, delta: float):
-        from moderl_ocp.ocp import OCPProblem
+        from moderl_ocp.ocp.problem import OCPProblem
 
         return OCPProblem.from_scenario(
             self.scenario, strategy=self.settings.strategy, delta=delta, beta=beta,
@@ -59,7 +59,8 @@ class Planner:
         )  # fmt: skip
 
     def _optimizer(self, snapshot, beta: float, delta: float):
-        from moderl_ocp.ocp import ModelFunctions, TrajectoryOptimizer
+        from moderl_ocp.ocp.model import ModelFunctions
+        from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
         model = ModelFunctions.from_snapshot(
             snapshot, mode_probability=self.settings.mode_probability

@@ -122,6 +122,34 @@ class AgentSettings:
             raise ValueError(f"unknown AgentSettings fields: {sorted(unknown)}")
         return cls(**data)
 
+    def with_overrides(self, overrides: list[str]) -> AgentSettings:
+        """Apply ``FIELD=VALUE`` strings (the CLI's ``--set``), converting to each field's type."""
+        types = {f.name: f.type for f in fields(self)}
+        changes: dict = {}
+        for item in overrides:
+            name, sep, text = item.partition("=")
+            name = name.strip().replace("-", "_")
+            if not sep or name not in types:
+                raise ValueError(
+                    f"--set expects FIELD=VALUE with FIELD one of {sorted(types)}; got {item!r}"
+                )
+            kind = types[name]
+            try:
+                if kind in ("bool", bool):
+                    if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                        raise ValueError(text)
+                    value = text.lower() in ("true", "1", "yes")
+                elif kind in ("int", int):
+                    value = int(text)
+                elif kind in ("float", float):
+                    value = float(text)
+                else:
+                    value = text
+            except ValueError as err:
+                raise ValueError(f"--set {name}: cannot read {text!r} as {kind}") from err
+            changes[name] = value
+        return self.replace(**changes)
+
     def replace(self, **changes) -> AgentSettings:
         data = self.to_dict()
         data.update(changes)
