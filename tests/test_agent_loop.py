@@ -1,0 +1,130 @@
+"""End-to-end tests of the ModeRL loop: a killed run resumes without losing or duplicating
+episodes, failures inside an episode are handled, and a tiny sweep runs on local Ray."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from moderl_ocp.agent.settings import AgentSettings
+
+# small but real: the paper's model structure with fewer inducing points and epochs
+TINY = [
+    "max_epochs=150", "num_inducing_experts=20", "num_inducing_gating=30",
+    "num_initial_trajectories=20", "solved_consecutive=0",
+]  # fmt: skip
+TINY_SETTINGS = AgentSettings(progress=False, solved_consecutive=0).with_overrides(TINY)
+CLI = [sys.executable, "-m", "moderl_ocp.cli"]
+
+
+def _lines(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+
+
+def test_killed_run_resumes_without_loss_or_duplicates(tmp_path):
+    run_dir = tmp_path / "run"
+    args = CLI + ["run", "--episodes", "2", "--out", str(run_dir), "--quiet", "--seed", "4"]
+    for item in TINY:
+        args += ["--set", item]
+    proc = subprocess.Popen(
+        args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    metrics_path = run_dir / "metrics.jsonl"
+    deadline = time.time() + 300
+    while len(_lines(metrics_path)) < 1 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    time.sleep(1.0)  # now inside episode 1 (training)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = _lines(metrics_path)
+    assert [m["episode"] for m in before] == [0]
+    size_after_0 = before[0]["dataset_size"]
+
+    done = subprocess.run(
+        CLI + ["run", "--resume", str(run_dir), "--episodes", "3", "--quiet"],
+        capture_output=True, text=True, timeout=400,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    after = _lines(metrics_path)
+    assert [m["episode"] for m in after] == [0, 1, 2]
+    assert after[0] == before[0]  # nothing already recorded is lost or changed
+    from moderl_ocp.envs import Transitions
+
+    data = Transitions.load(run_dir / "checkpoint" / "data.npz")
+    assert len(data) == after[-1]["dataset_size"]
+    # every episode added exactly the transitions it executed: no duplicated episode data
+    assert after[1]["dataset_size"] == size_after_0 + after[1]["steps"]
+    assert after[2]["dataset_size"] == after[1]["dataset_size"] + after[2]["steps"]
+    assert (run_dir / "figures" / "fig2_episodes.png").exists()
+
+
+def test_training_and_solver_failures_are_handled(tmp_path, monkeypatch):
+    import moderl_ocp.dynamics as dyn
+    from moderl_ocp.agent import loop as loop_mod
+    from moderl_ocp.agent.planning import Plan
+
+    run = loop_mod.ModeRLRun.start(TINY_SETTINGS.replace(episodes=3), tmp_path / "r")
+    m0 = run.run_episode()
+    assert m0["train_status"] == "ok"
+    params_before = [v.numpy().copy() for v in run.model.trainable_variables]
+
+    real_train = dyn.train
+
+    def broken_train(model, data, settings):
+        for v in model.trainable_variables:
+            v.assign(v * np.nan)
+        raise FloatingPointError("loss is NaN")
+
+    monkeypatch.setattr(dyn, "train", broken_train)
+    real_plan = run.planner.plan
+
+    def failing_plan(snapshot, *, beta, delta, warm_start=None):
+        good = real_plan(snapshot, beta=beta, delta=delta, warm_start=warm_start)
+        return Plan(**{**good.__dict__, "status": "Maximum_Iterations_Exceeded", "success": False,
+                       "usable": False, "max_violation": 0.5})  # fmt: skip
+
+    monkeypatch.setattr(run.planner, "plan", failing_plan)
+    last_actions = run.state.last_actions
+    m1 = run.run_episode()
+    assert m1["train_status"].startswith("failed") and "NaN" in m1["train_status"]
+    for before, v in zip(params_before, run.model.trainable_variables, strict=True):
+        np.testing.assert_array_equal(before, v.numpy())  # previous model restored
+    assert m1["solver_status"] == "Maximum_Iterations_Exceeded"
+    assert run.state.last_actions == last_actions  # the failed plan is not the next warm start
+    monkeypatch.setattr(dyn, "train", real_train)
+    lines = _lines(tmp_path / "r" / "metrics.jsonl")
+    assert [m["episode"] for m in lines] == [0, 1]
+
+
+def test_tiny_sweep_on_local_ray(tmp_path):
+    from moderl_ocp.agent.sweep import run_sweep
+
+    pytest.importorskip("ray")
+    base = TINY_SETTINGS.replace(episodes=1)
+    md = run_sweep(
+        [3], [0.2, 0.4], ["moderl"], base=base, out=tmp_path / "sweep", num_cpus=2, progress=False
+    )
+    table = Path(md).read_text()
+    assert table.count("\n") == 4  # header, rule, 2 cells
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "sweep" / "aggregate.csv")))
+    assert sorted(float(r["delta"]) for r in rows) == [0.2, 0.4]
+    assert all(int(r["episodes"]) == 1 for r in rows)
+    for r in rows:
+        cell = tmp_path / "sweep" / f"moderl-d{float(r['delta']):g}-s3"
+        metrics = _lines(cell / "metrics.jsonl")
+        assert len(metrics) == 1 and metrics[0]["delta"] == float(r["delta"])
+    assert (tmp_path / "sweep" / "fig5_returns.png").exists()
+    assert (tmp_path / "sweep" / "fig8_violations.pdf").exists()
