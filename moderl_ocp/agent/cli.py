@@ -56,7 +56,7 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         run = ModeRLRun.resume(args.resume, episodes=args.episodes)
     else:
         settings = _settings_from_args(args, demo)
-        out = args.out or ("runs/demo" if demo else None)
+        out = args.out or (time.strftime("runs/demo-%Y%m%d-%H%M%S") if demo else None)
         run_dir = Path(out) if out else default_run_dir(settings)
         run = ModeRLRun.start(settings, run_dir)
     print(f"run directory: {run.run_dir}  ({run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
