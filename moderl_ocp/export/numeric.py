@@ -77,7 +77,7 @@ def predict(gp: SparseGPSnapshot, X: np.ndarray) -> tuple[np.ndarray, np.ndarray
     for p in range(P):
         Kxz = se_kernel(X, gp.Z, gp.variance[p], gp.lengthscales[p])
         mean[:, p] = Kxz @ gp.alpha[:, p] + gp.mean_constant[p]
-        var[:, p] = gp.variance[p] + np.einsum("nm,mk,nk->n", Kxz, gp.B[p], Kxz)
+        var[:, p] = gp.variance[p] + np.sum((Kxz @ gp.B[p]) * Kxz, axis=1)
     return mean, var
 
 
