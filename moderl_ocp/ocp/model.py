@@ -1,0 +1,168 @@
+"""The CasADi functions a trajectory problem is built from, and how to get them.
+
+The transcription never looks inside a model: it needs a one-step moment-matching
+function, a mode-probability function and (for the exploring strategies) an entropy
+function over the trajectory's state means. :class:`ModelFunctions` bundles them. Build
+one from an exported model with :func:`ModelFunctions.from_snapshot` (or
+:func:`load_model` for a ``models/<name>`` directory), or from hand-written CasADi
+functions (see :mod:`moderl_ocp.ocp.testing`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+EntropyFactory = Callable[[str, int], ca.Function]
+"""(kind, num_points) -> Function(means (Ds, num_points)) -> entropy (1, 1)."""
+
+
+def _check_function(name: str, fn: Any, n_in: int, n_out: int) -> None:
+    if not isinstance(fn, ca.Function):
+        raise TypeError(f"ModelFunctions.{name} must be a casadi.Function; got {type(fn).__name__}")
+    if fn.n_in() != n_in or fn.n_out() != n_out:
+        raise ValueError(
+            f"ModelFunctions.{name} must have {n_in} inputs and {n_out} outputs; "
+            f"got {fn.n_in()} and {fn.n_out()}"
+        )
+
+
+@dataclass(frozen=True)
+class ModelFunctions:
+    """The symbolic model a trajectory problem is transcribed from.
+
+    Attributes:
+        step: ``(mean (Ds,1), cov (Ds,Ds), action (Du,1)) -> (mean_next (Ds,1),
+            cov_next (Ds,Ds))``, moment matching through the desired mode (paper Eq. 32).
+        mode_probability: ``(mean (Ds,1), cov (Ds,Ds)) -> prob (1,1)`` = Pr(α = k*).
+        entropy: factory ``(kind, num_points) -> Function(means (Ds, num_points)) ->
+            (1,1)`` for kind ``joint``/``myopic``/``aleatoric``; None if the model has
+            none (then only the greedy strategies can be used). Results are cached.
+        state_dim: Ds.
+        action_dim: Du.
+        desired_mode: the mode k* the probability refers to.
+        mode_probability_variant: the name of the variant ``mode_probability`` implements.
+        scenario: the scenario the model was trained on, if known (a
+            :class:`moderl_ocp.envs.Scenario` or None).
+        source: where the functions came from (a path or a description).
+    """
+
+    step: ca.Function
+    mode_probability: ca.Function
+    entropy: EntropyFactory | None
+    state_dim: int
+    action_dim: int
+    desired_mode: int = 0
+    mode_probability_variant: str = "paper"
+    scenario: Any = None
+    source: str = ""
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        _check_function("step", self.step, 3, 2)
+        _check_function("mode_probability", self.mode_probability, 2, 1)
+        ds, du = int(self.state_dim), int(self.action_dim)
+        if ds < 1 or du < 1:
+            raise ValueError(f"state_dim and action_dim must be >= 1; got {ds}, {du}")
+        expected = [(ds, 1), (ds, ds), (du, 1)]
+        got = [(self.step.size1_in(i), self.step.size2_in(i)) for i in range(3)]
+        if got != expected:
+            raise ValueError(f"ModelFunctions.step inputs must have shapes {expected}; got {got}")
+        got_out = [(self.step.size1_out(i), self.step.size2_out(i)) for i in range(2)]
+        if got_out != expected[:2]:
+            raise ValueError(
+                f"ModelFunctions.step outputs must have shapes {expected[:2]}; got {got_out}"
+            )
+
+    def entropy_function(self, kind: str, num_points: int) -> ca.Function:
+        """The (cached) entropy function of ``kind`` over ``num_points`` state means."""
+        if self.entropy is None:
+            raise ValueError(
+                f"this model ({self.source or 'ModelFunctions'}) provides no entropy functions; "
+                "use strategy 'greedy' or 'greedy_constrained'"
+            )
+        key = ("entropy", kind, int(num_points))
+        if key not in self._cache:
+            fn = self.entropy(kind, int(num_points))
+            _check_function(f"entropy({kind!r}, {num_points})", fn, 1, 1)
+            self._cache[key] = fn
+        return self._cache[key]
+
+    def with_mode_probability(self, variant: str) -> ModelFunctions:
+        """The same model with another mode-probability variant (needs a snapshot source)."""
+        if variant == self.mode_probability_variant:
+            return self
+        builder = self._cache.get("prob_builder")
+        if builder is None:
+            raise ValueError(
+                f"these ModelFunctions implement mode probability {self.mode_probability_variant!r} "
+                f"only; cannot switch to {variant!r}"
+            )
+        return ModelFunctions(
+            step=self.step,
+            mode_probability=builder(variant),
+            entropy=self.entropy,
+            state_dim=self.state_dim,
+            action_dim=self.action_dim,
+            desired_mode=self.desired_mode,
+            mode_probability_variant=variant,
+            scenario=self.scenario,
+            source=self.source,
+            _cache={"prob_builder": builder},
+        )
+
+    @classmethod
+    def from_snapshot(cls, snapshot: Any, mode_probability: str = "paper") -> ModelFunctions:
+        """Functions of an exported model (a :class:`moderl_ocp.export.ModelSnapshot`).
+
+        Args:
+            snapshot: the model snapshot.
+            mode_probability: ``paper`` or ``integrated`` (see ``export.mode_probability``).
+        """
+        from moderl_ocp import export
+
+        scenario = getattr(snapshot, "scenario", None)
+        if isinstance(scenario, dict):
+            from moderl_ocp.envs import Scenario
+
+            try:
+                scenario = Scenario.from_dict(scenario)
+            except (TypeError, ValueError, KeyError):
+                scenario = None
+
+        def prob_builder(variant: str) -> ca.Function:
+            return export.mode_probability(snapshot, variant=variant)
+
+        def entropy(kind: str, num_points: int) -> ca.Function:
+            return export.gating_entropy(snapshot, kind=kind, num_points=num_points)
+
+        return cls(
+            step=export.state_propagation_step(snapshot),
+            mode_probability=prob_builder(mode_probability),
+            entropy=entropy,
+            state_dim=int(snapshot.state_dim),
+            action_dim=int(snapshot.action_dim),
+            desired_mode=int(snapshot.desired_mode),
+            mode_probability_variant=mode_probability,
+            scenario=scenario,
+            source=str(getattr(snapshot, "source", "") or "snapshot"),
+            _cache={"prob_builder": prob_builder},
+        )
+
+
+def load_model(path: str | Path, mode_probability: str = "paper") -> ModelFunctions:
+    """:class:`ModelFunctions` of an exported model directory (e.g. ``models/paper_full``)."""
+    from moderl_ocp import export
+
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"model directory {str(path)!r} does not exist")
+    snapshot = export.load_snapshot(p)
+    fns = ModelFunctions.from_snapshot(snapshot, mode_probability=mode_probability)
+    object.__setattr__(fns, "source", str(p))
+    fns._cache["snapshot"] = snapshot
+    return fns

@@ -1,0 +1,212 @@
+"""Receding-horizon MPC on top of :class:`~moderl_ocp.ocp.transcription.TrajectoryOptimizer`."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from moderl_ocp.ocp.model import ModelFunctions
+from moderl_ocp.ocp.problem import OCPProblem, SolverSettings
+from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.transcription import TrajectoryOptimizer
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """How the MPC policy re-solves.
+
+    Attributes:
+        horizon_mode: ``receding`` (always plan ``problem.horizon`` steps ahead) or
+            ``shrinking`` (plan to the episode end: T_t = episode_length − t, at least
+            ``min_horizon``; one optimizer per horizon length is built and cached).
+        episode_length: number of steps in an episode for ``shrinking`` (default
+            ``problem.horizon``).
+        min_horizon: the shortest horizon ``shrinking`` uses (≥ 1).
+        recovery: when the measured state already violates the mode constraint (noise
+            can push it out), solve with the level lowered to Pr(α = k* | s) −
+            ``recovery_margin`` for this step instead of raising, so the plan at least
+            does not get worse. If False, such a state raises ``ValueError``.
+        recovery_margin: see ``recovery``.
+        fill: how the shifted warm start fills its last action: ``repeat`` (the last
+            planned action again) or ``zero``.
+    """
+
+    horizon_mode: Literal["receding", "shrinking"] = "receding"
+    episode_length: int | None = None
+    min_horizon: int = 1
+    recovery: bool = True
+    recovery_margin: float = 1e-3
+    fill: Literal["repeat", "zero"] = "repeat"
+
+    def __post_init__(self) -> None:
+        if self.horizon_mode not in ("receding", "shrinking"):
+            raise ValueError(
+                f"MPCSettings.horizon_mode must be 'receding' or 'shrinking'; got {self.horizon_mode!r}"
+            )
+        if self.episode_length is not None and (
+            int(self.episode_length) != self.episode_length or self.episode_length < 1
+        ):
+            raise ValueError(
+                f"MPCSettings.episode_length must be None or an integer >= 1; got {self.episode_length!r}"
+            )
+        if int(self.min_horizon) != self.min_horizon or self.min_horizon < 1:
+            raise ValueError(
+                f"MPCSettings.min_horizon must be an integer >= 1; got {self.min_horizon!r}"
+            )
+        if not (0.0 <= self.recovery_margin < 1.0):
+            raise ValueError(
+                f"MPCSettings.recovery_margin must be in [0, 1); got {self.recovery_margin!r}"
+            )
+        if self.fill not in ("repeat", "zero"):
+            raise ValueError(f"MPCSettings.fill must be 'repeat' or 'zero'; got {self.fill!r}")
+
+
+@dataclass(frozen=True)
+class MPCStep:
+    """What happened at one MPC step.
+
+    Attributes:
+        t: step index within the episode (0 after ``reset``).
+        state: (Ds,) the measured state.
+        action: (Du,) the action returned (the plan's first action).
+        horizon: the horizon solved.
+        solve_time_s: wall time of the solve.
+        recovered: True when the measured state violated the constraint and the level was
+            lowered for this step (see ``MPCSettings.recovery``).
+        result: the full :class:`OCPResult` of the step.
+    """
+
+    t: int
+    state: np.ndarray
+    action: np.ndarray
+    horizon: int
+    solve_time_s: float
+    recovered: bool
+    result: OCPResult
+
+
+class MPC:
+    """A closed-loop policy ``mpc(state) -> action`` that re-solves every step.
+
+    Each call solves the problem from the measured state, warm started with the previous
+    plan shifted by one step (the first call uses the §5.1 warm start), and returns the
+    plan's first action. Per-step records are in :attr:`steps` (solve times in
+    :attr:`solve_times`). Works in a plain Gymnasium loop::
+
+        mpc = MPC(problem, model)
+        obs, _ = env.reset(seed=0)
+        mpc.reset()
+        while True:
+            obs, r, terminated, truncated, info = env.step(mpc(obs))
+            if terminated or truncated:
+                break
+
+    Args:
+        problem: the problem (its ``start`` is only used as the default before the first
+            call), or an existing :class:`TrajectoryOptimizer` (then ``model`` and
+            ``solver`` are taken from it).
+        model: the model functions (required unless ``problem`` is an optimizer).
+        settings: :class:`MPCSettings`.
+        solver: :class:`SolverSettings` for the optimizers.
+    """
+
+    def __init__(
+        self,
+        problem: OCPProblem | TrajectoryOptimizer,
+        model: ModelFunctions | None = None,
+        settings: MPCSettings | None = None,
+        solver: SolverSettings | None = None,
+    ) -> None:
+        if isinstance(problem, TrajectoryOptimizer):
+            opt = problem
+            self.problem, self.model, self.solver = opt.problem, opt.model, opt.settings
+            self._optimizers = {opt.problem.horizon: opt}
+        else:
+            if not isinstance(problem, OCPProblem):
+                raise TypeError(
+                    f"problem must be an OCPProblem or a TrajectoryOptimizer; got {type(problem).__name__}"
+                )
+            if not isinstance(model, ModelFunctions):
+                raise TypeError(f"model must be a ModelFunctions; got {type(model).__name__}")
+            self.problem, self.model = problem, model
+            self.solver = SolverSettings() if solver is None else solver
+            self._optimizers = {}
+        self.settings = MPCSettings() if settings is None else settings
+        self.steps: list[MPCStep] = []
+        self._plan: np.ndarray | None = None
+        self._t = 0
+        self.optimizer(self.problem.horizon)  # build the main optimizer up front
+
+    def optimizer(self, horizon: int) -> TrajectoryOptimizer:
+        """The (cached) optimizer for a horizon."""
+        if horizon not in self._optimizers:
+            prob = (
+                self.problem
+                if horizon == self.problem.horizon
+                else self.problem.with_(horizon=horizon)
+            )
+            self._optimizers[horizon] = TrajectoryOptimizer(self.model, prob, self.solver)
+        return self._optimizers[horizon]
+
+    def reset(self) -> None:
+        """Start a new episode: forget the plan and the step records."""
+        self.steps = []
+        self._plan = None
+        self._t = 0
+        for opt in self._optimizers.values():
+            opt.reset()
+
+    def _horizon(self) -> int:
+        if self.settings.horizon_mode == "receding":
+            return self.problem.horizon
+        length = self.settings.episode_length or self.problem.horizon
+        return max(self.settings.min_horizon, length - self._t)
+
+    def _shifted(self, horizon: int) -> np.ndarray | None:
+        if self._plan is None:
+            return None
+        plan = self._plan[1:]
+        if len(plan) == 0:
+            return None
+        last = plan[-1] if self.settings.fill == "repeat" else np.zeros_like(plan[-1])
+        while len(plan) < horizon:
+            plan = np.vstack([plan, last[None]])
+        return plan[:horizon]
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        """The action (Du,) for the measured state (Ds,)."""
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        if s.shape != (self.problem.state_dim,) or not np.isfinite(s).all():
+            raise ValueError(
+                f"state must be a finite ({self.problem.state_dim},) vector; got {state!r}"
+            )
+        horizon = self._horizon()
+        opt = self.optimizer(horizon)
+        guess = self._shifted(horizon)
+        level = None
+        recovered = False
+        if self.problem.constrained and self.settings.recovery:
+            p0 = opt.start_probability(s)
+            if p0 < self.problem.probability_level:
+                level, recovered = max(p0 - self.settings.recovery_margin, 0.0), True
+        t0 = time.perf_counter()
+        result = opt.solve(start=s, initial_guess=guess, probability_level=level)
+        elapsed = time.perf_counter() - t0
+        self._plan = result.actions
+        action = result.actions[0].copy()
+        self.steps.append(MPCStep(self._t, s, action, horizon, elapsed, recovered, result))
+        self._t += 1
+        return action
+
+    @property
+    def solve_times(self) -> np.ndarray:
+        """(steps,) wall time of each step's solve."""
+        return np.array([st.solve_time_s for st in self.steps])
+
+    @property
+    def iterations(self) -> np.ndarray:
+        """(steps,) solver iterations of each step."""
+        return np.array([st.result.iterations for st in self.steps])

@@ -1,0 +1,406 @@
+"""Solver-agnostic description of the mode-constrained trajectory problem (paper Eq. 16-18).
+
+Nothing in here knows about CasADi: an :class:`OCPProblem` is plain, validated data that
+can be written to JSON and rendered by any solver (the IPOPT transcription in
+:mod:`moderl_ocp.ocp.transcription`, or SciPy SLSQP in :mod:`moderl_ocp.ocp.slsqp`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+
+Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
+Risk = Literal["per_step", "joint"]
+ModeProbabilityVariant = Literal["paper", "integrated"]
+
+STRATEGIES: tuple[str, ...] = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+"""All strategy names, in the order of the paper's experiments."""
+
+#: Which entropy (``gating_entropy(kind=...)``) each strategy maximises; None = no exploration.
+ENTROPY_KIND: dict[str, str | None] = {
+    "greedy": None,
+    "greedy_constrained": None,
+    "moderl": "joint",
+    "myopic": "myopic",
+    "aleatoric": "aleatoric",
+}
+
+#: Whether each strategy imposes the δ-mode constraint.
+CONSTRAINED: dict[str, bool] = {
+    "greedy": False,
+    "greedy_constrained": True,
+    "moderl": True,
+    "myopic": True,
+    "aleatoric": True,
+}
+
+
+def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"OCPProblem.{name} must be a vector of numbers; got {value!r}") from err
+    if size is not None and arr.size != size:
+        raise ValueError(f"OCPProblem.{name} must have {size} entries; got {arr.size}: {value!r}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"OCPProblem.{name} must be finite; got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+def _matrix(name: str, value: Any, size: int, definite: bool) -> tuple[tuple[float, ...], ...]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(size)
+    elif arr.ndim == 1:
+        arr = np.diag(arr)
+    if arr.shape != (size, size):
+        raise ValueError(
+            f"OCPProblem.{name} must be a scalar, a diagonal of {size} or ({size},{size}); "
+            f"got shape {arr.shape}"
+        )
+    if not np.isfinite(arr).all() or not np.allclose(arr, arr.T):
+        raise ValueError(f"OCPProblem.{name} must be finite and symmetric; got {arr.tolist()}")
+    eig = np.linalg.eigvalsh(arr).min()
+    if (definite and eig <= 0) or eig < -1e-12:
+        kind = "positive definite" if definite else "positive semi-definite"
+        raise ValueError(f"OCPProblem.{name} must be {kind}; got {arr.tolist()}")
+    return tuple(tuple(float(v) for v in row) for row in arr)
+
+
+@dataclass(frozen=True)
+class OCPProblem:
+    """One mode-constrained trajectory optimisation problem (paper Eq. 18).
+
+    Minimise over the actions a_0..a_{T-1} (all expectations under the moment-matched
+    state distributions N(μ_t, Σ_t) of the desired mode's GP, μ_0 = s0, Σ_0 = 0)::
+
+        Σ_{t=0}^{T-1} [(μ_t − s_f)ᵀQ(μ_t − s_f) + tr(QΣ_t) + a_tᵀRa_t]
+            + (μ_T − s_f)ᵀH(μ_T − s_f) + tr(HΣ_T)  −  β · exploration
+        s.t.  Pr(α_t = k* | s0, a_{0:t}) ≥ 1 − δ_t,  t = 1..T,
+              action_low ≤ a_t ≤ action_high,
+
+    with δ_t = δ (``risk="per_step"``, the paper) or δ/T (``risk="joint"``, Bonferroni: the
+    whole trajectory then stays in mode k* with probability ≥ 1 − δ under the model).
+    The cost part is exactly the expected negative return of the environment's reward
+    (paper Eq. 33), so ``result.cost`` can be compared with rollouts.
+
+    Attributes:
+        start: (Ds,) start state s0.
+        target: (Ds,) target state s_f.
+        action_low: (Du,) lower control bounds.
+        action_high: (Du,) upper control bounds (each ≥ the lower bound).
+        horizon: number of steps T ≥ 1 (paper: 15).
+        Q: (Ds,Ds) state weight, symmetric PSD; a scalar or a diagonal is accepted (default I).
+        R: (Du,Du) control weight, symmetric positive definite (default I).
+        H: (Ds,Ds) terminal weight, symmetric PSD (default 100 I).
+        delta: constraint level δ ∈ (0, 1) (paper: 0.3).
+        beta: exploration weight β ≥ 0 (paper: 10 initially, decayed).
+        strategy: ``greedy`` (no constraint, no exploration), ``greedy_constrained``,
+            ``moderl`` (constraint + joint gating entropy over s_0..s_T), ``myopic``
+            (constraint + mean of marginal gating entropies) or ``aleatoric``
+            (constraint + entropy of the mode indicator).
+        risk: ``per_step`` (1 − δ at every step, paper Eq. 18b) or ``joint``
+            (1 − δ/T at every step).
+        mode_probability: which mode-probability expression to constrain:
+            ``paper`` (Eq. 18b, gating GP at the state mean) or ``integrated`` (also
+            integrates over the state uncertainty); see :mod:`moderl_ocp.export`.
+        desired_mode: the mode k* to stay in (must match the model's).
+    """
+
+    start: tuple[float, ...]
+    target: tuple[float, ...]
+    action_low: tuple[float, ...]
+    action_high: tuple[float, ...]
+    horizon: int = 15
+    Q: Any = None
+    R: Any = None
+    H: Any = None
+    delta: float = 0.3
+    beta: float = 0.0
+    strategy: Strategy = "moderl"
+    risk: Risk = "per_step"
+    mode_probability: ModeProbabilityVariant = "paper"
+    desired_mode: int = 0
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "start", _vector("start", self.start))
+        ds = len(self.start)
+        set_(self, "target", _vector("target", self.target, ds))
+        set_(self, "action_low", _vector("action_low", self.action_low))
+        du = len(self.action_low)
+        set_(self, "action_high", _vector("action_high", self.action_high, du))
+        lo, hi = np.array(self.action_low), np.array(self.action_high)
+        if np.any(lo > hi):
+            raise ValueError(
+                f"OCPProblem.action_low {self.action_low} must be <= action_high "
+                f"{self.action_high} element-wise"
+            )
+        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"OCPProblem.horizon must be an integer >= 1; got {self.horizon!r}")
+        set_(self, "horizon", int(self.horizon))
+        set_(self, "Q", _matrix("Q", 1.0 if self.Q is None else self.Q, ds, definite=False))
+        set_(self, "R", _matrix("R", 1.0 if self.R is None else self.R, du, definite=True))
+        set_(self, "H", _matrix("H", 100.0 if self.H is None else self.H, ds, definite=False))
+        validate_delta(self.delta)
+        validate_beta(self.beta)
+        set_(self, "delta", float(self.delta))
+        set_(self, "beta", float(self.beta))
+        if self.strategy not in STRATEGIES:
+            raise ValueError(
+                f"OCPProblem.strategy must be one of {STRATEGIES}; got {self.strategy!r}"
+            )
+        if self.risk not in ("per_step", "joint"):
+            raise ValueError(f"OCPProblem.risk must be 'per_step' or 'joint'; got {self.risk!r}")
+        if self.mode_probability not in ("paper", "integrated"):
+            raise ValueError(
+                "OCPProblem.mode_probability must be 'paper' or 'integrated'; "
+                f"got {self.mode_probability!r}"
+            )
+        if int(self.desired_mode) != self.desired_mode or self.desired_mode < 0:
+            raise ValueError(
+                f"OCPProblem.desired_mode must be an integer >= 0; got {self.desired_mode!r}"
+            )
+        set_(self, "desired_mode", int(self.desired_mode))
+
+    # ------------------------------------------------------------------ views
+    @property
+    def state_dim(self) -> int:
+        """Ds."""
+        return len(self.start)
+
+    @property
+    def action_dim(self) -> int:
+        """Du."""
+        return len(self.action_low)
+
+    @property
+    def Q_matrix(self) -> np.ndarray:
+        """(Ds, Ds) state weight."""
+        return np.array(self.Q)
+
+    @property
+    def R_matrix(self) -> np.ndarray:
+        """(Du, Du) control weight."""
+        return np.array(self.R)
+
+    @property
+    def H_matrix(self) -> np.ndarray:
+        """(Ds, Ds) terminal weight."""
+        return np.array(self.H)
+
+    @property
+    def constrained(self) -> bool:
+        """Whether the strategy imposes the δ-mode constraint."""
+        return CONSTRAINED[self.strategy]
+
+    @property
+    def entropy_kind(self) -> str | None:
+        """``joint``/``myopic``/``aleatoric`` for the exploring strategies, else None."""
+        return ENTROPY_KIND[self.strategy]
+
+    @property
+    def probability_level(self) -> float:
+        """The per-step lower bound 1 − δ (per_step) or 1 − δ/T (joint)."""
+        return constraint_level(self.delta, self.horizon, self.risk)
+
+    def with_(self, **changes: Any) -> OCPProblem:
+        """A copy with some fields replaced (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable description (matrices as nested lists)."""
+        d = asdict(self)
+        for k in ("start", "target", "action_low", "action_high"):
+            d[k] = list(d[k])
+        for k in ("Q", "R", "H"):
+            d[k] = [list(r) for r in d[k]]
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> OCPProblem:
+        """Inverse of :meth:`to_dict`."""
+        return cls(**data)
+
+    @classmethod
+    def from_scenario(cls, scenario: Any, **overrides: Any) -> OCPProblem:
+        """The problem of a :class:`moderl_ocp.envs.Scenario` (start, target, bounds,
+        weights, horizon, desired mode); keyword arguments override any field."""
+        fields: dict[str, Any] = dict(
+            start=scenario.start,
+            target=scenario.target,
+            action_low=scenario.action_low,
+            action_high=scenario.action_high,
+            horizon=scenario.horizon,
+            Q=scenario.Q_matrix,
+            R=scenario.R_matrix,
+            H=scenario.H_matrix,
+            desired_mode=scenario.desired_mode,
+        )
+        fields.update(overrides)
+        return cls(**fields)
+
+
+def validate_delta(delta: Any) -> float:
+    """δ as a float, or a ValueError unless 0 < δ < 1."""
+    try:
+        d = float(delta)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"delta must be a number in (0, 1); got {delta!r}") from err
+    if not (0.0 < d < 1.0):
+        raise ValueError(f"delta must lie in the open interval (0, 1); got {delta!r}")
+    return d
+
+
+def validate_beta(beta: Any) -> float:
+    """β as a float, or a ValueError unless β ≥ 0 and finite."""
+    try:
+        b = float(beta)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"beta must be a number >= 0; got {beta!r}") from err
+    if not (math.isfinite(b) and b >= 0.0):
+        raise ValueError(f"beta must be a finite number >= 0; got {beta!r}")
+    return b
+
+
+def constraint_level(delta: float, horizon: int, risk: str) -> float:
+    """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step) or 1 − δ/T (joint)."""
+    return 1.0 - (delta / horizon if risk == "joint" else delta)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """How the problem is transcribed and solved (documented defaults, all overridable).
+
+    Attributes:
+        solver: ``ipopt`` (interior point, the default) or ``sqpmethod`` (CasADi's SQP
+            with the ``qrqp`` active-set QP solver; warm starts better).
+        transcription: ``single`` (shooting over the actions only; means/covariances are
+            functions of the actions, so Σ_t stays SPD) or ``multiple`` (means, Cholesky
+            factors of the covariances and actions are all variables, linked by
+            equality constraints). The default was chosen by measurement, see docs/ocp.md.
+        hessian: ``limited-memory`` (L-BFGS, IPOPT ``hessian_approximation``) or
+            ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
+        max_iter: IPOPT iteration limit.
+        tol: IPOPT ``tol`` (overall optimality tolerance).
+        constr_viol_tol: IPOPT ``constr_viol_tol`` (absolute constraint violation at
+            convergence); tight so that the mode constraint holds to ≤ 1e-6.
+        acceptable_tol: IPOPT ``acceptable_tol``.
+        acceptable_iter: IPOPT ``acceptable_iter`` (0 disables the acceptable stop).
+        print_level: IPOPT ``print_level`` (0 = silent).
+        objective_scale: the objective is multiplied by this before it is handed to the
+            solver. None = automatic: 1 / max(1, cost of the start state held for the
+            horizon), which brings the H = 100 I terminal cost to O(1).
+        warm_start_multipliers: re-use the previous solve's multipliers (IPOPT
+            ``warm_start_init_point``) when re-solving from a previous solution (MPC).
+        fake_target_fraction: the §5.1 warm start aims at s0 + f·(clip of s_f − s0 to the
+            initial region's half-width); f is tried in this order until the
+            unconstrained solution satisfies the mode constraint.
+        feasibility_tol: a guess (or solution) counts as satisfying the mode constraint
+            when its largest violation is at most this.
+        initial_width: half-width of the initial region S0 = s0 ± width for the fake
+            target (the scenario's ``initial_width``; paper: 1).
+        jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
+        ipopt_options: further IPOPT options, passed through unchanged (they override
+            the fields above), e.g. ``{"mu_strategy": "adaptive"}``.
+        plugin_options: options for the CasADi ``nlpsol`` plugin itself (e.g.
+            ``{"print_time": True}``), passed through unchanged.
+    """
+
+    solver: Literal["ipopt", "sqpmethod"] = "ipopt"
+    transcription: Literal["single", "multiple"] = "single"
+    hessian: Literal["limited-memory", "exact"] = "limited-memory"
+    max_iter: int = 200
+    tol: float = 1e-6
+    constr_viol_tol: float = 1e-8
+    acceptable_tol: float = 1e-4
+    acceptable_iter: int = 5
+    print_level: int = 0
+    objective_scale: float | None = None
+    warm_start_multipliers: bool = True
+    fake_target_fraction: tuple[float, ...] = (0.5, 0.25, 0.0)
+    feasibility_tol: float = 1e-6
+    initial_width: float = 1.0
+    jit: bool = False
+    ipopt_options: dict[str, Any] = field(default_factory=dict)
+    plugin_options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.transcription not in ("single", "multiple"):
+            raise ValueError(
+                f"SolverSettings.transcription must be 'single' or 'multiple'; got {self.transcription!r}"
+            )
+        if self.hessian not in ("limited-memory", "exact"):
+            raise ValueError(
+                f"SolverSettings.hessian must be 'limited-memory' or 'exact'; got {self.hessian!r}"
+            )
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise ValueError(
+                f"SolverSettings.max_iter must be an integer >= 1; got {self.max_iter!r}"
+            )
+        for name in (
+            "tol",
+            "constr_viol_tol",
+            "acceptable_tol",
+            "feasibility_tol",
+            "initial_width",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SolverSettings.{name} must be a positive number; got {v!r}")
+        if self.objective_scale is not None and not (
+            math.isfinite(self.objective_scale) and self.objective_scale > 0
+        ):
+            raise ValueError(
+                f"SolverSettings.objective_scale must be None or > 0; got {self.objective_scale!r}"
+            )
+        fr = tuple(float(f) for f in self.fake_target_fraction)
+        if not fr or any(not (0.0 <= f <= 1.0) for f in fr):
+            raise ValueError(
+                "SolverSettings.fake_target_fraction must be a non-empty sequence in [0, 1]; "
+                f"got {self.fake_target_fraction!r}"
+            )
+        object.__setattr__(self, "fake_target_fraction", fr)
+        object.__setattr__(self, "ipopt_options", dict(self.ipopt_options))
+        object.__setattr__(self, "plugin_options", dict(self.plugin_options))
+
+    def ipopt_dict(self) -> dict[str, Any]:
+        """The IPOPT option dictionary these settings stand for."""
+        opts: dict[str, Any] = {
+            "max_iter": int(self.max_iter),
+            "tol": float(self.tol),
+            "constr_viol_tol": float(self.constr_viol_tol),
+            "acceptable_tol": float(self.acceptable_tol),
+            "acceptable_iter": int(self.acceptable_iter),
+            "acceptable_constr_viol_tol": float(self.constr_viol_tol),
+            "print_level": int(self.print_level),
+            "sb": "yes",
+            "hessian_approximation": self.hessian,
+        }
+        opts.update(self.ipopt_options)
+        return opts
+
+    def sqp_dict(self) -> dict[str, Any]:
+        """The ``sqpmethod`` plugin options these settings stand for."""
+        opts: dict[str, Any] = {
+            "qpsol": "qrqp",
+            "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+            "hessian_approximation": self.hessian,
+            "max_iter": int(self.max_iter),
+            "tol_pr": float(self.constr_viol_tol),
+            "tol_du": float(self.tol),
+            "print_header": self.print_level > 0,
+            "print_iteration": self.print_level > 0,
+            "print_status": self.print_level > 0,
+            "error_on_fail": False,
+        }
+        opts.update(self.ipopt_options)
+        return opts
+
+    def with_(self, **changes: Any) -> SolverSettings:
+        """A copy with some fields replaced."""
+        return replace(self, **changes)

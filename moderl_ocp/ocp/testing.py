@@ -1,0 +1,208 @@
+"""Hand-written model functions with known behaviour, for tests and benchmarks.
+
+:func:`linear_gaussian_model` is a linear-Gaussian system with a half-plane mode
+boundary: its moment propagation is exact and independent of the actions' effect on
+the covariance, so the greedy problem is a linear-quadratic one (closed form) and the
+constrained one a convex QP; see ``tests/test_ocp_reference.py``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from moderl_ocp.ocp.model import ModelFunctions
+
+
+def _phi(x: ca.MX) -> ca.MX:
+    return 0.5 * (1.0 + ca.erf(x / np.sqrt(2.0)))
+
+
+def linear_gaussian_model(
+    A: np.ndarray | None = None,
+    B: np.ndarray | None = None,
+    c: np.ndarray | None = None,
+    W: np.ndarray | None = None,
+    boundary_normal: np.ndarray = (1.0, 0.0),
+    boundary_offset: float = 0.0,
+    gating_variance: float = 0.5,
+    lengthscale: float = 0.8,
+) -> ModelFunctions:
+    """A linear-Gaussian model ``s' = A s + B a + c + ε``, ε ~ N(0, W), Ds = Du = 2.
+
+    Moments: μ' = Aμ + Ba + c, Σ' = AΣAᵀ + W (exact). Mode probability
+    Pr(α = k*) = Φ((b − wᵀμ) / √(1 + v + wᵀΣw)) with w = ``boundary_normal``,
+    b = ``boundary_offset``, v = ``gating_variance``: the desired mode is the half-plane
+    wᵀs < b. Entropies (over means (2, n)): ``joint`` = log det(2πe (K + 1e-6 I)) for an
+    SE kernel of ``lengthscale`` and variance v; ``myopic`` = mean of the marginal
+    Gaussian entropies ½ log(2πe v(s)) with v(s) growing with wᵀs; ``aleatoric`` = mean
+    binary entropy of the mode probability.
+    """
+    A = np.eye(2) if A is None else np.asarray(A, dtype=np.float64)
+    B = 0.2 * np.eye(2) if B is None else np.asarray(B, dtype=np.float64)
+    c = np.zeros(2) if c is None else np.asarray(c, dtype=np.float64).reshape(2)
+    W = 1e-3 * np.eye(2) if W is None else np.asarray(W, dtype=np.float64)
+    w = np.asarray(boundary_normal, dtype=np.float64).reshape(2)
+    b, v = float(boundary_offset), float(gating_variance)
+
+    mu, a = ca.MX.sym("mean", 2, 1), ca.MX.sym("action", 2, 1)
+    S = ca.MX.sym("cov", 2, 2)
+    step = ca.Function(
+        "linear_step",
+        [mu, S, a],
+        [ca.mtimes(A, mu) + ca.mtimes(B, a) + c, ca.mtimes([A, S, A.T]) + W],
+        ["mean", "cov", "action"],
+        ["mean_next", "cov_next"],
+    )
+    z = (b - ca.dot(w, mu)) / ca.sqrt(1.0 + v + ca.mtimes([w.reshape(1, 2), S, w.reshape(2, 1)]))
+    prob = ca.Function("linear_mode_probability", [mu, S], [_phi(z)], ["mean", "cov"], ["prob"])
+
+    def entropy(kind: str, num_points: int) -> ca.Function:
+        X = ca.SX.sym("means", 2, num_points)
+        if kind == "joint":
+            sq = ca.repmat(ca.sum1(X**2).T, 1, num_points)
+            d2 = sq + sq.T - 2 * ca.mtimes(X.T, X)
+            K = v * ca.exp(-0.5 * d2 / lengthscale**2) + 1e-6 * np.eye(num_points)
+            L = ca.chol(K)  # upper triangular, K = LᵀL (SX: the matrix is small)
+            h = 0.5 * num_points * np.log(2 * np.pi * np.e) + ca.sum1(ca.log(ca.diag(L)))
+        elif kind == "myopic":
+            var = v * (1.0 + _phi(ca.mtimes(w.reshape(1, 2), X) - b))
+            h = ca.sum2(0.5 * ca.log(2 * np.pi * np.e * var)) / num_points
+        elif kind == "aleatoric":
+            p = _phi((b - ca.mtimes(w.reshape(1, 2), X)) / np.sqrt(1.0 + v))
+            p = ca.fmin(ca.fmax(p, 1e-12), 1 - 1e-12)
+            h = -ca.sum2(p * ca.log(p) + (1 - p) * ca.log(1 - p)) / num_points
+        else:
+            raise ValueError(f"kind must be 'joint', 'myopic' or 'aleatoric'; got {kind!r}")
+        return ca.Function(f"linear_entropy_{kind}", [X], [h], ["means"], ["entropy"])
+
+    fns = ModelFunctions(
+        step=step,
+        mode_probability=prob,
+        entropy=entropy,
+        state_dim=2,
+        action_dim=2,
+        desired_mode=0,
+        mode_probability_variant="paper",
+        source="linear_gaussian_model",
+    )
+    fns._cache["linear"] = {"A": A, "B": B, "c": c, "W": W, "w": w, "b": b, "v": v}
+    return fns
+
+
+def _titsias_posterior(
+    X: np.ndarray, y: np.ndarray, Z: np.ndarray, variance: float, ls: np.ndarray, noise: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal (non-whitened) q(u) = N(m, S) of a sparse GP for fixed hyperparameters."""
+    from moderl_ocp.export.kernels import se_kernel
+
+    M = Z.shape[0]
+    Kzz = se_kernel(Z, Z, variance, ls) + 1e-6 * np.eye(M)
+    Kzx = se_kernel(Z, X, variance, ls)
+    A = Kzz + Kzx @ Kzx.T / noise
+    Sig = np.linalg.solve(A, np.eye(M))
+    Sig = 0.5 * (Sig + Sig.T)
+    m = Kzz @ Sig @ Kzx @ y / noise
+    S = Kzz @ Sig @ Kzz
+    S = 0.5 * (S + S.T) + 1e-9 * np.eye(M)
+    return m, np.linalg.cholesky(S)
+
+
+def synthetic_snapshot(
+    scenario=None,
+    num_inducing: int = 50,
+    num_gating_inducing: int = 90,
+    coverage: str = "initial",
+    num_points: int = 400,
+    seed: int = 0,
+):
+    """A :class:`moderl_ocp.export.ModelSnapshot` fitted in closed form, without TensorFlow.
+
+    Not a trained MoSVGPE: hyperparameters are fixed (expert SE-ARD variance 1,
+    lengthscales (3, 3, 5, 5); gating variance 1, lengthscales 0.8 as in the paper's
+    Table 1) and the variational posteriors are the optimal (Titsias) ones for those
+    hyperparameters. The experts regress Δs on (s, a) from simulated transitions; the
+    gating GP regresses +2.5 (desired mode) / −2.5 (other mode) on the visited states, so
+    Pr(α = k*) is high near the data and ½ far away, like the trained models. Used by the
+    benchmarks to scale M_f and by tests that must not wait for a trained model.
+
+    Args:
+        scenario: the task (default: the paper scenario).
+        num_inducing: M_f per expert; num_gating_inducing: M_h.
+        coverage: ``initial`` (the paper's D0: random actions inside S0) or ``full``
+            (states uniform over the domain, as after exploring).
+        num_points: number of transitions for ``full`` coverage.
+        seed: random seed.
+    """
+    from moderl_ocp.envs import QuadcopterNavigation, collect_initial_dataset, paper_scenario
+    from moderl_ocp.export.from_gpflow import precompute_posterior
+    from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+
+    scenario = paper_scenario() if scenario is None else scenario
+    rng = np.random.default_rng(seed)
+    env = QuadcopterNavigation(scenario)
+    if coverage == "initial":
+        data = collect_initial_dataset(env, 50, scenario.initial_width, seed=seed)
+        S, U, S2, modes = data.states, data.actions, data.next_states, data.modes
+    elif coverage == "full":
+        lo, hi = np.array(scenario.domain_low), np.array(scenario.domain_high)
+        S = rng.uniform(lo, hi, size=(num_points, 2))
+        U = rng.uniform(scenario.action_low, scenario.action_high, size=(num_points, 2))
+        modes = scenario.modes_at(S)
+        mean = np.array(scenario.noise_mean)[modes]
+        std = np.sqrt(np.array(scenario.noise_var))[modes]
+        S2 = S + U * scenario.dt + mean + std * rng.standard_normal(S.shape)
+    else:
+        raise ValueError(f"coverage must be 'initial' or 'full'; got {coverage!r}")
+    X, Y = np.hstack([S, U]), S2 - S
+    experts = []
+    for k in range(scenario.num_modes):
+        sel = modes == k
+        Xk, Yk = (X[sel], Y[sel]) if sel.sum() >= 5 else (X[:0], Y[:0])
+        src = Xk if len(Xk) else X
+        idx = rng.choice(len(src), size=num_inducing, replace=len(src) < num_inducing)
+        Z = src[idx] + (
+            1e-3 * rng.standard_normal((num_inducing, 4)) if len(src) < num_inducing else 0.0
+        )
+        var = np.ones(2)
+        ls = np.tile(np.array([3.0, 3.0, 5.0, 5.0]), (2, 1))
+        noise = np.maximum(np.array(scenario.noise_var[k]), 1e-3)
+        q_mu = np.zeros((num_inducing, 2))
+        q_sqrt = np.zeros((2, num_inducing, num_inducing))
+        for p in range(2):
+            if len(Xk):
+                q_mu[:, p], q_sqrt[p] = _titsias_posterior(Xk, Yk[:, p], Z, 1.0, ls[p], noise[p])
+            else:
+                from moderl_ocp.export.kernels import se_kernel
+
+                Kzz = se_kernel(Z, Z, 1.0, ls[p]) + 1e-6 * np.eye(num_inducing)
+                q_sqrt[p] = np.linalg.cholesky(Kzz)
+        alpha, B = precompute_posterior(var, ls, Z, q_mu, q_sqrt, False, 1e-6)
+        experts.append(
+            SparseGPSnapshot(
+                variance=var, lengthscales=ls, Z=Z, mean_constant=np.zeros(2), alpha=alpha, B=B,
+                q_mu=q_mu, q_sqrt=q_sqrt, likelihood_variance=noise, likelihood="gaussian",
+                whiten=False, jitter=1e-6,
+            )
+        )  # fmt: skip
+    idx = rng.choice(len(S), size=num_gating_inducing, replace=len(S) < num_gating_inducing)
+    Zg = S[idx] + 1e-3 * rng.standard_normal((num_gating_inducing, 2))
+    lsg = np.array([[0.8, 0.8]])
+    h = np.where(modes == scenario.desired_mode, 2.5, -2.5)
+    gm, gs = _titsias_posterior(S, h, Zg, 1.0, lsg[0], 0.5)
+    alpha, B = precompute_posterior(np.ones(1), lsg, Zg, gm[:, None], gs[None], False, 1e-6)
+    gating = SparseGPSnapshot(
+        variance=np.ones(1), lengthscales=lsg, Z=Zg, mean_constant=np.zeros(1), alpha=alpha, B=B,
+        q_mu=gm[:, None], q_sqrt=gs[None], likelihood_variance=None,
+        likelihood="bernoulli_probit", whiten=False, jitter=1e-6,
+    )  # fmt: skip
+    return ModelSnapshot(
+        experts=tuple(experts),
+        gating=gating,
+        desired_mode=scenario.desired_mode,
+        state_dim=2,
+        action_dim=2,
+        gating_sign=1.0,
+        scenario=scenario.to_dict(),
+        metadata={"synthetic": True, "coverage": coverage, "seed": seed},
+    )

@@ -1,0 +1,491 @@
+"""Transcription of an :class:`~moderl_ocp.ocp.problem.OCPProblem` to ``casadi.Opti`` + IPOPT.
+
+One :class:`TrajectoryOptimizer` builds its ``Opti`` object once. The start state,
+target, β and the constraint level are ``opti.parameter``s, so re-solves (the next
+episode, every MPC step, the §5.1 warm start) reuse the same NLP and solver.
+
+The trajectory is built from a few small reused Functions: the model's one-step
+moment matching, accumulated over the horizon with ``Function.mapaccum`` (single
+shooting) or applied to all steps at once with ``Function.map`` (multiple shooting),
+the mode probability mapped over t = 1..T, one stage-cost Function mapped over
+t = 0..T-1, and the entropy Function over the T+1 means.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from moderl_ocp.ocp.model import ModelFunctions
+from moderl_ocp.ocp.problem import (
+    OCPProblem,
+    SolverSettings,
+    constraint_level,
+    validate_beta,
+    validate_delta,
+)
+from moderl_ocp.ocp.result import OCPResult
+
+_FAILED = "Solver_Exception"
+
+
+def _as_state(name: str, value: Any, dim: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (dim,) or not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be a finite ({dim},) vector; got {value!r}")
+    return arr
+
+
+class TrajectoryOptimizer:
+    """Solves one :class:`OCPProblem` with IPOPT, repeatedly and cheaply.
+
+    Args:
+        model: the model's CasADi functions (:class:`ModelFunctions`); its
+            mode-probability variant is switched to the problem's if needed.
+        problem: the problem description (horizon, weights, bounds, δ, β, strategy).
+        settings: transcription and solver settings (defaults: :class:`SolverSettings`).
+
+    Raises:
+        ValueError: when the model and problem disagree (dimensions, desired mode) or the
+            strategy needs an entropy the model does not provide.
+    """
+
+    def __init__(
+        self,
+        model: ModelFunctions,
+        problem: OCPProblem,
+        settings: SolverSettings | None = None,
+    ) -> None:
+        if not isinstance(model, ModelFunctions):
+            raise TypeError(f"model must be a ModelFunctions; got {type(model).__name__}")
+        if not isinstance(problem, OCPProblem):
+            raise TypeError(f"problem must be an OCPProblem; got {type(problem).__name__}")
+        settings = SolverSettings() if settings is None else settings
+        if not isinstance(settings, SolverSettings):
+            raise TypeError(f"settings must be a SolverSettings; got {type(settings).__name__}")
+        if (model.state_dim, model.action_dim) != (problem.state_dim, problem.action_dim):
+            raise ValueError(
+                f"model has (state_dim, action_dim) = ({model.state_dim}, {model.action_dim}) "
+                f"but the problem has ({problem.state_dim}, {problem.action_dim})"
+            )
+        if model.desired_mode != problem.desired_mode:
+            raise ValueError(
+                f"problem.desired_mode={problem.desired_mode} but the model's mode probability "
+                f"is for mode {model.desired_mode}"
+            )
+        self.model = model.with_mode_probability(problem.mode_probability)
+        self.problem = problem
+        self.settings = settings
+        self._previous: OCPResult | None = None
+        self._previous_lam_g: np.ndarray | None = None
+        t0 = time.perf_counter()
+        self._build()
+        self.build_time_s = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ build
+    def _build(self) -> None:
+        prob, fns, st = self.problem, self.model, self.settings
+        T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
+        Q, R, H = prob.Q_matrix, prob.R_matrix, prob.H_matrix
+
+        # Small reusable pieces -------------------------------------------------
+        mu, target = ca.MX.sym("mean", ds), ca.MX.sym("target", ds)
+        cov, act = ca.MX.sym("cov", ds, ds), ca.MX.sym("action", du)
+        e = mu - target
+        stage = ca.Function(
+            "stage_cost",
+            [mu, cov, act, target],
+            [ca.bilin(Q, e, e) + ca.trace(ca.mtimes(Q, cov)) + ca.bilin(R, act, act)],
+        )
+        terminal = ca.Function(
+            "terminal_cost", [mu, cov, target], [ca.bilin(H, e, e) + ca.trace(ca.mtimes(H, cov))]
+        )
+        roll = fns.step.mapaccum("rollout", T, 2, {})
+        stage_map = stage.map(T)
+        prob_map = fns.mode_probability.map(T)
+        kind = prob.entropy_kind
+        entropy_fn = fns.entropy_function(kind, T + 1) if kind is not None else None
+        self._entropy_fn = entropy_fn
+
+        def parts(s0: ca.MX, tgt: ca.MX, A: ca.MX, means_next: ca.MX, covs_next: ca.MX):
+            means = ca.horzcat(s0, means_next)  # (ds, T+1)
+            covs = ca.horzcat(ca.MX.zeros(ds, ds), covs_next)  # (ds, ds (T+1))
+            cost = ca.sum2(stage_map(means[:, :T], covs[:, : ds * T], A, tgt)) + terminal(
+                means[:, T], covs[:, ds * T :], tgt
+            )
+            probs = prob_map(means_next, covs_next)  # (1, T)
+            ent = entropy_fn(means) if entropy_fn is not None else ca.MX(0)
+            return means, covs, cost, ent, probs
+
+        # Numeric evaluator of any action sequence (also used after every solve) -----
+        s0s, tgs, As = ca.MX.sym("s0", ds), ca.MX.sym("target", ds), ca.MX.sym("A", du, T)
+        mn, cn = roll(s0s, ca.MX.zeros(ds, ds), As)
+        means, covs, cost, ent, probs = parts(s0s, tgs, As, mn, cn)
+        p0 = fns.mode_probability(s0s, ca.MX.zeros(ds, ds))
+        self._evaluate = ca.Function(
+            "evaluate",
+            [s0s, tgs, As],
+            [means, covs, ca.horzcat(p0, probs), cost, ent],
+            ["s0", "target", "actions"],
+            ["means", "covs", "probs", "cost", "entropy"],
+        )
+        self._start_prob = ca.Function("start_prob", [s0s], [p0])
+
+        # The NLP --------------------------------------------------------------------
+        opti = ca.Opti()
+        self._p_s0 = opti.parameter(ds)
+        self._p_target = opti.parameter(ds)
+        self._p_beta = opti.parameter()
+        self._p_level = opti.parameter()
+        self._A = opti.variable(du, T)
+        if st.transcription == "single":
+            means_next, covs_next = roll(self._p_s0, ca.MX.zeros(ds, ds), self._A)
+            self._X = self._L = None
+        else:
+            means_next, covs_next = self._multiple_shooting(opti, roll_step=fns.step)
+        _, _, cost, ent, probs = parts(self._p_s0, self._p_target, self._A, means_next, covs_next)
+
+        scale = st.objective_scale
+        if scale is None:
+            e0 = np.array(prob.start) - np.array(prob.target)
+            scale = 1.0 / max(1.0, T * float(e0 @ Q @ e0) + float(e0 @ H @ e0))
+        self.objective_scale = float(scale)
+        opti.minimize(self.objective_scale * (cost - self._p_beta * ent))
+
+        lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
+        hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
+        opti.subject_to(opti.bounded(lo, self._A, hi))
+        self._constraint = None
+        if prob.constrained:
+            self._constraint = probs - self._p_level
+            opti.subject_to(self._constraint >= 0)
+
+        plugin: dict[str, Any] = {"print_time": False, "detect_simple_bounds": True}
+        hessian = st.hessian
+        if st.jit:
+            plugin.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
+        plugin.update(st.plugin_options)
+        if st.solver == "ipopt":
+            ipopt = st.ipopt_dict()
+            ipopt["hessian_approximation"] = hessian
+            self._ipopt_options = ipopt
+            opti.solver("ipopt", plugin, ipopt)
+        else:
+            plugin.update(st.sqp_dict())
+            opti.solver("sqpmethod", plugin)
+        self.opti = opti
+        self._set_parameters(np.array(prob.start), np.array(prob.target), prob.beta, 0.0)
+
+    def _multiple_shooting(self, opti: ca.Opti, roll_step: ca.Function) -> tuple[ca.MX, ca.MX]:
+        """Means and Cholesky factors of the covariances as variables, with defects."""
+        T, ds = self.problem.horizon, self.problem.state_dim
+        rows, cols = np.tril_indices(ds)
+        nl = rows.size
+        lv = ca.MX.sym("l", nl)
+        L = ca.MX.zeros(ds, ds)
+        for k, (i, j) in enumerate(zip(rows, cols, strict=True)):
+            L[int(i), int(j)] = lv[k]
+        to_cov = ca.Function("chol_to_cov", [lv], [ca.mtimes(L, L.T)]).map(T)
+        S = ca.MX.sym("S", ds, ds)
+        tril = ca.Function(
+            "tril", [S], [ca.vertcat(*[S[int(i), int(j)] for i, j in zip(rows, cols, strict=True)])]
+        )
+        tril_map = tril.map(T)
+        self._tril_rows, self._tril_cols = rows, cols
+        X = opti.variable(ds, T)
+        Lv = opti.variable(nl, T)
+        covs = to_cov(Lv)  # (ds, ds T)
+        prev_means = ca.horzcat(self._p_s0, X[:, : T - 1])
+        prev_covs = ca.horzcat(ca.MX.zeros(ds, ds), covs[:, : ds * (T - 1)])
+        mn, cn = roll_step.map(T)(prev_means, prev_covs, self._A)
+        opti.subject_to(X - mn == 0)
+        opti.subject_to(tril_map(covs) - tril_map(cn) == 0)
+        diag = [k for k, (i, j) in enumerate(zip(rows, cols, strict=True)) if i == j]
+        opti.subject_to(ca.vec(Lv[diag, :]) >= 1e-9)
+        self._X, self._L = X, Lv
+        return X, covs
+
+    # ------------------------------------------------------------------ helpers
+    def _set_parameters(
+        self, s0: np.ndarray, target: np.ndarray, beta: float, level: float
+    ) -> None:
+        opti = self.opti
+        opti.set_value(self._p_s0, s0)
+        opti.set_value(self._p_target, target)
+        opti.set_value(self._p_beta, beta)
+        opti.set_value(self._p_level, level)
+
+    def _set_initial(self, s0: np.ndarray, actions: np.ndarray) -> None:
+        self.opti.set_initial(self._A, actions.T)
+        if self._X is not None:
+            out = self._evaluate(s0, np.zeros_like(s0), actions.T)
+            means, covs = np.array(out[0]), np.array(out[1])
+            ds, T = self.problem.state_dim, self.problem.horizon
+            lv = np.zeros((self._tril_rows.size, T))
+            for t in range(1, T + 1):
+                c = covs[:, ds * t : ds * (t + 1)]
+                c = 0.5 * (c + c.T) + 1e-12 * np.eye(ds)
+                try:
+                    Lc = np.linalg.cholesky(c)
+                except np.linalg.LinAlgError:
+                    Lc = np.diag(np.sqrt(np.clip(np.diag(c), 1e-12, None)))
+                lv[:, t - 1] = Lc[self._tril_rows, self._tril_cols]
+            self.opti.set_initial(self._X, means[:, 1:])
+            self.opti.set_initial(self._L, lv)
+
+    def _clip(self, actions: np.ndarray) -> np.ndarray:
+        return np.clip(actions, self.problem.action_low, self.problem.action_high)
+
+    def evaluate(
+        self, actions: np.ndarray, start: Any = None, target: Any = None
+    ) -> dict[str, np.ndarray | float]:
+        """Roll ``actions`` (T, Du) out through the model from ``start`` (default: the
+        problem's): ``means`` (T+1, Ds), ``covariances`` (T+1, Ds, Ds), ``mode_probs``
+        (T+1,), ``cost`` and ``entropy`` (of the problem's strategy)."""
+        prob = self.problem
+        T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (T, du):
+            raise ValueError(f"actions must have shape ({T}, {du}); got {a.shape}")
+        s0 = _as_state("start", prob.start if start is None else start, ds)
+        tg = _as_state("target", prob.target if target is None else target, ds)
+        out = self._evaluate(s0, tg, a.T)
+        means = np.array(out[0]).T
+        covs = np.array(out[1]).reshape(ds, T + 1, ds).transpose(1, 0, 2)
+        return {
+            "means": means,
+            "covariances": covs,
+            "mode_probs": np.array(out[2]).reshape(-1),
+            "cost": float(out[3]),
+            "entropy": float(out[4]),
+        }
+
+    def start_probability(self, start: Any) -> float:
+        """Pr(α = k*) at a (Ds,) state (with zero covariance)."""
+        return float(self._start_prob(_as_state("start", start, self.problem.state_dim)))
+
+    def _violation(self, ev: dict, actions: np.ndarray, level: float) -> float:
+        viol = 0.0
+        if self.problem.constrained:
+            viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
+        lo, hi = np.array(self.problem.action_low), np.array(self.problem.action_high)
+        viol = max(viol, float(np.max(lo - actions)), float(np.max(actions - hi)))
+        return max(viol, 0.0)
+
+    @property
+    def previous(self) -> OCPResult | None:
+        """The last result returned by :meth:`solve` (the next solve's default guess)."""
+        return self._previous
+
+    def reset(self) -> None:
+        """Forget the previous solution (the next solve starts from the §5.1 warm start)."""
+        self._previous = None
+        self._previous_lam_g = None
+
+    # ------------------------------------------------------------------ solving
+    def _run(
+        self,
+        s0: np.ndarray,
+        target: np.ndarray,
+        beta: float,
+        level: float,
+        guess: np.ndarray,
+        lam_g: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any], np.ndarray | None]:
+        """One IPOPT solve from ``guess``; returns (actions (T, Du), stats, lam_g)."""
+        self._set_parameters(s0, target, beta, level)
+        self._set_initial(s0, guess)
+        if lam_g is not None and lam_g.size == self.opti.ng:
+            self.opti.set_initial(self.opti.lam_g, lam_g)
+        else:
+            self.opti.set_initial(self.opti.lam_g, np.zeros(self.opti.ng))
+        lam = None
+        t0 = time.perf_counter()
+        try:
+            sol = self.opti.solve()
+            actions = np.array(sol.value(self._A)).reshape(self.problem.action_dim, -1).T
+            lam = np.array(sol.value(self.opti.lam_g)).reshape(-1)
+            stats = dict(sol.stats())
+        except RuntimeError as err:
+            stats = dict(self.opti.stats())
+            stats.setdefault("return_status", _FAILED)
+            stats["exception"] = str(err).splitlines()[-1] if str(err) else repr(err)
+            try:
+                actions = np.array(self.opti.debug.value(self._A))
+                actions = actions.reshape(self.problem.action_dim, -1).T
+            except RuntimeError:
+                actions = guess.copy()
+            if not np.isfinite(actions).all():
+                actions = guess.copy()
+        stats["t_wall_solve"] = time.perf_counter() - t0
+        return actions, stats, lam
+
+    def _fake_target_guess(
+        self, s0: np.ndarray, target: np.ndarray, level: float, timings: list[float]
+    ) -> tuple[np.ndarray, dict]:
+        """Paper §5.1: unconstrained solves towards fake targets inside S0."""
+        width = self.settings.initial_width
+        step = np.clip(target - s0, -width, width)
+        zeros = self._clip(np.zeros((self.problem.horizon, self.problem.action_dim)))
+        best, best_viol = zeros, np.inf
+        for frac in self.settings.fake_target_fraction:
+            fake = s0 + frac * step
+            t0 = time.perf_counter()
+            actions, _, _ = self._run(s0, fake, 0.0, 0.0, zeros)
+            timings.append(time.perf_counter() - t0)
+            actions = self._clip(actions)
+            ev = self.evaluate(actions, s0, target)
+            viol = self._violation(ev, actions, level)
+            if viol < best_viol:
+                best, best_viol = actions, viol
+            if viol <= self.settings.feasibility_tol:
+                break
+        return best, {"fake_target_solves": len(timings), "fake_target_violation": best_viol}
+
+    def solve(
+        self,
+        start: Any = None,
+        target: Any = None,
+        *,
+        beta: float | None = None,
+        delta: float | None = None,
+        initial_guess: np.ndarray | OCPResult | None = None,
+        lam_g: np.ndarray | None = None,
+        probability_level: float | None = None,
+    ) -> OCPResult:
+        """Solve the problem (from ``start``, towards ``target``, with ``beta``/``delta``
+        overriding the problem's values) and return an :class:`OCPResult`.
+
+        The initial guess is, in this order: ``initial_guess`` (a (T, Du) array or a
+        previous result); else the previous solution of this optimizer; else (and also
+        whenever the guess violates the mode constraint) the §5.1 warm start: the
+        unconstrained problem solved towards a fake target inside S0.
+
+        Solver failures never raise: they come back as ``status`` with the best iterate
+        (the last IPOPT iterate, or the initial guess if that is better).
+
+        Args:
+            start: (Ds,) start state (default: ``problem.start``).
+            target: (Ds,) target state (default: ``problem.target``).
+            beta: exploration weight β ≥ 0 (default: ``problem.beta``).
+            delta: constraint level δ ∈ (0, 1) (default: ``problem.delta``).
+            initial_guess: (T, Du) actions or an :class:`OCPResult` to start from.
+            lam_g: constraint multipliers to warm start IPOPT with (advanced; MPC).
+            probability_level: override of the per-step bound 1 − δ_t (advanced; MPC
+                recovery when the measured state already violates the constraint).
+
+        Raises:
+            ValueError: bad ``start``/``target``/``beta``/``delta``/``initial_guess``, or a
+                start state whose mode probability is already below the constraint level.
+        """
+        t_start = time.perf_counter()
+        prob = self.problem
+        T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
+        s0 = _as_state("start", prob.start if start is None else start, ds)
+        tg = _as_state("target", prob.target if target is None else target, ds)
+        b = prob.beta if beta is None else validate_beta(beta)
+        d = prob.delta if delta is None else validate_delta(delta)
+        level = (
+            constraint_level(d, T, prob.risk)
+            if probability_level is None
+            else float(probability_level)
+        )
+        if prob.constrained:
+            p0 = self.start_probability(s0)
+            if p0 < level:
+                raise ValueError(
+                    f"start state {s0.tolist()} already violates the mode constraint: "
+                    f"Pr(alpha = {prob.desired_mode}) = {p0:.4f} < 1 - delta_t = {level:.4f} "
+                    f"(delta={d}, risk={prob.risk!r})"
+                )
+
+        source = "given"
+        if initial_guess is None and self._previous is not None:
+            initial_guess, source = self._previous, "previous"
+            if lam_g is None:
+                lam_g = self._previous_lam_g
+        if isinstance(initial_guess, OCPResult):
+            initial_guess = initial_guess.actions
+        guess = None
+        if initial_guess is not None:
+            guess = np.asarray(initial_guess, dtype=np.float64)
+            if guess.shape != (T, du) or not np.isfinite(guess).all():
+                raise ValueError(
+                    f"initial_guess must be finite actions of shape ({T}, {du}); got {guess.shape}"
+                )
+            guess = self._clip(guess)
+        timings: list[float] = []
+        extra: dict[str, Any] = {}
+        if guess is None:
+            if prob.constrained:
+                guess, extra = self._fake_target_guess(s0, tg, level, timings)
+                source, lam_g = "fake_target", None
+            else:
+                guess, source = self._clip(np.zeros((T, du))), "zeros"
+        elif prob.constrained:
+            ev = self.evaluate(guess, s0, tg)
+            if self._violation(ev, guess, level) > self.settings.feasibility_tol:
+                guess, extra = self._fake_target_guess(s0, tg, level, timings)
+                source, lam_g = f"fake_target (infeasible {source} guess)", None
+
+        actions, stats, lam = self._run(s0, tg, b, level, guess, lam_g)
+        actions = np.where(np.isfinite(actions), actions, guess)
+        ev = self._result_parts(actions, s0, tg, level, b)
+        if not stats.get("success", False):
+            ev_guess = self._result_parts(guess, s0, tg, level, b)
+            if (ev_guess["max_violation"], ev_guess["objective"]) < (
+                ev["max_violation"],
+                ev["objective"],
+            ):
+                actions, ev = guess, ev_guess
+        result = OCPResult(
+            actions=actions,
+            means=ev["means"],
+            covariances=ev["covariances"],
+            mode_probs=ev["mode_probs"],
+            objective=ev["objective"],
+            cost=ev["cost"],
+            entropy=ev["entropy"],
+            entropy_kind=prob.entropy_kind,
+            beta=b,
+            probability_level=level,
+            status=str(stats.get("return_status", _FAILED)),
+            success=bool(stats.get("success", False)),
+            iterations=int(stats.get("iter_count", 0)),
+            solve_time_s=time.perf_counter() - t_start,
+            solver_time_s=float(stats["t_wall_solve"]),
+            max_violation=ev["max_violation"],
+            warm_start=source,
+            stats={
+                **_plain_stats(stats),
+                **extra,
+                "warm_start_times_s": timings,
+                "objective_scale": self.objective_scale,
+            },
+        )
+        self._previous = result
+        self._previous_lam_g = lam
+        return result
+
+    def _result_parts(
+        self, actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: float, beta: float
+    ) -> dict[str, Any]:
+        ev = self.evaluate(actions, s0, tg)
+        ev["max_violation"] = self._violation(ev, actions, level)
+        ev["objective"] = ev["cost"] - beta * ev["entropy"]
+        if not np.isfinite(ev["objective"]):
+            ev["objective"] = float("inf")
+        return ev
+
+
+def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    keep = {}
+    for k, v in stats.items():
+        if k == "iterations":
+            continue
+        if isinstance(v, bool | int | float | str):
+            keep[k] = v
+    return keep

@@ -1,0 +1,105 @@
+"""OCPProblem / SolverSettings validation and the bad-input errors of the solver."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from moderl_ocp.envs import paper_scenario
+from moderl_ocp.ocp import OCPProblem, SolverSettings, TrajectoryOptimizer
+from moderl_ocp.ocp.testing import linear_gaussian_model
+
+BOX = dict(action_low=(-5, -5), action_high=(5, 5))
+
+
+def _problem(**kw):
+    base = dict(start=(-1.0, -1.0), target=(2.0, 2.0), **BOX)
+    base.update(kw)
+    return OCPProblem(**base)
+
+
+@pytest.mark.parametrize("delta", [0.0, 1.0, -0.1, 1.5])
+def test_delta_outside_unit_interval(delta):
+    with pytest.raises(ValueError, match="delta"):
+        _problem(delta=delta)
+
+
+def test_negative_beta_and_bad_horizon():
+    with pytest.raises(ValueError, match="beta"):
+        _problem(beta=-1.0)
+    with pytest.raises(ValueError, match="horizon"):
+        _problem(horizon=0)
+    with pytest.raises(ValueError, match="horizon"):
+        _problem(horizon=2.5)
+
+
+def test_bounds_lower_above_upper():
+    with pytest.raises(ValueError, match="action_low"):
+        _problem(action_low=(1.0, -1.0), action_high=(0.0, 1.0))
+
+
+def test_strategy_risk_variant_and_weights():
+    with pytest.raises(ValueError, match="strategy"):
+        _problem(strategy="pilco")
+    with pytest.raises(ValueError, match="risk"):
+        _problem(risk="sometimes")
+    with pytest.raises(ValueError, match="mode_probability"):
+        _problem(mode_probability="exact")
+    with pytest.raises(ValueError, match="R"):
+        _problem(R=0.0)
+    with pytest.raises(ValueError, match="target"):
+        _problem(target=(1.0, 2.0, 3.0))
+
+
+def test_frozen_round_trip_and_levels():
+    p = _problem(delta=0.3, horizon=15, risk="joint")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.delta = 0.1  # type: ignore[misc]
+    q = OCPProblem.from_dict(json.loads(json.dumps(p.to_dict())))
+    assert q == p
+    assert p.probability_level == pytest.approx(1 - 0.3 / 15)
+    assert p.with_(risk="per_step").probability_level == pytest.approx(0.7)
+    assert np.allclose(p.H_matrix, 100 * np.eye(2)) and np.allclose(p.Q_matrix, np.eye(2))
+
+
+def test_from_scenario_uses_paper_table1():
+    p = OCPProblem.from_scenario(paper_scenario(), strategy="moderl", beta=10.0)
+    assert p.start == (2.0, -2.5) and p.target == (1.2, 3.0) and p.horizon == 15
+    assert p.delta == 0.3 and p.constrained and p.entropy_kind == "joint"
+
+
+def test_settings_validation():
+    with pytest.raises(ValueError, match="transcription"):
+        SolverSettings(transcription="collocation")
+    with pytest.raises(ValueError, match="hessian"):
+        SolverSettings(hessian="bfgs")
+    with pytest.raises(ValueError, match="fake_target_fraction"):
+        SolverSettings(fake_target_fraction=(2.0,))
+    opts = SolverSettings(ipopt_options={"mu_strategy": "adaptive"}).ipopt_dict()
+    assert opts["mu_strategy"] == "adaptive" and opts["print_level"] == 0
+
+
+def test_solve_errors_name_the_argument():
+    model = linear_gaussian_model(boundary_offset=1.0)
+    opt = TrajectoryOptimizer(model, _problem(strategy="greedy_constrained"))
+    with pytest.raises(ValueError, match="already violates the mode constraint"):
+        opt.solve(start=(3.0, 0.0))  # w·s = 3 > b = 1: deep in the other mode
+    with pytest.raises(ValueError, match="delta"):
+        opt.solve(delta=1.0)
+    with pytest.raises(ValueError, match="beta"):
+        opt.solve(beta=-0.5)
+    with pytest.raises(ValueError, match="start"):
+        opt.solve(start=(0.0, np.nan))
+    with pytest.raises(ValueError, match="initial_guess"):
+        opt.solve(initial_guess=np.zeros((3, 2)))
+
+
+def test_model_problem_mismatch():
+    model = linear_gaussian_model()
+    with pytest.raises(ValueError, match="desired_mode"):
+        TrajectoryOptimizer(model, _problem(desired_mode=1))
+    with pytest.raises(ValueError, match="state_dim"):
+        TrajectoryOptimizer(model, OCPProblem(start=(0, 0, 0), target=(1, 1, 1), **BOX))
