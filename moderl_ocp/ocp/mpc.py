@@ -30,6 +30,9 @@ class MPCSettings:
             ``recovery_margin`` for this step instead of raising, so the plan at least
             does not get worse. If False, such a state raises ``ValueError``.
         recovery_margin: see ``recovery``.
+        repair_guess: if True, a shifted plan that violates the constraint from the new
+            state is replaced by the §5.1 fake-target warm start; if False (default,
+            measured faster) it is handed to IPOPT as it is.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
     """
@@ -39,6 +42,7 @@ class MPCSettings:
     min_horizon: int = 1
     recovery: bool = True
     recovery_margin: float = 1e-3
+    repair_guess: bool = False
     fill: Literal["repeat", "zero"] = "repeat"
 
     def __post_init__(self) -> None:
@@ -151,13 +155,22 @@ class MPC:
             self._optimizers[horizon] = TrajectoryOptimizer(self.model, prob, self.solver)
         return self._optimizers[horizon]
 
-    def reset(self) -> None:
-        """Start a new episode: forget the plan and the step records."""
+    def reset(self, plan: np.ndarray | OCPResult | None = None) -> None:
+        """Start a new episode: forget the plan and the step records.
+
+        Args:
+            plan: optional (T, Du) actions (or a result) to warm start the first step
+                with, e.g. the open-loop solution from the start state; None → the first
+                step uses the §5.1 warm start.
+        """
         self.steps = []
-        self._plan = None
         self._t = 0
         for opt in self._optimizers.values():
             opt.reset()
+        if isinstance(plan, OCPResult):
+            plan = plan.actions
+        # the first call shifts the plan by one step; prepend a dummy row to cancel that
+        self._plan = None if plan is None else np.vstack([plan[:1], np.asarray(plan)])
 
     def _horizon(self) -> int:
         if self.settings.horizon_mode == "receding":
@@ -193,7 +206,12 @@ class MPC:
             if p0 < self.problem.probability_level:
                 level, recovered = max(p0 - self.settings.recovery_margin, 0.0), True
         t0 = time.perf_counter()
-        result = opt.solve(start=s, initial_guess=guess, probability_level=level)
+        result = opt.solve(
+            start=s,
+            initial_guess=guess,
+            probability_level=level,
+            repair_guess=self.settings.repair_guess,
+        )
         elapsed = time.perf_counter() - t0
         self._plan = result.actions
         action = result.actions[0].copy()

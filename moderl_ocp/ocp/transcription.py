@@ -355,6 +355,7 @@ class TrajectoryOptimizer:
         initial_guess: np.ndarray | OCPResult | None = None,
         lam_g: np.ndarray | None = None,
         probability_level: float | None = None,
+        repair_guess: bool = True,
     ) -> OCPResult:
         """Solve the problem (from ``start``, towards ``target``, with ``beta``/``delta``
         overriding the problem's values) and return an :class:`OCPResult`.
@@ -376,6 +377,9 @@ class TrajectoryOptimizer:
             lam_g: constraint multipliers to warm start IPOPT with (advanced; MPC).
             probability_level: override of the per-step bound 1 − δ_t (advanced; MPC
                 recovery when the measured state already violates the constraint).
+            repair_guess: replace a given/previous guess that violates the constraint by
+                the §5.1 warm start (True, the paper's procedure); False hands it to IPOPT
+                as it is (MPC: a shifted plan is usually only slightly infeasible).
 
         Raises:
             ValueError: bad ``start``/``target``/``beta``/``delta``/``initial_guess``, or a
@@ -425,7 +429,7 @@ class TrajectoryOptimizer:
                 source, lam_g = "fake_target", None
             else:
                 guess, source = self._clip(np.zeros((T, du))), "zeros"
-        elif prob.constrained:
+        elif prob.constrained and repair_guess:
             ev = self.evaluate(guess, s0, tg)
             if self._violation(ev, guess, level) > self.settings.feasibility_tol:
                 guess, extra = self._fake_target_guess(s0, tg, level, timings)
