@@ -95,6 +95,49 @@ def _inducing_inputs(svgp: gpflow.models.SVGP) -> tf.Tensor:
     return iv.Z
 
 
+def _se_parts(svgp: gpflow.models.SVGP) -> tuple[tf.Tensor, ...]:
+    """(Z (L, M, D), lengthscales (L, D), variances (L,), q_mu (L, M), q_sqrt (L, M, M))."""
+    kernels = _kernels(svgp)
+    z = _inducing_inputs(svgp)
+    num = len(kernels)
+    ell = tf.stack([tf.broadcast_to(k.lengthscales, [z.shape[1]]) for k in kernels])
+    var_f = tf.stack([k.variance for k in kernels])
+    return tf.tile(z[None], [num, 1, 1]), ell, var_f, tf.transpose(svgp.q_mu), svgp.q_sqrt
+
+
+def _whitened_se_marginals(
+    z: tf.Tensor,
+    ell: tf.Tensor,
+    var_f: tf.Tensor,
+    q_mu: tf.Tensor,
+    q_sqrt: tf.Tensor,
+    inputs: tf.Tensor,
+) -> tuple[tf.Tensor, tf.Tensor]:
+    """Batched whitened-SVGP marginals of L latent SE GPs: mean, variance (L, B).
+
+    Args: Z (L, M, D), lengthscales (L, D), variances (L,), q_mu (L, M),
+    q_sqrt (L, M, M) lower triangular, inputs (B, D).
+    """
+    zs = z / ell[:, None, :]
+    xs = inputs[None] / ell[:, None, :]
+
+    def sq_dist(a: tf.Tensor, b: tf.Tensor) -> tf.Tensor:
+        a2 = tf.reduce_sum(tf.square(a), axis=-1)[:, :, None]
+        b2 = tf.reduce_sum(tf.square(b), axis=-1)[:, None, :]
+        return tf.maximum(a2 + b2 - 2.0 * tf.matmul(a, b, transpose_b=True), 0.0)
+
+    kuu = var_f[:, None, None] * tf.exp(-0.5 * sq_dist(zs, zs))
+    kuu += gpflow.config.default_jitter() * tf.eye(tf.shape(z)[1], dtype=tf.float64)[None]
+    kuf = var_f[:, None, None] * tf.exp(-0.5 * sq_dist(zs, xs))  # (L, M, B)
+    a = tf.linalg.triangular_solve(tf.linalg.cholesky(kuu), kuf, lower=True)  # (L, M, B)
+    mean = tf.reduce_sum(a * q_mu[:, :, None], axis=1)  # (L, B)
+    sa = tf.matmul(q_sqrt, a, transpose_a=True)  # (L, M, B)
+    var = (
+        var_f[:, None] - tf.reduce_sum(tf.square(a), axis=1) + tf.reduce_sum(tf.square(sa), axis=1)
+    )
+    return mean, var
+
+
 def svgp_marginals(svgp: gpflow.models.SVGP, inputs: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:
     """Mean and variance (B, L) of a whitened SE-kernel SVGP's latent marginals at (B, D).
 
@@ -103,30 +146,7 @@ def svgp_marginals(svgp: gpflow.models.SVGP, inputs: tf.Tensor) -> tuple[tf.Tens
     ``whiten=True``), but batched over the L outputs instead of GPflow's ``map_fn``,
     which makes a training step several times faster.
     """
-    kernels = _kernels(svgp)
-    z = _inducing_inputs(svgp)  # (M, D)
-    ell = tf.stack([tf.broadcast_to(k.lengthscales, [tf.shape(z)[1]]) for k in kernels])  # (L, D)
-    var_f = tf.stack([k.variance for k in kernels])  # (L,)
-    zs = z[None] / ell[:, None, :]  # (L, M, D)
-    xs = inputs[None] / ell[:, None, :]  # (L, B, D)
-    m = tf.shape(z)[0]
-
-    def sq_dist(a: tf.Tensor, b: tf.Tensor) -> tf.Tensor:
-        a2 = tf.reduce_sum(tf.square(a), axis=-1)[:, :, None]
-        b2 = tf.reduce_sum(tf.square(b), axis=-1)[:, None, :]
-        return tf.maximum(a2 + b2 - 2.0 * tf.matmul(a, b, transpose_b=True), 0.0)
-
-    kuu = var_f[:, None, None] * tf.exp(-0.5 * sq_dist(zs, zs))
-    kuu += gpflow.config.default_jitter() * tf.eye(m, dtype=tf.float64)[None]
-    kuf = var_f[:, None, None] * tf.exp(-0.5 * sq_dist(zs, xs))  # (L, M, B)
-    chol = tf.linalg.cholesky(kuu)
-    a = tf.linalg.triangular_solve(chol, kuf, lower=True)  # (L, M, B)
-    q_mu = tf.transpose(svgp.q_mu)[:, :, None]  # (L, M, 1)
-    mean = tf.reduce_sum(a * q_mu, axis=1)  # (L, B)
-    sa = tf.matmul(svgp.q_sqrt, a, transpose_a=True)  # (L, M, B)
-    var = (
-        var_f[:, None] - tf.reduce_sum(tf.square(a), axis=1) + tf.reduce_sum(tf.square(sa), axis=1)
-    )
+    mean, var = _whitened_se_marginals(*_se_parts(svgp), inputs)
     mean = tf.transpose(mean)
     if svgp.mean_function is not None:
         mean += svgp.mean_function(inputs)
@@ -136,9 +156,22 @@ def svgp_marginals(svgp: gpflow.models.SVGP, inputs: tf.Tensor) -> tuple[tf.Tens
 def experts_marginals(
     model: MixtureOfSVGPExperts, inputs: tf.Tensor
 ) -> tuple[tf.Tensor, tf.Tensor]:
-    """Means and variances (K, B, P) of q(f_k(ŝ)) at inputs (B, D)."""
-    moments = [svgp_marginals(expert, inputs) for expert in model.experts]
-    return tf.stack([m for m, _ in moments]), tf.stack([v for _, v in moments])
+    """Means and variances (K, B, P) of q(f_k(ŝ)) at inputs (B, D).
+
+    When every expert has the same number of inducing points, all K·P latent GPs are
+    computed in one batch.
+    """
+    k, p = model.num_experts, model.state_dim
+    if len(set(model.num_inducing_experts)) != 1:
+        moments = [svgp_marginals(expert, inputs) for expert in model.experts]
+        return tf.stack([m for m, _ in moments]), tf.stack([v for _, v in moments])
+    parts = [_se_parts(expert) for expert in model.experts]
+    mean, var = _whitened_se_marginals(
+        *(tf.concat(c, axis=0) for c in zip(*parts, strict=True)), inputs
+    )
+    consts = tf.stack([e.mean_function.c for e in model.experts])  # (K, P)
+    mean = tf.transpose(tf.reshape(mean, [k, p, -1]), [0, 2, 1]) + consts[:, None, :]
+    return mean, tf.transpose(tf.reshape(var, [k, p, -1]), [0, 2, 1])
 
 
 def gating_marginals(model: MixtureOfSVGPExperts, states: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:

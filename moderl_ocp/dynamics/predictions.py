@@ -8,17 +8,19 @@ numpy arrays.
 from __future__ import annotations
 
 import numpy as np
+import tensorflow as tf
 from scipy.special import ndtr
 
 from moderl_ocp.dynamics._checks import as_matrix, positive_int
+from moderl_ocp.dynamics.elbo import experts_marginals, gating_marginals
 from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
 
 
 def experts_f(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Latent f_k at ŝ: mean and *epistemic* variance, both (K, N, P)."""
+    """Latent f_k at ŝ: mean and *epistemic* variance, both (K, N, P) (= GPflow's ``predict_f``)."""
     x = as_matrix("inputs", inputs, model.input_dim)
-    moments = [e.predict_f(x, full_cov=False) for e in model.experts]
-    return np.stack([m.numpy() for m, _ in moments]), np.stack([v.numpy() for _, v in moments])
+    mean, var = experts_marginals(model, tf.constant(x))
+    return mean.numpy(), var.numpy()
 
 
 def experts_delta(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -33,9 +35,9 @@ def experts_delta(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.n
 def gating_moments(
     model: MixtureOfSVGPExperts, states: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Gating function(s) h at s: mean and (epistemic) variance, both (N, G)."""
+    """Gating function(s) h at s: mean and (epistemic) variance, both (N, G) (= ``predict_f``)."""
     s = as_matrix("states", states, model.state_dim)
-    mean, var = model.gating.predict_f(s, full_cov=False)
+    mean, var = gating_marginals(model, tf.constant(s))
     return mean.numpy(), var.numpy()
 
 

@@ -108,11 +108,14 @@ class _Trainer:
         variables, optimizer, generator = self.variables, self.optimizer, self.generator
         d, p = model.input_dim, model.state_dim
 
+        # autograph=False: the loop is an explicit tf.while_loop, and converting GPflow's
+        # and TFP's Python code with autograph took most of the tracing time.
         @tf.function(
+            autograph=False,
             input_signature=[
                 tf.TensorSpec([None, d], tf.float64),
                 tf.TensorSpec([None, p], tf.float64),
-            ]
+            ],
         )
         def run_epoch(inputs: tf.Tensor, targets: tf.Tensor) -> tf.Tensor:
             n = tf.shape(inputs)[0]
