@@ -49,9 +49,10 @@ class Planner:
     def __init__(self, scenario: Scenario, settings: AgentSettings) -> None:
         self.scenario = scenario
         self.settings = settings
+        self._optimizer_cache: tuple[int, object] | None = None
 
     def _problem(self, beta: float, delta: float):
-        from moderl_ocp.ocp.problem import OCPProblem
+        from moderl_ocp.ocp import OCPProblem
 
         return OCPProblem.from_scenario(
             self.scenario, strategy=self.settings.strategy, delta=delta, beta=beta,
@@ -59,8 +60,7 @@ class Planner:
         )  # fmt: skip
 
     def _optimizer(self, snapshot, beta: float, delta: float):
-        from moderl_ocp.ocp.model import ModelFunctions
-        from moderl_ocp.ocp.transcription import TrajectoryOptimizer
+        from moderl_ocp.ocp import ModelFunctions, TrajectoryOptimizer
 
         model = ModelFunctions.from_snapshot(
             snapshot, mode_probability=self.settings.mode_probability
@@ -70,6 +70,7 @@ class Planner:
     def plan(self, snapshot, *, beta: float, delta: float, warm_start=None) -> Plan:
         """Solve from s0; ``warm_start`` is the previous episode's (T, Du) actions or None."""
         opt = self._optimizer(snapshot, beta, delta)
+        self._optimizer_cache = (id(snapshot), opt)
         guess = None if warm_start is None else np.asarray(warm_start, dtype=float)
         result = opt.solve(initial_guess=guess)
         tol = 1e-4
@@ -88,11 +89,17 @@ class Planner:
         )  # fmt: skip
 
     def mpc_policy(self, snapshot, plan: Plan, *, beta: float, delta: float):
-        """A closed-loop policy state → action that re-solves every step (warm-started by
-        the open-loop plan, shrinking the horizon towards the episode end)."""
-        from moderl_ocp.ocp import MPC, ModelFunctions
+        """A closed-loop policy state → action that re-solves every step, warm-started by
+        the open-loop plan; the horizon follows ``AgentSettings.mpc_horizon``."""
+        from moderl_ocp.ocp import MPC, MPCSettings
 
-        model = ModelFunctions.from_snapshot(
-            snapshot, mode_probability=self.settings.mode_probability
+        cached = self._optimizer_cache
+        opt = cached[1] if cached is not None and cached[0] == id(snapshot) else None
+        if opt is None:
+            opt = self._optimizer(snapshot, beta, delta)
+        settings = MPCSettings(
+            horizon_mode=self.settings.mpc_horizon, episode_length=self.scenario.horizon
         )
-        return MPC(self._problem(beta, delta), model=model, initial_actions=plan.actions)
+        mpc = MPC(opt, settings=settings)
+        mpc.reset(plan.actions if plan.usable else None)
+        return mpc

@@ -26,6 +26,8 @@ class AgentSettings:
         beta_rate: β_i = β0 · beta_rate^(i / beta_steps) (paper: 0.96).
         beta_steps: episodes per β decay step (paper: 10).
         use_mpc: execute the plan with receding-horizon MPC instead of open loop.
+        mpc_horizon: ``shrinking`` (plan to the episode end, T − t steps) or ``receding``
+            (always T steps ahead) when ``use_mpc``.
         solved_distance: the task counts as solved in an episode whose final distance to
             the target is at most this (0.25).
         solved_consecutive: stop early after this many consecutive solved episodes
@@ -53,6 +55,7 @@ class AgentSettings:
     beta_rate: float = 0.96
     beta_steps: int = 10
     use_mpc: bool = False
+    mpc_horizon: str = "shrinking"
     solved_distance: float = 0.25
     solved_consecutive: int = 3
     num_initial_trajectories: int = 50
@@ -86,6 +89,10 @@ class AgentSettings:
         if self.mode_probability not in ("paper", "integrated"):
             raise ValueError(
                 f"mode_probability must be 'paper' or 'integrated'; got {self.mode_probability!r}"
+            )
+        if self.mpc_horizon not in ("shrinking", "receding"):
+            raise ValueError(
+                f"mpc_horizon must be 'shrinking' or 'receding'; got {self.mpc_horizon!r}"
             )
         if self.risk not in ("per_step", "joint"):
             raise ValueError(f"risk must be 'per_step' or 'joint'; got {self.risk!r}")
