@@ -88,12 +88,16 @@ def section_paper(repeats: int) -> None:
              f"{r['obj']:.2f}", r["status"])  # fmt: skip
     full = load_model(ROOT / "models" / "paper_full")
     _row("\n## warm-started MPC steps, models/paper_full, shrinking horizon from T=15")
-    _row("strategy", "median step s", "p90 step s", "median iters", "episodes reaching target")
+    _row("strategy", "beta", "multiplier warm start", "median step s", "p90 step s", "median iters",
+         "episodes reaching target (<= 0.25)")  # fmt: skip
     env = QuadcopterNavigation(SC)
-    for strategy in ("greedy_constrained", "moderl"):
-        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=BETA[strategy])
+    cases = [("greedy_constrained", 0.0, False), ("greedy_constrained", 0.0, True),
+             ("moderl", 10.0, True), ("moderl", 1.0, True)]  # fmt: skip
+    for strategy, beta, wsm in cases:
+        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=beta)
         first = TrajectoryOptimizer(full, prob).solve()
-        mpc = MPC(prob, full, MPCSettings(horizon_mode="shrinking"))
+        settings = MPCSettings(horizon_mode="shrinking", warm_start_multipliers=wsm)
+        mpc = MPC(prob, full, settings)
         times, its, ok = [], [], 0
         for seed in range(repeats):
             obs, _ = env.reset(seed=seed)
@@ -105,7 +109,7 @@ def section_paper(repeats: int) -> None:
             times += mpc.solve_times[1:].tolist()  # step 0 re-solves the given plan
             its += mpc.iterations[1:].tolist()
             ok += int(np.linalg.norm(obs - np.array(SC.target)) <= 0.25)
-        _row(strategy, f"{np.median(times):.3f}", f"{np.percentile(times, 90):.3f}",
+        _row(strategy, beta, wsm, f"{np.median(times):.3f}", f"{np.percentile(times, 90):.3f}",
              np.median(its), f"{ok}/{repeats}")  # fmt: skip
 
 

@@ -123,4 +123,4 @@ def test_bounds_and_reuse_of_previous_solution():
     assert (first.actions.max(axis=0) <= np.array([0.5, 1.0]) + 1e-8).all()
     again = opt.solve()
     assert again.warm_start == "previous"
-    np.testing.assert_allclose(again.actions, first.actions, atol=1e-5)
+    np.testing.assert_allclose(again.actions, first.actions, atol=2e-4)  # default tol 1e-4

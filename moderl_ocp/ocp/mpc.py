@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -33,6 +33,10 @@ class MPCSettings:
         repair_guess: if True, a shifted plan that violates the constraint from the new
             state is replaced by the §5.1 fake-target warm start; if False (default,
             measured faster) it is handed to IPOPT as it is.
+        warm_start_multipliers: also shift the previous constraint multipliers and start
+            IPOPT from them (``warm_start_init_point=yes`` and the ``warm_start_ipopt``
+            options are added to the solver settings of the MPC's optimizers).
+        warm_start_ipopt: the IPOPT options used with ``warm_start_multipliers``.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
     """
@@ -43,6 +47,14 @@ class MPCSettings:
     recovery: bool = True
     recovery_margin: float = 1e-3
     repair_guess: bool = False
+    warm_start_multipliers: bool = True
+    warm_start_ipopt: tuple[tuple[str, Any], ...] = (
+        ("warm_start_init_point", "yes"),
+        ("mu_init", 1e-4),
+        ("warm_start_bound_push", 1e-6),
+        ("warm_start_mult_bound_push", 1e-6),
+        ("warm_start_slack_bound_push", 1e-6),
+    )
     fill: Literal["repeat", "zero"] = "repeat"
 
     def __post_init__(self) -> None:
@@ -139,8 +151,17 @@ class MPC:
             self.solver = SolverSettings() if solver is None else solver
             self._optimizers = {}
         self.settings = MPCSettings() if settings is None else settings
+        if (
+            not self._optimizers
+            and self.settings.warm_start_multipliers
+            and self.solver.solver == "ipopt"
+        ):
+            extra = dict(self.settings.warm_start_ipopt)
+            extra.update(self.solver.ipopt_options)
+            self.solver = self.solver.with_(ipopt_options=extra)
         self.steps: list[MPCStep] = []
         self._plan: np.ndarray | None = None
+        self._last: TrajectoryOptimizer | None = None
         self._t = 0
         self.optimizer(self.problem.horizon)  # build the main optimizer up front
 
@@ -165,6 +186,7 @@ class MPC:
         """
         self.steps = []
         self._t = 0
+        self._last = None
         for opt in self._optimizers.values():
             opt.reset()
         if isinstance(plan, OCPResult):
@@ -199,6 +221,9 @@ class MPC:
         horizon = self._horizon()
         opt = self.optimizer(horizon)
         guess = self._shifted(horizon)
+        lam = None
+        if self.settings.warm_start_multipliers and guess is not None and self._last is not None:
+            lam = self._last.shifted_multipliers(horizon)
         level = None
         recovered = False
         if self.problem.constrained and self.settings.recovery:
@@ -209,11 +234,13 @@ class MPC:
         result = opt.solve(
             start=s,
             initial_guess=guess,
+            lam_g=lam,
             probability_level=level,
             repair_guess=self.settings.repair_guess,
         )
         elapsed = time.perf_counter() - t0
         self._plan = result.actions
+        self._last = opt
         action = result.actions[0].copy()
         self.steps.append(MPCStep(self._t, s, action, horizon, elapsed, recovered, result))
         self._t += 1

@@ -286,11 +286,14 @@ class SolverSettings:
         hessian: ``limited-memory`` (L-BFGS, IPOPT ``hessian_approximation``) or
             ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
         max_iter: IPOPT iteration limit.
-        tol: IPOPT ``tol`` (overall optimality tolerance).
+        tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
+            objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
+            the iterations, see docs/ocp.md).
         constr_viol_tol: IPOPT ``constr_viol_tol`` (absolute constraint violation at
             convergence); tight so that the mode constraint holds to ≤ 1e-6.
         acceptable_tol: IPOPT ``acceptable_tol``.
-        acceptable_iter: IPOPT ``acceptable_iter`` (0 disables the acceptable stop).
+        acceptable_iter: IPOPT ``acceptable_iter`` (0, the default, disables the
+            "acceptable level" stop, which ended moderl solves at visibly worse objectives).
         print_level: IPOPT ``print_level`` (0 = silent).
         objective_scale: the objective is multiplied by this before it is handed to the
             solver. None = automatic: 1 / max(1, cost of the start state held for the
@@ -300,6 +303,10 @@ class SolverSettings:
         fake_target_fraction: the §5.1 warm start aims at s0 + f·(clip of s_f − s0 to the
             initial region's half-width); f is tried in this order until the
             unconstrained solution satisfies the mode constraint.
+        warm_start_tol: IPOPT ``tol`` of the §5.1 fake-target solves (a separate, lazily
+            built unconstrained optimizer: the guess only needs to be feasible, not
+            optimal). None = use this optimizer itself with ``tol``.
+        warm_start_max_iter: iteration limit of the fake-target solves.
         feasibility_tol: a guess (or solution) counts as satisfying the mode constraint
             when its largest violation is at most this.
         initial_width: half-width of the initial region S0 = s0 ± width for the fake
@@ -315,14 +322,16 @@ class SolverSettings:
     transcription: Literal["single", "multiple"] = "single"
     hessian: Literal["limited-memory", "exact"] = "limited-memory"
     max_iter: int = 200
-    tol: float = 1e-6
+    tol: float = 1e-4
     constr_viol_tol: float = 1e-8
     acceptable_tol: float = 1e-4
-    acceptable_iter: int = 5
+    acceptable_iter: int = 0
     print_level: int = 0
     objective_scale: float | None = None
     warm_start_multipliers: bool = True
     fake_target_fraction: tuple[float, ...] = (0.5, 0.25, 0.0)
+    warm_start_tol: float | None = None
+    warm_start_max_iter: int = 30
     feasibility_tol: float = 1e-6
     initial_width: float = 1.0
     jit: bool = False

@@ -280,6 +280,22 @@ class TrajectoryOptimizer:
         """The last result returned by :meth:`solve` (the next solve's default guess)."""
         return self._previous
 
+    def shifted_multipliers(self, horizon: int) -> np.ndarray | None:
+        """The last solve's constraint multipliers shifted one step ahead, for a problem of
+        ``horizon`` steps (single shooting only; None if unavailable)."""
+        lam = self._previous_lam_g
+        T, du = self.problem.horizon, self.problem.action_dim
+        n_prob = T if self.problem.constrained else 0
+        if lam is None or self._X is not None or lam.size != du * T + n_prob:
+            return None
+        bounds = lam[: du * T].reshape(T, du)[1:]
+        probs = lam[du * T :][1:]
+        while len(bounds) < horizon:
+            bounds = np.vstack([bounds, bounds[-1:]]) if len(bounds) else np.zeros((1, du))
+            if n_prob:
+                probs = np.append(probs, probs[-1] if probs.size else 0.0)
+        return np.concatenate([bounds[:horizon].ravel(), probs[:horizon] if n_prob else []])
+
     def reset(self) -> None:
         """Forget the previous solution (the next solve starts from the §5.1 warm start)."""
         self._previous = None
@@ -323,6 +339,19 @@ class TrajectoryOptimizer:
         stats["t_wall_solve"] = time.perf_counter() - t0
         return actions, stats, lam
 
+    def _warm_start_optimizer(self) -> TrajectoryOptimizer:
+        """The unconstrained (greedy) problem with the warm-start tolerances, built lazily."""
+        st = self.settings
+        if st.warm_start_tol is None:
+            return self
+        if getattr(self, "_warm", None) is None:
+            self._warm = TrajectoryOptimizer(
+                self.model,
+                self.problem.with_(strategy="greedy", beta=0.0),
+                st.with_(tol=st.warm_start_tol, max_iter=st.warm_start_max_iter, acceptable_iter=0),
+            )
+        return self._warm
+
     def _fake_target_guess(
         self, s0: np.ndarray, target: np.ndarray, level: float, timings: list[float]
     ) -> tuple[np.ndarray, dict]:
@@ -334,7 +363,11 @@ class TrajectoryOptimizer:
         for frac in self.settings.fake_target_fraction:
             fake = s0 + frac * step
             t0 = time.perf_counter()
-            actions, _, _ = self._run(s0, fake, 0.0, 0.0, zeros)
+            warm = self._warm_start_optimizer()
+            if warm is self:
+                actions, _, _ = self._run(s0, fake, 0.0, 0.0, zeros)
+            else:
+                actions, _, _ = warm._run(s0, fake, 0.0, 0.0, zeros)
             timings.append(time.perf_counter() - t0)
             actions = self._clip(actions)
             ev = self.evaluate(actions, s0, target)
