@@ -79,3 +79,26 @@ def test_cli_run_solve_json(capsys):
     assert min(record["mode_probs"][1:]) >= 0.7 - 1e-6 and record["max_violation"] <= 1e-6
     with pytest.raises(ValueError, match="strategy"):
         run_solve(str(D0), None, None, 0.3, 0.0, "pilco", False)
+
+
+def test_ocp_does_not_import_tensorflow():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, moderl_ocp.ocp as o; from moderl_ocp.ocp import testing; "
+        "testing.linear_gaussian_model(); print('tensorflow' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("strategy", ["moderl", "myopic", "aleatoric"])
+def test_exploring_strategies_report_their_entropy(strategy):
+    model = linear_gaussian_model(boundary_offset=1.0)
+    prob = PROB.with_(strategy=strategy, beta=0.5)
+    res = TrajectoryOptimizer(model, prob).solve()
+    ref = float(model.entropy_function(prob.entropy_kind, prob.horizon + 1)(res.means.T))
+    assert res.entropy_kind == prob.entropy_kind and res.entropy == pytest.approx(ref)
+    assert res.objective == pytest.approx(res.cost - 0.5 * res.entropy)
+    assert res.max_violation <= 1e-6

@@ -298,8 +298,6 @@ class SolverSettings:
         objective_scale: the objective is multiplied by this before it is handed to the
             solver. None = automatic: 1 / max(1, cost of the start state held for the
             horizon), which brings the H = 100 I terminal cost to O(1).
-        warm_start_multipliers: re-use the previous solve's multipliers (IPOPT
-            ``warm_start_init_point``) when re-solving from a previous solution (MPC).
         fake_target_fraction: the §5.1 warm start aims at s0 + f·(clip of s_f − s0 to the
             initial region's half-width); f is tried in this order until the
             unconstrained solution satisfies the mode constraint.
@@ -328,7 +326,6 @@ class SolverSettings:
     acceptable_iter: int = 0
     print_level: int = 0
     objective_scale: float | None = None
-    warm_start_multipliers: bool = True
     fake_target_fraction: tuple[float, ...] = (0.5, 0.25, 0.0)
     warm_start_tol: float | None = None
     warm_start_max_iter: int = 30
