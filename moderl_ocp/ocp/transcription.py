@@ -360,15 +360,14 @@ class TrajectoryOptimizer:
         step = np.clip(target - s0, -width, width)
         zeros = self._clip(np.zeros((self.problem.horizon, self.problem.action_dim)))
         best, best_viol = zeros, np.inf
+        iterations = 0
         for frac in self.settings.fake_target_fraction:
             fake = s0 + frac * step
             t0 = time.perf_counter()
             warm = self._warm_start_optimizer()
-            if warm is self:
-                actions, _, _ = self._run(s0, fake, 0.0, 0.0, zeros)
-            else:
-                actions, _, _ = warm._run(s0, fake, 0.0, 0.0, zeros)
+            actions, wstats, _ = warm._run(s0, fake, 0.0, 0.0, zeros)
             timings.append(time.perf_counter() - t0)
+            iterations += int(wstats.get("iter_count", 0))
             actions = self._clip(actions)
             ev = self.evaluate(actions, s0, target)
             viol = self._violation(ev, actions, level)
@@ -376,7 +375,11 @@ class TrajectoryOptimizer:
                 best, best_viol = actions, viol
             if viol <= self.settings.feasibility_tol:
                 break
-        return best, {"fake_target_solves": len(timings), "fake_target_violation": best_viol}
+        return best, {
+            "fake_target_solves": len(timings),
+            "fake_target_iterations": iterations,
+            "fake_target_violation": best_viol,
+        }
 
     def solve(
         self,
