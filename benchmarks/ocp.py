@@ -116,17 +116,17 @@ def section_paper(repeats: int) -> None:
 def section_formulation(repeats: int) -> None:
     model = load_model(ROOT / "models" / "paper_d0")
     _row("\n## formulation, models/paper_d0, T=15 (median cold s / final-solve iters)")
-    _row("transcription", "hessian", "greedy_constrained", "moderl")
-    for tr in ("single", "multiple"):
-        for hess in ("limited-memory", "exact"):
-            st = SolverSettings(transcription=tr, hessian=hess)
-            cells = []
-            for strategy in ("greedy_constrained", "moderl"):
-                r = _cold(model, strategy, repeats, st)
-                cells.append(
-                    f"{r['time']:.2f} s / {r['iters']} it ({r['status']}, obj {r['obj']:.1f})"
-                )
-            _row(tr, hess, *cells)
+    _row("transcription", "hessian", "derivatives", "greedy_constrained", "moderl")
+    configs = [("single", "limited-memory", "cached"), ("single", "limited-memory", "casadi"),
+               ("single", "exact", "casadi"), ("multiple", "limited-memory", "casadi"),
+               ("multiple", "exact", "casadi")]  # fmt: skip
+    for tr, hess, der in configs:
+        st = SolverSettings(transcription=tr, hessian=hess, derivatives=der)
+        cells = []
+        for strategy in ("greedy_constrained", "moderl"):
+            r = _cold(model, strategy, repeats, st)
+            cells.append(f"{r['time']:.2f} s / {r['iters']} it ({r['status']}, obj {r['obj']:.1f})")
+        _row(tr, hess, der, *cells)
 
 
 def section_scaling(repeats: int) -> None:

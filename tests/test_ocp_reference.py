@@ -76,13 +76,20 @@ def _reference_qp(Q, R, H, w=None, rhs=None):
     return a.reshape(T, 2), 0.5 * a @ P @ a + q @ a + const
 
 
-@pytest.mark.parametrize("transcription", ["single", "multiple"])
-def test_greedy_matches_closed_form(transcription):
+@pytest.mark.parametrize(
+    "transcription,derivatives",
+    [("single", "cached"), ("single", "casadi"), ("multiple", "casadi")],
+)
+def test_greedy_matches_closed_form(transcription, derivatives):
     model = linear_gaussian_model(A=A, B=B, c=C, W=W)
     prob = OCPProblem(start=S0, target=SF, action_low=(-50, -50), action_high=(50, 50),
                       horizon=T, strategy="greedy")  # fmt: skip
     res = TrajectoryOptimizer(
-        model, prob, SolverSettings(transcription=transcription, tol=1e-10, acceptable_iter=0)
+        model,
+        prob,
+        SolverSettings(
+            transcription=transcription, derivatives=derivatives, tol=1e-10, acceptable_iter=0
+        ),
     ).solve()
     a_ref, cost_ref = _reference_qp(prob.Q_matrix, prob.R_matrix, prob.H_matrix)
     assert res.success

@@ -285,6 +285,10 @@ class SolverSettings:
             equality constraints). The default was chosen by measurement, see docs/ocp.md.
         hessian: ``limited-memory`` (L-BFGS, IPOPT ``hessian_approximation``) or
             ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
+        derivatives: single shooting only: ``cached`` (one rollout and one forward-mode
+            Jacobian of the moment-matching chain per point, shared by f, g, ∇f and ∂g via
+            :class:`moderl_ocp.ocp.cached.CachedRollout`; needs ``hessian="limited-memory"``)
+            or ``casadi`` (plain CasADi AD on the expression graph).
         max_iter: IPOPT iteration limit.
         tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
             objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
@@ -319,6 +323,7 @@ class SolverSettings:
     solver: Literal["ipopt", "sqpmethod"] = "ipopt"
     transcription: Literal["single", "multiple"] = "single"
     hessian: Literal["limited-memory", "exact"] = "limited-memory"
+    derivatives: Literal["cached", "casadi"] = "cached"
     max_iter: int = 200
     tol: float = 1e-4
     constr_viol_tol: float = 1e-8
@@ -344,6 +349,12 @@ class SolverSettings:
             raise ValueError(
                 f"SolverSettings.hessian must be 'limited-memory' or 'exact'; got {self.hessian!r}"
             )
+        if self.derivatives not in ("cached", "casadi"):
+            raise ValueError(
+                f"SolverSettings.derivatives must be 'cached' or 'casadi'; got {self.derivatives!r}"
+            )
+        if self.derivatives == "cached" and self.hessian == "exact":
+            object.__setattr__(self, "derivatives", "casadi")  # second derivatives need AD
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise ValueError(
                 f"SolverSettings.max_iter must be an integer >= 1; got {self.max_iter!r}"

@@ -19,6 +19,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from moderl_ocp.ocp.cached import CachedRollout
 from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.problem import (
     OCPProblem,
@@ -141,7 +142,12 @@ class TrajectoryOptimizer:
         self._p_beta = opti.parameter()
         self._p_level = opti.parameter()
         self._A = opti.variable(du, T)
-        if st.transcription == "single":
+        self._cached = None
+        if st.transcription == "single" and st.derivatives == "cached":
+            self._cached = CachedRollout(fns.step, T)
+            means_next, covs_next = self._cached.split(self._cached(self._A, self._p_s0))
+            self._X = self._L = None
+        elif st.transcription == "single":
             means_next, covs_next = roll(self._p_s0, ca.MX.zeros(ds, ds), self._A)
             self._X = self._L = None
         else:

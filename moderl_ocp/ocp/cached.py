@@ -1,0 +1,121 @@
+"""A rollout node whose value and Jacobian are computed once per point and shared.
+
+IPOPT asks for f, g, ∇f and ∂g separately; with single shooting each of them would roll
+the moment-matching chain out again (and ∇f and ∂g would each differentiate it). The
+:class:`CachedRollout` callback wraps ``(A, s0) -> vec(means, covs)`` so that all four
+share one rollout per point and one forward-mode Jacobian per point (cached on the
+argument bytes). The costs, mode probabilities and entropy stay ordinary CasADi
+expressions on its output. Derivatives with respect to ``s0`` are reported as zero: the
+start state is an ``opti.parameter`` and IPOPT never differentiates with respect to it.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class _CachedJacobian(ca.Callback):
+    """(A, s0, out) -> (d out / d A, d out / d s0 = 0), served from the owner's cache."""
+
+    def __init__(self, owner: CachedRollout, name: str) -> None:
+        ca.Callback.__init__(self)
+        self._owner = owner
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return 3
+
+    def get_n_out(self) -> int:
+        return 2
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        o = self._owner
+        return [o.sp_actions, o.sp_start, ca.Sparsity.dense(o.n_out, 1)][i]
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        o = self._owner
+        if i == 0:
+            return ca.Sparsity.dense(o.n_out, o.sp_actions.numel())
+        return ca.Sparsity(o.n_out, o.sp_start.numel())
+
+    def eval(self, args):
+        return [self._owner.jacobian(args[0], args[1]), ca.DM(self.get_sparsity_out(1))]
+
+
+class CachedRollout(ca.Callback):
+    """``(A (Du, T), s0 (Ds, 1)) -> y = [vec(means_next (Ds, T)); vec(covs_next (Ds, Ds T))]``.
+
+    Args:
+        step: the model's one-step moment-matching Function.
+        horizon: T.
+        name: the callback's name.
+    """
+
+    def __init__(self, step: ca.Function, horizon: int, name: str = "cached_rollout") -> None:
+        ca.Callback.__init__(self)
+        ds, du = step.size1_in(0), step.size1_in(2)
+        self.ds, self.du, self.horizon = ds, du, horizon
+        A = ca.MX.sym("A", du, horizon)
+        s0 = ca.MX.sym("s0", ds)
+        mn, cn = step.mapaccum("rollout", horizon, 2, {})(s0, ca.MX.zeros(ds, ds), A)
+        y = ca.vertcat(ca.vec(mn), ca.vec(cn))
+        self.n_out = int(y.size1())
+        self.sp_actions, self.sp_start = A.sparsity(), s0.sparsity()
+        self._value = ca.Function("rollout_value", [A, s0], [y])
+        self._value_jac = ca.Function("rollout_jac", [A, s0], [y, ca.jacobian(y, ca.vec(A))])
+        self._kv: bytes | None = None
+        self._kj: bytes | None = None
+        self._v = self._j = None
+        self.n_evaluations = 0
+        self.n_jacobians = 0
+        self._jac_cb: _CachedJacobian | None = None
+        self.construct(name, {"enable_fd": False})
+
+    def split(self, y: ca.MX) -> tuple[ca.MX, ca.MX]:
+        """(means_next (Ds, T), covs_next (Ds, Ds T)) from the output y."""
+        n = self.ds * self.horizon
+        return ca.reshape(y[:n], self.ds, self.horizon), ca.reshape(
+            y[n:], self.ds, self.ds * self.horizon
+        )
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return [self.sp_actions, self.sp_start][i]
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.n_out, 1)
+
+    @staticmethod
+    def _key(a, s) -> bytes:
+        return np.asarray(a, dtype=np.float64).tobytes() + np.asarray(s, dtype=np.float64).tobytes()
+
+    def eval(self, args):
+        key = self._key(args[0], args[1])
+        if key != self._kv:
+            self.n_evaluations += 1
+            self._kv, self._v = key, self._value(args[0], args[1])
+        return [self._v]
+
+    def jacobian(self, a, s) -> ca.DM:
+        """d y / d vec(A) at (a, s), computed once per point (also caches the value)."""
+        key = self._key(a, s)
+        if key != self._kj:
+            self.n_jacobians += 1
+            v, j = self._value_jac(a, s)
+            self._kj, self._j = key, j
+            self._kv, self._v = key, v
+        return self._j
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac_cb = _CachedJacobian(self, name + "_cb")
+        x = [ca.MX.sym(n, self._jac_cb.sparsity_in(i)) for i, n in enumerate(inames)]
+        return ca.Function(name, x, self._jac_cb.call(x), inames, onames, opts)
