@@ -323,3 +323,24 @@ def test_load_rejects_mismatched_files(data, tmp_path):
     (tmp_path / "b" / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match="format"):
         load(tmp_path / "b")
+
+
+def test_trainer_is_reused_and_does_not_keep_the_model_alive(data):
+    import gc
+    import weakref
+
+    from moderl_ocp.dynamics import training as training_lib
+
+    m = MixtureOfSVGPExperts.from_transitions(data, num_inducing_experts=5, num_inducing_gating=5)
+    train(m, data, TrainingSettings(max_epochs=2, progress_bar=False))
+    trainer = training_lib._TRAINERS[m]
+    # epochs, patience and the progress bar do not need a new graph or optimiser
+    history = train(m, data, TrainingSettings(max_epochs=3, patience=2, progress_bar=True))
+    assert training_lib._TRAINERS[m] is trainer and len(history) <= 3
+    assert trainer.run_epoch.experimental_get_tracing_count() == 1
+    train(m, data, TrainingSettings(max_epochs=1, learning_rate=0.001, progress_bar=False))
+    assert training_lib._TRAINERS[m] is not trainer  # a new optimiser for a new step size
+    ref = weakref.ref(m)
+    del m, trainer
+    gc.collect()
+    assert ref() is None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import weakref
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -83,6 +83,24 @@ class TrainingSettings:
             raise ValueError(f"TrainingSettings.seed must be an int; got {self.seed!r}")
 
 
+#: Settings that shape the optimiser or the compiled graph; the others (epochs, patience,
+#: min_delta, progress bar) can change between train() calls without a new trainer.
+_GRAPH_FIELDS = (
+    "learning_rate",
+    "adam_epsilon",
+    "batch_size",
+    "estimator",
+    "num_quadrature_points",
+    "num_gating_samples",
+    "num_expert_samples",
+    "seed",
+)
+
+
+def _graph_key(settings: TrainingSettings) -> tuple:
+    return tuple(getattr(settings, name) for name in _GRAPH_FIELDS)
+
+
 class _Trainer:
     """The optimiser, random generator and compiled epoch function for one model/settings."""
 
@@ -107,6 +125,8 @@ class _Trainer:
         batch_size = settings.batch_size
         variables, optimizer, generator = self.variables, self.optimizer, self.generator
         d, p = model.input_dim, model.state_dim
+        # a weak reference, so the trainer (stored per model) does not keep the model alive
+        model_ref = weakref.ref(model)
 
         # autograph=False: the loop is an explicit tf.while_loop, and converting GPflow's
         # and TFP's Python code with autograph took most of the tracing time.
@@ -127,7 +147,7 @@ class _Trainer:
                 x, y = tf.gather(inputs, idx), tf.gather(targets, idx)
                 with tf.GradientTape(watch_accessed_variables=False) as tape:
                     tape.watch(variables)
-                    loss = -elbo_lib.elbo(model, x, y, num_data=n, **options)
+                    loss = -elbo_lib.elbo(model_ref(), x, y, num_data=n, **options)
                 grads = tape.gradient(loss, variables)
                 optimizer.apply_gradients(zip(grads, variables, strict=True))
                 return i + 1, total + loss
@@ -140,10 +160,10 @@ class _Trainer:
         self.run_epoch = run_epoch
 
     def matches(self, model: MixtureOfSVGPExperts, settings: TrainingSettings) -> bool:
-        """True when this trainer can be reused (same settings, same trainable variables)."""
+        """True when this trainer can be reused (same graph settings and trainable variables)."""
         current = tuple(model.trainable_variables)
         return (
-            settings == self.settings
+            _graph_key(settings) == _graph_key(self.settings)
             and len(current) == len(self.variables)
             and all(a is b for a, b in zip(current, self.variables, strict=True))
         )
@@ -151,6 +171,7 @@ class _Trainer:
 
 # One trainer per model, reused by later train() calls so that Adam's state and the
 # compiled graph carry over (the data set may grow: the graph has a None batch axis).
+# Changing a _GRAPH_FIELDS setting or the trainable set starts a new trainer (fresh Adam).
 _TRAINERS: weakref.WeakKeyDictionary[MixtureOfSVGPExperts, _Trainer] = weakref.WeakKeyDictionary()
 
 
@@ -261,8 +282,3 @@ def _determine_desired_mode(model: MixtureOfSVGPExperts, states: np.ndarray) -> 
             mode,
         )
     model.set_desired_mode(mode, source="auto")
-
-
-def settings_fields() -> list[str]:
-    """Names of the :class:`TrainingSettings` fields (for CLIs and docs)."""
-    return [f.name for f in fields(TrainingSettings)]
