@@ -122,25 +122,23 @@ def main(argv: list[str] | None = None) -> int:
         cases["N=2000"] = lambda seed: run_large(env, seed)
     out = sys.stdout
     load_start = os.getloadavg()[0]
-    rows = []
-    for name, fn in cases.items():
-        results = [fn(seed) for seed in range(1, args.runs + 1)]
-        med = {key: statistics.median(r[key] for r in results) for key in results[0]}
-        spread = (min(r["total_s"] for r in results), max(r["total_s"] for r in results))
-        rows.append((name, med, spread))
-    load_end = os.getloadavg()[0]
-    header = (
+    out.write(f"dynamics training, median of {args.runs} runs (Adam lr 0.01, B 64, patience 50)\n")
+    out.write(
         f"{'case':<8} {'N':>5} {'compile s':>9} {'train s':>8} {'total s':>8} "
         f"{'(min-max)':>13} {'epochs':>7} {'ms/epoch':>9} {'ELBO':>9}\n"
     )
-    out.write(f"dynamics training, median of {args.runs} runs (Adam lr 0.01, B 64, patience 50)\n")
-    out.write(header)
-    for name, med, (lo, hi) in rows:
+    out.flush()
+    for name, fn in cases.items():
+        results = [fn(seed) for seed in range(1, args.runs + 1)]
+        med = {key: statistics.median(r[key] for r in results) for key in results[0]}
+        lo, hi = min(r["total_s"] for r in results), max(r["total_s"] for r in results)
         out.write(
             f"{name:<8} {med['n']:>5.0f} {med['compile_s']:>9.2f} {med['train_s']:>8.2f} "
             f"{med['total_s']:>8.2f} {f'({lo:.1f}-{hi:.1f})':>13} {med['epochs']:>7.0f} "
             f"{med['ms_per_epoch']:>9.2f} {med['elbo']:>9.1f}\n"
         )
+        out.flush()
+    load_end = os.getloadavg()[0]
     out.write(
         f"load average (1 min) {load_start:.2f} at start, {load_end:.2f} at end, "
         f"{os.cpu_count()} CPUs\n"

@@ -50,6 +50,16 @@ def _reference(model, data):
     return float(model.experts[0].elbo((x, y)) - others)
 
 
+def _monte_carlo_draws(model, data, seed, repeats):
+    """``repeats`` independent Monte Carlo evaluations of the full-data bound."""
+    gen = tf.random.Generator.from_seed(seed)
+    x, y = tf.constant(data.inputs), tf.constant(data.deltas)
+    fn = tf.function(
+        lambda: elbo_lib.elbo(model, x, y, estimator="monte_carlo", generator=gen), autograph=False
+    )
+    return np.array([float(fn()) for _ in range(repeats)])
+
+
 def test_marginals_match_gpflow_predict_f(data):
     model = _randomised(data)
     mean, var = elbo_lib.experts_marginals(model, tf.constant(data.inputs))
@@ -84,17 +94,7 @@ def test_quadrature_elbo_equals_gpflow_svgp_elbo_when_gating_is_saturated(data, 
 def test_monte_carlo_elbo_within_three_standard_errors_of_gpflow(data):
     model = _randomised(data)
     _saturate_gating(model)
-    gen = tf.random.Generator.from_seed(1)
-    draws = np.array(
-        [
-            float(
-                elbo_lib.elbo(
-                    model, data.inputs, data.deltas, estimator="monte_carlo", generator=gen
-                )
-            )
-            for _ in range(40)
-        ]
-    )
+    draws = _monte_carlo_draws(model, data, seed=1, repeats=40)
     se = draws.std(ddof=1) / np.sqrt(len(draws))
     assert se > 0
     assert abs(draws.mean() - _reference(model, data)) < 3 * se
@@ -170,17 +170,7 @@ def test_softmax_gating_elbo_within_three_standard_errors_of_gpflow(data):
     model = _randomised(data, num_experts=3)
     _saturate_gating(model, value=80.0)
     assert elbo_lib.resolve_estimator(model, "auto", 3) == "monte_carlo"
-    gen = tf.random.Generator.from_seed(2)
-    draws = np.array(
-        [
-            float(
-                elbo_lib.elbo(
-                    model, data.inputs, data.deltas, estimator="monte_carlo", generator=gen
-                )
-            )
-            for _ in range(20)
-        ]
-    )
+    draws = _monte_carlo_draws(model, data, seed=2, repeats=20)
     ref = _reference(model, data)
     se = draws.std(ddof=1) / np.sqrt(len(draws))
     assert abs(draws.mean() - ref) < 3 * se + 1e-9 * abs(ref)

@@ -334,12 +334,14 @@ def test_trainer_is_reused_and_does_not_keep_the_model_alive(data):
     m = MixtureOfSVGPExperts.from_transitions(data, num_inducing_experts=5, num_inducing_gating=5)
     train(m, data, TrainingSettings(max_epochs=2, progress_bar=False))
     trainer = training_lib._TRAINERS[m]
-    # epochs, patience and the progress bar do not need a new graph or optimiser
-    history = train(m, data, TrainingSettings(max_epochs=3, patience=2, progress_bar=True))
+    # epochs, patience, seed and the progress bar need no new graph or optimiser
+    settings = TrainingSettings(max_epochs=3, patience=2, progress_bar=True, seed=7)
+    history = train(m, data, settings)
     assert training_lib._TRAINERS[m] is trainer and len(history) <= 3
     assert trainer.run_epoch.experimental_get_tracing_count() == 1
-    train(m, data, TrainingSettings(max_epochs=1, learning_rate=0.001, progress_bar=False))
-    assert training_lib._TRAINERS[m] is not trainer  # a new optimiser for a new step size
+    new = training_lib._trainer_for(m, TrainingSettings(learning_rate=0.001))
+    assert new is not trainer and training_lib._TRAINERS[m] is new  # new step size: new Adam
+    del new
     ref = weakref.ref(m)
     del m, trainer
     gc.collect()

@@ -47,7 +47,8 @@ class TrainingSettings:
     progress_bar: bool = True
     """Show a tqdm progress bar with the epoch ELBO."""
     seed: int = 0
-    """Seed of the minibatch shuffling and the Monte Carlo samples."""
+    """Seed of the minibatch shuffling and the Monte Carlo samples; each ``train`` call
+    restarts the stream from it (changing it does not recompile)."""
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "adam_epsilon"):
@@ -84,7 +85,7 @@ class TrainingSettings:
 
 
 #: Settings that shape the optimiser or the compiled graph; the others (epochs, patience,
-#: min_delta, progress bar) can change between train() calls without a new trainer.
+#: min_delta, progress bar, seed) can change between train() calls without a new trainer.
 _GRAPH_FIELDS = (
     "learning_rate",
     "adam_epsilon",
@@ -93,7 +94,6 @@ _GRAPH_FIELDS = (
     "num_quadrature_points",
     "num_gating_samples",
     "num_expert_samples",
-    "seed",
 )
 
 
@@ -240,6 +240,9 @@ def train(
         raise TypeError(f"settings must be a TrainingSettings; got {type(settings).__name__}")
     inputs, targets = check_transitions(model, transitions)
     trainer = _trainer_for(model, settings)
+    # every call restarts the shuffling/MC stream from settings.seed (reproducible, also
+    # after a checkpoint reload); resetting the generator's state does not retrace
+    trainer.generator.reset_from_seed(settings.seed)
     x, y = tf.constant(inputs), tf.constant(targets)
     history: list[float] = []
     best, since_best = math.inf, 0
