@@ -287,8 +287,9 @@ class SolverSettings:
             ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
         derivatives: single shooting only: ``cached`` (one rollout and one forward-mode
             Jacobian of the moment-matching chain per point, shared by f, g, ∇f and ∂g via
-            :class:`moderl_ocp.ocp.cached.CachedRollout`; needs ``hessian="limited-memory"``)
-            or ``casadi`` (plain CasADi AD on the expression graph).
+            :class:`moderl_ocp.ocp.cached.CachedRollout`; switched to ``casadi`` when
+            ``hessian="exact"`` or ``jit=True``) or ``casadi`` (plain CasADi AD on the
+            expression graph).
         max_iter: IPOPT iteration limit.
         tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
             objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
@@ -353,8 +354,9 @@ class SolverSettings:
             raise ValueError(
                 f"SolverSettings.derivatives must be 'cached' or 'casadi'; got {self.derivatives!r}"
             )
-        if self.derivatives == "cached" and self.hessian == "exact":
-            object.__setattr__(self, "derivatives", "casadi")  # second derivatives need AD
+        if self.derivatives == "cached" and (self.hessian == "exact" or self.jit):
+            # second derivatives and code generation need the plain CasADi graph
+            object.__setattr__(self, "derivatives", "casadi")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise ValueError(
                 f"SolverSettings.max_iter must be an integer >= 1; got {self.max_iter!r}"

@@ -170,13 +170,11 @@ class TrajectoryOptimizer:
             opti.subject_to(self._constraint >= 0)
 
         plugin: dict[str, Any] = {"print_time": False, "detect_simple_bounds": True}
-        hessian = st.hessian
         if st.jit:
             plugin.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
         plugin.update(st.plugin_options)
         if st.solver == "ipopt":
             ipopt = st.ipopt_dict()
-            ipopt["hessian_approximation"] = hessian
             self._ipopt_options = ipopt
             opti.solver("ipopt", plugin, ipopt)
         else:
