@@ -1,6 +1,7 @@
 """Benchmark: dynamics training time to early-stopping convergence.
 
-Prints a table with, per case, the median over ``--runs`` runs (different seeds) of:
+Prints a table with, per case, the median over ``--runs`` runs (different seeds) of each
+column separately (so the medians need not come from one run; ``--verbose`` prints every run):
 graph compile time, training wall time (excluding compile), total, epochs to early
 stopping, time per epoch, and the final ELBO. Cases:
 
@@ -112,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=3, help="runs per case (median reported)")
     parser.add_argument("--extra", type=int, default=300, help="points added before the retrain")
     parser.add_argument("--skip-large", action="store_true", help="skip the N=2000 case")
+    parser.add_argument("--verbose", action="store_true", help="also print every run")
     args = parser.parse_args(argv)
     env = QuadcopterNavigation(paper_scenario())
     cases = {
@@ -130,6 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     out.flush()
     for name, fn in cases.items():
         results = [fn(seed) for seed in range(1, args.runs + 1)]
+        if args.verbose:
+            for seed, r in enumerate(results, start=1):
+                out.write(
+                    f"  {name} seed {seed}: N {r['n']:.0f}, total {r['total_s']:.2f} s, "
+                    f"{r['epochs']:.0f} epochs, {r['ms_per_epoch']:.2f} ms/epoch\n"
+                )
         med = {key: statistics.median(r[key] for r in results) for key in results[0]}
         lo, hi = min(r["total_s"] for r in results), max(r["total_s"] for r in results)
         out.write(
