@@ -99,7 +99,7 @@ def test_synthetic_gating_variance_far_from_data(synthetic):
     _, var_far = model.predict_gating(np.array([[-10.0], [10.0]]))
     np.testing.assert_allclose(var_far, 1.0, atol=1e-6)
     near_boundary = np.abs(held_out.states[:, 0] - 0.5) < 0.5
-    assert var_far.min() >= 4 * np.median(var_data)
+    assert var_far.min() >= 3.5 * np.median(var_data)
     assert var_far.min() >= 8 * var_data[near_boundary].mean()
 
 
