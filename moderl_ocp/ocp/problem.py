@@ -109,6 +109,10 @@ class OCPProblem:
             ``paper`` (Eq. 18b, gating GP at the state mean) or ``integrated`` (also
             integrates over the state uncertainty); see :mod:`moderl_ocp.export`.
         desired_mode: the mode k* to stay in (must match the model's).
+        state_low: (Ds,) lower bounds on the predicted state means μ_1..μ_T, or None for
+            none (``from_scenario`` uses the scenario's domain, which the environment
+            terminates on leaving; this keeps exploration inside it).
+        state_high: (Ds,) upper bounds on the means, or None.
     """
 
     start: tuple[float, ...]
@@ -125,6 +129,8 @@ class OCPProblem:
     risk: Risk = "per_step"
     mode_probability: ModeProbabilityVariant = "paper"
     desired_mode: int = 0
+    state_low: tuple[float, ...] | None = None
+    state_high: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -166,6 +172,17 @@ class OCPProblem:
                 f"OCPProblem.desired_mode must be an integer >= 0; got {self.desired_mode!r}"
             )
         set_(self, "desired_mode", int(self.desired_mode))
+        if (self.state_low is None) != (self.state_high is None):
+            raise ValueError(
+                "OCPProblem.state_low and state_high must be given together or not at all"
+            )
+        if self.state_low is not None:
+            set_(self, "state_low", _vector("state_low", self.state_low, ds))
+            set_(self, "state_high", _vector("state_high", self.state_high, ds))
+            if np.any(np.array(self.state_low) >= np.array(self.state_high)):
+                raise ValueError(
+                    f"OCPProblem.state_low {self.state_low} must be < state_high {self.state_high}"
+                )
 
     # ------------------------------------------------------------------ views
     @property
@@ -219,6 +236,8 @@ class OCPProblem:
             d[k] = list(d[k])
         for k in ("Q", "R", "H"):
             d[k] = [list(r) for r in d[k]]
+        for k in ("state_low", "state_high"):
+            d[k] = None if d[k] is None else list(d[k])
         return d
 
     @classmethod
@@ -240,6 +259,8 @@ class OCPProblem:
             R=scenario.R_matrix,
             H=scenario.H_matrix,
             desired_mode=scenario.desired_mode,
+            state_low=scenario.domain_low,
+            state_high=scenario.domain_high,
         )
         fields.update(overrides)
         return cls(**fields)

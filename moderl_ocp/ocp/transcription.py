@@ -164,6 +164,10 @@ class TrajectoryOptimizer:
         lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
         hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
         opti.subject_to(opti.bounded(lo, self._A, hi))
+        if prob.state_low is not None:
+            slo = np.repeat(np.array(prob.state_low)[:, None], T, axis=1)
+            shi = np.repeat(np.array(prob.state_high)[:, None], T, axis=1)
+            opti.subject_to(opti.bounded(slo, means_next, shi))
         self._constraint = None
         if prob.constrained:
             self._constraint = probs - self._p_level
@@ -277,6 +281,13 @@ class TrajectoryOptimizer:
             viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
         lo, hi = np.array(self.problem.action_low), np.array(self.problem.action_high)
         viol = max(viol, float(np.max(lo - actions)), float(np.max(actions - hi)))
+        if self.problem.state_low is not None:
+            means = np.asarray(ev["means"])[1:]
+            viol = max(
+                viol,
+                float(np.max(np.array(self.problem.state_low) - means)),
+                float(np.max(means - np.array(self.problem.state_high))),
+            )
         return max(viol, 0.0)
 
     @property
