@@ -1,4 +1,4 @@
-"""Crash-safe files: atomic writes (temporary file, then rename) and a run's checkpoint."""
+"""Crash-safe files of a run: atomic JSON/npz writes and checkpoint-directory swaps."""
 
 from __future__ import annotations
 
@@ -10,17 +10,7 @@ from typing import Any
 
 import numpy as np
 
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old or the new file, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+from moderl_ocp.atomic import atomic_write_text
 
 
 def atomic_write_json(path: Path, data: Any) -> None:

@@ -20,20 +20,12 @@ from pathlib import Path
 import numpy as np
 from gpflow.utilities import parameter_dict
 
+from moderl_ocp.atomic import atomic_write_bytes as _write_atomic
 from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
 
 FORMAT = "moderl_ocp.dynamics.MixtureOfSVGPExperts/1"
 PARAMS_FILE = "params.npz"
 CONFIG_FILE = "config.json"
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def save(model: MixtureOfSVGPExperts, directory: str | os.PathLike) -> Path:
