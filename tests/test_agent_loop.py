@@ -42,11 +42,12 @@ def test_killed_run_resumes_without_loss_or_duplicates(tmp_path):
     metrics_path = run_dir / "metrics.jsonl"
     deadline = time.time() + 300
     while len(_lines(metrics_path)) < 1 and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    time.sleep(1.0)  # now inside episode 1 (training)
+        time.sleep(0.02)
+    # episode 0 is recorded; the process is now retraining for episode 1 (>= 0.5 s of work)
     assert proc.poll() is None, "the run ended before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert not (run_dir / "episodes" / "ep_001.npz").exists(), "killed too late"
     before = _lines(metrics_path)
     assert [m["episode"] for m in before] == [0]
     size_after_0 = before[0]["dataset_size"]
