@@ -151,6 +151,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     for noisy in ("matplotlib", "PIL", "ray", "filelock"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
+    if not args.verbose:  # one line per episode is printed instead
+        logging.getLogger("moderl_ocp.dynamics.training").setLevel(logging.WARNING)
     try:
         return _dispatch(args)
     except (ValueError, TypeError, FileNotFoundError) as err:

@@ -12,7 +12,7 @@ from moderl_ocp.agent.settings import AgentSettings
 log = logging.getLogger(__name__)
 
 #: `make demo`: a short run that finishes in minutes on a 2-core machine.
-DEMO_EPISODES = 6
+DEMO_EPISODES = 12
 
 
 def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:

@@ -235,7 +235,7 @@ class ModeRLRun:
             )  # fmt: skip
         settings = TrainingSettings(
             max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
-            progress_bar=s.progress,
+            progress_bar=False,  # the per-episode line is the progress
         )  # fmt: skip
         status = "ok"
         try:
