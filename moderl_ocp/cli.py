@@ -65,7 +65,7 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
     p.add_argument(
         "--resume", default=None, metavar="DIR", help="continue a killed run from its last episode"
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--quiet", action="store_true", help="no per-episode lines, only the summary")
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
         help="override any AgentSettings field, e.g. --set max_epochs=500 --set risk=joint",

@@ -61,7 +61,8 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         run = ModeRLRun.start(settings, run_dir)
     print(f"run directory: {run.run_dir}  ({run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
           f"{'MPC' if run.settings.use_mpc else 'open loop'}, {run.settings.episodes} episodes)")  # fmt: skip
-    run.run(callback=lambda m: print(_episode_line(m), flush=True))  # noqa: T201
+    quiet = args.quiet or not run.settings.progress
+    run.run(callback=None if quiet else lambda m: print(_episode_line(m), flush=True))  # noqa: T201
     from moderl_ocp.agent.sweep import summarise
     from moderl_ocp.plotting import plot_run
 

@@ -40,7 +40,7 @@ class AgentSettings:
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
         risk: ``per_step`` (paper) or ``joint`` (Bonferroni δ/T per step).
-        progress: show progress bars and per-episode lines.
+        progress: print one line per episode (``moderl-ocp run``; sweeps run quietly).
     """
 
     scenario: str = "paper"
