@@ -46,9 +46,13 @@ def main() -> None:
         })  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = save_figure(plot_strategy_comparison(snap, scenario, results, args.delta), out / "fig3_strategies")
+    paths = save_figure(
+        plot_strategy_comparison(snap, scenario, results, args.delta), out / "fig3_strategies"
+    )
     (out / "fig3_strategies.json").write_text(json.dumps(rows, indent=2))
-    header = "| strategy | status | cost | entropy | min Pr(k*) | predicted final distance | solve s |"
+    header = (
+        "| strategy | status | cost | entropy | min Pr(k*) | predicted final distance | solve s |"
+    )
     print(header)  # noqa: T201
     print("|---|---|---|---|---|---|---|")  # noqa: T201
     for r in rows:
