@@ -38,8 +38,12 @@ def _non_negative(text: str) -> float:
 def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None) -> None:
     from moderl_ocp.envs.scenario import SCENARIOS
 
-    p.add_argument("--scenario", default="paper", choices=sorted(SCENARIOS), help="task scenario")
-    p.add_argument("--strategy", default="moderl", choices=STRATEGIES, help="planning strategy")
+    p.add_argument(
+        "--scenario", default=None, choices=sorted(SCENARIOS), help="task scenario (default paper)"
+    )
+    p.add_argument(
+        "--strategy", default=None, choices=STRATEGIES, help="planning strategy (default moderl)"
+    )
     p.add_argument(
         "--delta", type=_unit_interval, default=None, help="constraint level δ (default 0.3)"
     )
@@ -58,9 +62,15 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
         help="total number of episodes of the run (with --resume: continue until this count)",
     )  # fmt: skip
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--mpc", action="store_true", help="execute plans with receding-horizon MPC")
     p.add_argument(
-        "--out", default=None, help="run directory (default runs/<scenario>-<strategy>-s<seed>)"
+        "--mpc",
+        action="store_true",
+        help="execute plans with MPC (shrinking horizon; --set mpc_horizon=receding)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="run directory (default runs/<scenario>-<strategy>-d<delta>-s<seed>[-mpc])",
     )
     p.add_argument(
         "--resume", default=None, metavar="DIR", help="continue a killed run from its last episode"
@@ -90,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="draw a run's figures (PNG and PDF) into its directory")
     p.add_argument("run_dir", help="a run directory written by `moderl-ocp run`")
     p.add_argument(
-        "--episodes", type=int, nargs="*", default=None, help="episodes for the Fig. 2 panels"
+        "--episodes", type=int, nargs="+", default=None, help="episodes for the Fig. 2 panels"
     )
 
     p = sub.add_parser(

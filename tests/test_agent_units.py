@@ -127,3 +127,49 @@ def test_every_command_has_help(capsys):
             parser.parse_args([cmd, "--help"])
         assert err.value.code == 0
     assert "usage" in capsys.readouterr().out
+
+
+def test_interrupted_swap_keeps_the_old_copy_until_the_new_one_is_in_place(tmp_path, monkeypatch):
+    import os
+
+    from moderl_ocp.agent import checkpoint as ck
+
+    run = tmp_path / "run"
+    old = run / ".checkpoint.old"
+    old.mkdir(parents=True)
+    atomic_write_json(old / "state.json", {"completed_episodes": 3})
+    tmp = run / ".checkpoint.tmp"
+    tmp.mkdir()
+    atomic_write_json(tmp / "state.json", {"completed_episodes": 4})
+    real_replace = os.replace
+
+    def killed(src, dst):  # the process dies before the new copy is renamed into place
+        if str(src).endswith(".checkpoint.tmp"):
+            raise KeyboardInterrupt
+        real_replace(src, dst)
+
+    monkeypatch.setattr(ck.os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        replace_directory(tmp, run / "checkpoint")
+    assert _checkpoint_dir(run) == old  # the last complete checkpoint survived
+    assert json.loads((old / "state.json").read_text())["completed_episodes"] == 3
+
+
+def test_resume_rejects_settings_flags(tmp_path, capsys):
+    from moderl_ocp.cli import main
+
+    assert main(["run", "--resume", str(tmp_path), "--strategy", "greedy", "--delta", "0.2"]) == 2
+    err = capsys.readouterr().err
+    assert "--strategy, --delta cannot be combined with --resume" in err and "--set" in err
+
+
+def test_sweep_refuses_a_cell_with_other_settings(tmp_path):
+    from moderl_ocp.agent.sweep import _check_existing_cells, cell_name
+
+    cell = AgentSettings(seed=1, delta=0.3, progress=False)
+    d = tmp_path / cell_name(cell)
+    d.mkdir()
+    atomic_write_json(d / "settings.json", cell.replace(beta=1.0, episodes=5).to_dict())
+    with pytest.raises(ValueError, match=r"other settings \(beta\)"):
+        _check_existing_cells(tmp_path, [cell])
+    _check_existing_cells(tmp_path, [cell.replace(beta=1.0)])  # only episodes differ: fine

@@ -26,9 +26,10 @@ from moderl_ocp.envs.geometry import points_in_polygon
 
 def test_import_does_not_load_tensorflow():
     code = (
-        "import sys, moderl_ocp, moderl_ocp.envs; "
-        "import importlib; [importlib.import_module(m) for m in "
-        "('moderl_ocp.export', 'moderl_ocp.ocp') if importlib.util.find_spec(m)]; "
+        "import sys, importlib, moderl_ocp; "
+        "[importlib.import_module(m) for m in ('moderl_ocp.envs', 'moderl_ocp.export', "
+        "'moderl_ocp.ocp', 'moderl_ocp.agent.loop', 'moderl_ocp.agent.sweep', "
+        "'moderl_ocp.plotting', 'moderl_ocp.cli')]; "
         "assert 'tensorflow' not in sys.modules, 'tensorflow imported'; "
         "import os; assert os.environ['TF_USE_LEGACY_KERAS'] == '1'"
     )

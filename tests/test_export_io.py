@@ -47,6 +47,7 @@ def test_snapshot_round_trip(tmp_path, small):
         assert (a.likelihood, a.whiten, a.jitter) == (b.likelihood, b.whiten, b.jitter)
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs a C compiler (gcc)")
 def test_export_directory_and_c_library(tmp_path, small):
     out = export_model(small, tmp_path / "exp", num_points=4)
     model = json.loads((out / "model.json").read_text())

@@ -31,10 +31,12 @@ def replace_directory(tmp_dir: Path, final_dir: Path) -> None:
     """Swap a fully written ``tmp_dir`` into place of ``final_dir``."""
     final_dir = Path(final_dir)
     old = final_dir.with_name(f".{final_dir.name}.old")
-    if old.exists():
-        shutil.rmtree(old)
     if final_dir.exists():
+        if old.exists():  # a stale copy: final_dir is complete
+            shutil.rmtree(old)
         os.replace(final_dir, old)
+    # if only ``old`` exists (an earlier swap was cut between its renames), it stays the
+    # newest complete copy until the new one is in place
     os.replace(tmp_dir, final_dir)
     if old.exists():
         shutil.rmtree(old)

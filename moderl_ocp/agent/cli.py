@@ -18,8 +18,8 @@ DEMO_EPISODES = 12
 def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
     s = AgentSettings()
     changes = {
-        "scenario": args.scenario,
-        "strategy": args.strategy,
+        "scenario": args.scenario or s.scenario,
+        "strategy": args.strategy or s.strategy,
         "use_mpc": bool(args.mpc),
         "progress": not args.quiet,
     }
@@ -53,7 +53,18 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
 
     t0 = time.perf_counter()
     if args.resume:
-        run = ModeRLRun.resume(args.resume, episodes=args.episodes)
+        fixed = {
+            "--scenario": args.scenario, "--strategy": args.strategy, "--delta": args.delta,
+            "--delta-schedule": args.delta_schedule, "--beta": args.beta, "--seed": args.seed,
+            "--mpc": args.mpc or None, "--out": args.out,
+        }  # fmt: skip
+        given = [flag for flag, value in fixed.items() if value is not None]
+        if given:
+            raise ValueError(
+                f"{', '.join(given)} cannot be combined with --resume: the run's settings.json "
+                "holds them; change a setting with --set FIELD=VALUE instead"
+            )
+        run = ModeRLRun.resume(args.resume, episodes=args.episodes, overrides=args.overrides)
     else:
         settings = _settings_from_args(args, demo)
         out = args.out or (time.strftime("runs/demo-%Y%m%d-%H%M%S") if demo else None)

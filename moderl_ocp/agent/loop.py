@@ -119,6 +119,9 @@ class ModeRLRun:
         )
         run.data = d0
         d0.save(run.run_dir / "d0.npz")
+        atomic_write_json(
+            run.run_dir / "d0_rng.json", to_jsonable(run.env.np_random.bit_generator.state)
+        )
         run.state = _State(
             completed_episodes=0,
             metrics=[],
@@ -130,33 +133,41 @@ class ModeRLRun:
         return run
 
     @classmethod
-    def resume(cls, run_dir: str | Path, episodes: int | None = None) -> ModeRLRun:
-        """Continue a run from its last completed episode; ``episodes`` raises its total."""
+    def resume(
+        cls, run_dir: str | Path, episodes: int | None = None, overrides: list[str] | None = None
+    ) -> ModeRLRun:
+        """Continue a run from its last completed episode.
+
+        Args:
+            run_dir: the run directory.
+            episodes: new total number of episodes (None keeps the run's).
+            overrides: ``FIELD=VALUE`` changes to the saved settings (e.g.
+                ``solved_consecutive=0`` to extend a run that stopped as solved).
+        """
         run_dir = Path(run_dir)
         settings_path = run_dir / "settings.json"
         if not settings_path.exists():
             raise FileNotFoundError(f"{run_dir} is not a run directory (no settings.json)")
-        settings = AgentSettings.from_dict(json.loads(settings_path.read_text()))
-        if episodes is not None and episodes != settings.episodes:
+        saved = AgentSettings.from_dict(json.loads(settings_path.read_text()))
+        settings = saved.with_overrides(list(overrides or []))
+        if episodes is not None:
             settings = settings.replace(episodes=episodes)
+        if settings != saved:
             atomic_write_json(settings_path, settings.to_dict())
         run = cls(settings, run_dir)
         ckpt = _checkpoint_dir(run_dir)
         if ckpt is None:
-            # killed before the first episode finished: start over from D0
-            d0_path = run_dir / "d0.npz"
-            if not d0_path.exists():
-                raise FileNotFoundError(f"{run_dir} has neither a checkpoint nor d0.npz")
-            run.env.reset(seed=settings.seed)
-            collect_initial_dataset(
-                run.env,
-                settings.num_initial_trajectories,
-                run.scenario.initial_width,
-                settings.seed,
-            )
+            # killed before the first episode finished: start over from D0 and its RNG state
+            d0_path, rng_path = run_dir / "d0.npz", run_dir / "d0_rng.json"
+            if not d0_path.exists() or not rng_path.exists():
+                raise FileNotFoundError(
+                    f"{run_dir} has neither a checkpoint nor d0.npz/d0_rng.json"
+                )
             run.data = Transitions.load(d0_path)
-            run.state = _State(0, [], None, to_jsonable(run.env.np_random.bit_generator.state), 0,
-                               run.scenario.desired_mode)  # fmt: skip
+            run.env.reset(seed=settings.seed)
+            env_rng = json.loads(rng_path.read_text())
+            run.env.np_random.bit_generator.state = env_rng
+            run.state = _State(0, [], None, env_rng, 0, run.scenario.desired_mode)
             return run
         from moderl_ocp.dynamics import load
 
@@ -242,14 +253,22 @@ class ModeRLRun:
             history = np.asarray(train(self.model, self.data, settings), dtype=float)
             if history.size and not np.isfinite(history[-1]):
                 raise FloatingPointError(f"training loss became {history[-1]}")
-        except (FloatingPointError, ValueError, RuntimeError) as err:  # tf errors subclass these
+        except Exception as err:  # NaN loss, tf.errors.OpError (e.g. a failed Cholesky), ...
             log.warning(
-                "episode %d: training failed (%s); keeping the previous model", episode, err
-            )
-            status = f"failed: {err}"
+                "episode %d: training failed (%s: %s); keeping the previous model",
+                episode, type(err).__name__, err,
+            )  # fmt: skip
+            status = f"failed: {type(err).__name__}: {err}"
             ckpt = _checkpoint_dir(self.run_dir)
             if ckpt is not None:
                 self.model = load(ckpt / "model")
+            else:  # nothing trained yet: start again from the untrained model
+                self.model = MixtureOfSVGPExperts.from_transitions(
+                    self.data, num_experts=s.num_experts,
+                    num_inducing_experts=s.num_inducing_experts,
+                    num_inducing_gating=s.num_inducing_gating, seed=s.seed,
+                    desired_mode=self.scenario.desired_mode,
+                )  # fmt: skip
         return time.perf_counter() - t0, status
 
     def _snapshot(self, episode: int):
@@ -278,6 +297,9 @@ class ModeRLRun:
                 mpc_time += time.perf_counter() - t0
             else:
                 a = np.asarray(plan.actions[t])
+            if not np.all(np.isfinite(a)):
+                log.warning("non-finite action %s at step %d; holding still instead", a, t)
+                a = np.zeros_like(np.asarray(self.scenario.action_low))
             nxt, reward, terminated, truncated, info = env.step(a)
             total += reward
             actions.append(info["clipped_action"])

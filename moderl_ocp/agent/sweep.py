@@ -98,6 +98,7 @@ def run_sweep(
         raise ValueError("the sweep grid is empty: give at least one seed, delta and strategy")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _check_existing_cells(out, cells)
     if address is None:
         ray.init(
             num_cpus=num_cpus,
@@ -126,6 +127,25 @@ def run_sweep(
     finally:
         ray.shutdown()
     return write_aggregate(out, cells, results)
+
+
+def _check_existing_cells(out: Path, cells: Sequence[AgentSettings]) -> None:
+    """Refuse to resume a cell whose saved settings differ from the requested ones."""
+    import json
+
+    ignored = {"episodes", "progress"}
+    for c in cells:
+        path = out / cell_name(c) / "settings.json"
+        if not path.exists():
+            continue
+        saved = json.loads(path.read_text())
+        wanted = c.to_dict()
+        diff = sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
+        if diff:
+            raise ValueError(
+                f"{path.parent} holds a run with other settings ({', '.join(diff)}); "
+                "use another --out or remove that directory"
+            )
 
 
 def write_aggregate(

@@ -158,6 +158,10 @@ class Scenario:
             raise ValueError(f"Scenario.R must be positive definite; got {self.R}")
         if not (np.isfinite(self.initial_width) and self.initial_width > 0):
             raise ValueError(f"Scenario.initial_width must be positive; got {self.initial_width!r}")
+        if not 0 <= self.desired_mode < num_modes:
+            raise ValueError(
+                f"Scenario.desired_mode must be in 0..{num_modes - 1}; got {self.desired_mode}"
+            )
         start = np.array(self.start)
         if not self.in_domain(start):
             raise ValueError(
@@ -168,10 +172,6 @@ class Scenario:
             raise ValueError(
                 f"Scenario.start {self.start} lies in mode {self.mode_at(start)}, "
                 f"not the operable/desired mode {self.desired_mode}"
-            )
-        if not 0 <= self.desired_mode < num_modes:
-            raise ValueError(
-                f"Scenario.desired_mode must be in 0..{num_modes - 1}; got {self.desired_mode}"
             )
 
     # ---------------------------------------------------------------- arrays

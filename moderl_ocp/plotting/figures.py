@@ -91,7 +91,9 @@ def plot_episode_panels(
         snap = load_snapshot(run_dir / "snapshots" / f"ep_{ep:03d}")
         data = np.load(run_dir / "episodes" / f"ep_{ep:03d}.npz")
         m = metrics[ep]
-        cs = draw_mode_probability(ax, snap, scenario, m["delta"])
+        # the per-step level: 1 − δ, or 1 − δ/T with risk="joint"
+        delta_t = m["delta"] / scenario.horizon if settings.get("risk") == "joint" else m["delta"]
+        cs = draw_mode_probability(ax, snap, scenario, delta_t)
         draw_scenario(ax, scenario, initial_region=False)
         draw_plan(ax, data["pred_means"], data["pred_covs"], data["states"])
         ax.set_title(
