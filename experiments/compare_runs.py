@@ -29,7 +29,7 @@ def main() -> None:
     args = parser.parse_args()
     groups = {}
     for item in args.groups:
-        label, sep, path = item.partition("=")
+        label, sep, path = item.rpartition("=")  # labels may contain "="
         if not sep or not Path(path).is_dir():
             parser.error(f"expected LABEL=DIR with an existing directory; got {item!r}")
         groups[label] = _runs(Path(path))
