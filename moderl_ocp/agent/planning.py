@@ -25,7 +25,7 @@ class Plan:
         mode_probs: (T+1,) predicted Pr(α_t = k*).
         status: solver status text.
         success: the solver reported success.
-        usable: the plan may be executed and reused as the next warm start.
+        usable: the solve succeeded, so the plan becomes the next episode's warm start.
         iterations: solver iterations.
         entropy: the strategy's exploration term at the plan.
         max_violation: the largest violation of the mode constraint / bounds.
@@ -68,17 +68,36 @@ class Planner:
         return TrajectoryOptimizer(model, self._problem(beta, delta))
 
     def plan(self, snapshot, *, beta: float, delta: float, warm_start=None) -> Plan:
-        """Solve from s0; ``warm_start`` is the previous episode's (T, Du) actions or None."""
+        """Solve from s0; ``warm_start`` is the last successful (T, Du) plan or None.
+
+        With a warm start, IPOPT starts from it as it is (under the retrained model it is
+        often slightly infeasible, and IPOPT recovers from there better than from the §5.1
+        fake-target repair). If that solve fails, the §5.1 warm start is tried too and the
+        better result is kept (feasible first, then successful, then lower objective).
+        """
         opt = self._optimizer(snapshot, beta, delta)
         self._optimizer_cache = (id(snapshot), opt)
-        guess = None if warm_start is None else np.asarray(warm_start, dtype=float)
-        result = opt.solve(initial_guess=guess)
         tol = 1e-4
-        usable = bool(result.success or result.max_violation <= tol)
+
+        def rank(r) -> tuple:
+            return (r.max_violation > tol, not r.success, r.objective)
+
+        if warm_start is None:
+            result = opt.solve()
+        else:
+            guess = np.asarray(warm_start, dtype=float)
+            result = opt.solve(initial_guess=guess, repair_guess=False)
+            if not result.success:
+                log.info("solve from the previous plan ended %s; trying the §5.1 warm start",
+                         result.status)  # fmt: skip
+                opt.reset()
+                result = min(result, opt.solve(), key=rank)
+        usable = bool(result.success)
         if not usable:
             log.warning(
-                "solver status %s with constraint violation %.2e: executing the best iterate, "
-                "not reusing it as a warm start", result.status, result.max_violation,
+                "solver status %s (constraint violation %.2e): executing the best iterate, "
+                "keeping the previous plan as the next warm start", result.status,
+                result.max_violation,
             )  # fmt: skip
         return Plan(
             actions=np.array(result.actions), means=np.array(result.means),
