@@ -173,3 +173,39 @@ def test_sweep_refuses_a_cell_with_other_settings(tmp_path):
     with pytest.raises(ValueError, match=r"other settings \(beta\)"):
         _check_existing_cells(tmp_path, [cell])
     _check_existing_cells(tmp_path, [cell.replace(beta=1.0)])  # only episodes differ: fine
+
+
+def test_planner_recovers_from_an_infeasible_warm_start_and_from_a_failed_solve(monkeypatch):
+    import dataclasses
+
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.export import load_snapshot
+    from moderl_ocp.ocp import TrajectoryOptimizer
+
+    snap = load_snapshot("models/paper_d0")
+    planner = Planner(paper_scenario(), AgentSettings(beta=0.0, strategy="greedy_constrained"))
+    # straight up through the unexplored region: violates Pr >= 0.7 under the D0 model
+    bad = np.tile([0.0, 5.5], (15, 1))
+    plan = planner.plan(snap, beta=0.0, delta=0.3, warm_start=bad)
+    assert plan.success and plan.usable and plan.max_violation <= 1e-6
+    assert np.min(plan.mode_probs[1:]) >= 0.7 - 1e-6
+
+    # make the solve from the warm start fail: the §5.1 fallback must still give a plan
+    real_solve = TrajectoryOptimizer.solve
+    calls = []
+
+    def solve(self, *args, **kwargs):
+        warm = kwargs.get("initial_guess") is not None
+        calls.append(warm)
+        result = real_solve(self, *args, **kwargs)
+        if warm:  # pretend IPOPT gave up from the warm start
+            return dataclasses.replace(
+                result, success=False, status="Maximum_Iterations_Exceeded", objective=1e9
+            )
+        return result
+
+    monkeypatch.setattr(TrajectoryOptimizer, "solve", solve)
+    plan2 = planner.plan(snap, beta=0.0, delta=0.3, warm_start=plan.actions)
+    assert calls == [True, False]  # the warm-started solve, then the §5.1 fallback
+    assert plan2.success and plan2.max_violation <= 1e-6  # the fallback result was kept
