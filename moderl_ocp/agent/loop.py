@@ -12,9 +12,9 @@ Run directory layout::
     checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
                          metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
                          swapped in atomically after every episode
-    episodes/ep_XXX.npz  the plan (actions, predicted means/covariances, mode probabilities)
+    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
                          and the executed trajectory (states, true modes)
-    snapshots/ep_XXX/    the exported model used to plan that episode (numpy, no TF)
+    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
     figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
 """
 
@@ -25,7 +25,7 @@ import logging
 import math
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,14 +59,7 @@ class _State:
     desired_mode: int
 
     def to_dict(self) -> dict:
-        return {
-            "completed_episodes": self.completed_episodes,
-            "metrics": self.metrics,
-            "last_actions": self.last_actions,
-            "env_rng": self.env_rng,
-            "consecutive_solved": self.consecutive_solved,
-            "desired_mode": self.desired_mode,
-        }
+        return asdict(self)
 
 
 def default_run_dir(settings: AgentSettings) -> Path:
@@ -239,11 +232,15 @@ class ModeRLRun:
 
         s = self.settings
         t0 = time.perf_counter()
-        if self.model is None:
-            self.model = MixtureOfSVGPExperts.from_transitions(
+
+        def new_model(desired_mode: int | None = None) -> MixtureOfSVGPExperts:
+            return MixtureOfSVGPExperts.from_transitions(
                 self.data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
-                num_inducing_gating=s.num_inducing_gating, seed=s.seed,
+                num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
             )  # fmt: skip
+
+        if self.model is None:
+            self.model = new_model()  # k* is found on D0 by the first training
         settings = TrainingSettings(
             max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
             progress_bar=False,  # the per-episode line is the progress
@@ -262,13 +259,8 @@ class ModeRLRun:
             ckpt = _checkpoint_dir(self.run_dir)
             if ckpt is not None:
                 self.model = load(ckpt / "model")
-            else:  # nothing trained yet: start again from the untrained model
-                self.model = MixtureOfSVGPExperts.from_transitions(
-                    self.data, num_experts=s.num_experts,
-                    num_inducing_experts=s.num_inducing_experts,
-                    num_inducing_gating=s.num_inducing_gating, seed=s.seed,
-                    desired_mode=self.scenario.desired_mode,
-                )  # fmt: skip
+            else:  # nothing trained yet: start again from an untrained model
+                self.model = new_model(desired_mode=self.scenario.desired_mode)
         return time.perf_counter() - t0, status
 
     def _snapshot(self, episode: int):

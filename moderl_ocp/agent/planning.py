@@ -49,7 +49,7 @@ class Planner:
     def __init__(self, scenario: Scenario, settings: AgentSettings) -> None:
         self.scenario = scenario
         self.settings = settings
-        self._optimizer_cache: tuple[int, object] | None = None
+        self._last: tuple[object, object] | None = None  # (snapshot, its optimizer)
 
     def _problem(self, beta: float, delta: float):
         from moderl_ocp.ocp import OCPProblem
@@ -76,7 +76,7 @@ class Planner:
         better result is kept (feasible first, then successful, then lower objective).
         """
         opt = self._optimizer(snapshot, beta, delta)
-        self._optimizer_cache = (id(snapshot), opt)
+        self._last = (snapshot, opt)
         tol = 1e-4
 
         def rank(r) -> tuple:
@@ -112,9 +112,9 @@ class Planner:
         the open-loop plan; the horizon follows ``AgentSettings.mpc_horizon``."""
         from moderl_ocp.ocp import MPC, MPCSettings
 
-        cached = self._optimizer_cache
-        opt = cached[1] if cached is not None and cached[0] == id(snapshot) else None
-        if opt is None:
+        if self._last is not None and self._last[0] is snapshot:
+            opt = self._last[1]  # built by plan() for this model: reuse it
+        else:
             opt = self._optimizer(snapshot, beta, delta)
         settings = MPCSettings(
             horizon_mode=self.settings.mpc_horizon, episode_length=self.scenario.horizon
