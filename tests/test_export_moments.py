@@ -55,16 +55,17 @@ def _mc_moments(gp, mu, S, n, seed):
 LAYOUTS = {
     # (input_dim, output_dim, whiten): single output; SeparateIndependent P = 2 (ARD per output);
     # a shared kernel (identical hyperparameters for all outputs); non-whitened
-    "single": dict(D=3, P=1, whiten=True, shared=False),
-    "separate": dict(D=4, P=2, whiten=True, shared=False),
-    "shared": dict(D=3, P=2, whiten=True, shared=True),
-    "separate_unwhitened": dict(D=3, P=3, whiten=False, shared=False),
+    # fixed seeds: str hash() is salted per process, so it must not pick the GP
+    "single": dict(D=3, P=1, whiten=True, shared=False, seed=101),
+    "separate": dict(D=4, P=2, whiten=True, shared=False, seed=202),
+    "shared": dict(D=3, P=2, whiten=True, shared=True, seed=303),
+    "separate_unwhitened": dict(D=3, P=3, whiten=False, shared=False, seed=404),
 }
 
 
 def _layout_gp(name):
     cfg = LAYOUTS[name]
-    gp = random_sparse_gp(cfg["D"], cfg["P"], 15, seed=hash(name) % 1000, low=-2, high=2,
+    gp = random_sparse_gp(cfg["D"], cfg["P"], 15, seed=cfg["seed"], low=-2, high=2,
                           whiten=cfg["whiten"])  # fmt: skip
     if cfg["shared"]:
         from dataclasses import replace
