@@ -111,3 +111,33 @@ def test_closed_loop_mpc_reaches_target_without_turbulence():
         assert len(mpc.solve_times) == SC.horizon and (mpc.solve_times > 0).all()
         good += (np.linalg.norm(obs - np.array(SC.target)) <= 0.25) and not entered
     assert good >= 9
+
+
+@needs_d0
+def test_state_backoff_keeps_the_plan_off_the_domain_edge(d0_results):
+    """From D0, moderl's exploration runs along y = −3 (the environment terminates outside
+    the domain); the scenario's back-off keeps μ_t ± (m + z·σ_t) inside at every step."""
+    model, res = d0_results
+    backed = res["moderl"]
+    prob = OCPProblem.from_scenario(SC, strategy="moderl", beta=10.0, delta=0.3)
+    assert (prob.state_margin, prob.state_backoff) == (0.1, 2.0)
+    sd = np.sqrt(np.diagonal(backed.covariances, axis1=1, axis2=2))[1:]
+    spread = prob.state_margin + prob.state_backoff * sd
+    low, high = np.array(SC.domain_low), np.array(SC.domain_high)
+    assert backed.success and backed.max_violation <= 1e-6
+    assert np.all(backed.means[1:] - spread >= low - 1e-6)
+    assert np.all(backed.means[1:] + spread <= high + 1e-6)
+    # without the back-off the same problem puts the mean on the edge itself
+    bare = TrajectoryOptimizer(model, prob.with_(state_margin=0.0, state_backoff=0.0)).solve()
+    assert bare.success
+    edge = np.minimum(bare.means[1:] - low, high - bare.means[1:]).min()
+    assert edge < 0.05 < np.minimum(backed.means[1:] - low, high - backed.means[1:]).min()
+
+
+def test_state_margin_validation():
+    with pytest.raises(ValueError, match="state_margin"):
+        OCPProblem.from_scenario(SC, state_margin=-0.1)
+    with pytest.raises(ValueError, match="leaves no room"):
+        OCPProblem.from_scenario(SC, state_margin=3.0)
+    with pytest.raises(ValueError, match="state_backoff"):
+        OCPProblem.from_scenario(SC, state_backoff=float("nan"))

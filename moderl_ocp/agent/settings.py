@@ -40,6 +40,9 @@ class AgentSettings:
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
         risk: ``per_step`` (paper) or ``joint`` (Bonferroni δ/T per step).
+        state_margin: the plan's predicted means keep this distance from the domain edge
+            (the environment terminates an episode that leaves the domain).
+        state_backoff: and, in addition, this many predicted standard deviations.
         progress: print one line per episode (``moderl-ocp run``; sweeps run quietly).
     """
 
@@ -66,6 +69,8 @@ class AgentSettings:
     patience: int = 50
     mode_probability: str = "paper"
     risk: str = "per_step"
+    state_margin: float = 0.1
+    state_backoff: float = 2.0
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -99,6 +104,10 @@ class AgentSettings:
         for name in ("num_initial_trajectories", "num_inducing_experts", "num_inducing_gating"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1; got {getattr(self, name)!r}")
+        for name in ("state_margin", "state_backoff"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0 <= value < float("inf")):
+                raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
         if self.num_experts < 2:
             raise ValueError(f"num_experts must be >= 2; got {self.num_experts!r}")
         if self.max_epochs < 1 or self.patience < 1:

@@ -82,6 +82,7 @@ class OCPProblem:
             + (μ_T − s_f)ᵀH(μ_T − s_f) + tr(HΣ_T)  −  β · exploration
         s.t.  Pr(α_t = k* | s0, a_{0:t}) ≥ 1 − δ_t,  t = 1..T,
               action_low ≤ a_t ≤ action_high,
+              state_low + m + z·σ_t ≤ μ_t ≤ state_high − m − z·σ_t  (if state bounds are set),
 
     with δ_t = δ (``risk="per_step"``, the paper) or δ/T (``risk="joint"``, Bonferroni: the
     whole trajectory then stays in mode k* with probability ≥ 1 − δ under the model).
@@ -113,6 +114,12 @@ class OCPProblem:
             none (``from_scenario`` uses the scenario's domain, which the environment
             terminates on leaving; this keeps exploration inside it).
         state_high: (Ds,) upper bounds on the means, or None.
+        state_margin: a fixed back-off m ≥ 0 from the state bounds (it absorbs model error
+            on the executed trajectory): low + m ≤ μ_t ≤ high − m (``from_scenario``: 0.1).
+        state_backoff: a back-off z ≥ 0 in predicted standard deviations, so that
+            low + m + z·σ_t ≤ μ_t ≤ high − m − z·σ_t per dimension, σ_t = sqrt(diag Σ_t);
+            z = 2 keeps each coordinate inside with probability ≳ 97.7 % under the model
+            (``from_scenario``: 2.0).
     """
 
     start: tuple[float, ...]
@@ -131,6 +138,8 @@ class OCPProblem:
     desired_mode: int = 0
     state_low: tuple[float, ...] | None = None
     state_high: tuple[float, ...] | None = None
+    state_margin: float = 0.0
+    state_backoff: float = 0.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -182,6 +191,21 @@ class OCPProblem:
             if np.any(np.array(self.state_low) >= np.array(self.state_high)):
                 raise ValueError(
                     f"OCPProblem.state_low {self.state_low} must be < state_high {self.state_high}"
+                )
+        for name in ("state_margin", "state_backoff"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise TypeError(f"OCPProblem.{name} must be a number >= 0; got {value!r}")
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"OCPProblem.{name} must be a finite number >= 0; got {value!r}")
+            set_(self, name, float(value))
+        if self.state_low is not None:
+            width = np.array(self.state_high) - np.array(self.state_low)
+            if np.any(2 * self.state_margin >= width):
+                raise ValueError(
+                    f"OCPProblem.state_margin {self.state_margin} leaves no room between "
+                    f"state_low {self.state_low} and state_high {self.state_high}; it must be "
+                    f"< {float(width.min()) / 2}"
                 )
 
     # ------------------------------------------------------------------ views
@@ -261,6 +285,8 @@ class OCPProblem:
             desired_mode=scenario.desired_mode,
             state_low=scenario.domain_low,
             state_high=scenario.domain_high,
+            state_margin=0.1,
+            state_backoff=2.0,
         )
         fields.update(overrides)
         return cls(**fields)

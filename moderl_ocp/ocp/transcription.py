@@ -33,6 +33,11 @@ from moderl_ocp.ocp.result import OCPResult
 _FAILED = "Solver_Exception"
 
 
+def _diagonals(covs: ca.MX, ds: int, T: int) -> ca.MX:
+    """(Ds, T) diagonals of T horizontally stacked (Ds, Ds) covariances."""
+    return ca.vertcat(*[covs[i, i : ds * T : ds] for i in range(ds)])
+
+
 def _as_state(name: str, value: Any, dim: int) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64).reshape(-1)
     if arr.shape != (dim,) or not np.isfinite(arr).all():
@@ -165,9 +170,17 @@ class TrajectoryOptimizer:
         hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
         opti.subject_to(opti.bounded(lo, self._A, hi))
         if prob.state_low is not None:
-            slo = np.repeat(np.array(prob.state_low)[:, None], T, axis=1)
-            shi = np.repeat(np.array(prob.state_high)[:, None], T, axis=1)
-            opti.subject_to(opti.bounded(slo, means_next, shi))
+            m = prob.state_margin
+            slo = np.repeat(np.array(prob.state_low)[:, None] + m, T, axis=1)
+            shi = np.repeat(np.array(prob.state_high)[:, None] - m, T, axis=1)
+            if prob.state_backoff > 0:
+                # σ_t = sqrt(diag Σ_t) of every step; Σ_t ≥ the expert's noise, so sqrt is smooth
+                spread = prob.state_backoff * ca.sqrt(_diagonals(covs_next, ds, T))
+                # vec(): Opti reads an inequality between (Ds, T) matrices as a matrix one
+                opti.subject_to(ca.vec(means_next - spread - ca.DM(slo)) >= 0)
+                opti.subject_to(ca.vec(ca.DM(shi) - means_next - spread) >= 0)
+            else:
+                opti.subject_to(opti.bounded(slo, means_next, shi))
         self._constraint = None
         if prob.constrained:
             self._constraint = probs - self._p_level
@@ -281,12 +294,17 @@ class TrajectoryOptimizer:
             viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
         lo, hi = np.array(self.problem.action_low), np.array(self.problem.action_high)
         viol = max(viol, float(np.max(lo - actions)), float(np.max(actions - hi)))
-        if self.problem.state_low is not None:
+        prob = self.problem
+        if prob.state_low is not None:
             means = np.asarray(ev["means"])[1:]
+            covs = np.asarray(ev["covariances"])[1:]
+            spread = prob.state_margin + prob.state_backoff * np.sqrt(
+                np.maximum(np.diagonal(covs, axis1=1, axis2=2), 0.0)
+            )
             viol = max(
                 viol,
-                float(np.max(np.array(self.problem.state_low) - means)),
-                float(np.max(means - np.array(self.problem.state_high))),
+                float(np.max(np.array(prob.state_low) - (means - spread))),
+                float(np.max((means + spread) - np.array(prob.state_high))),
             )
         return max(viol, 0.0)
 
