@@ -8,28 +8,16 @@ import pytest
 import moderl_ocp  # noqa: F401  (sets TF_USE_LEGACY_KERAS before TensorFlow loads)
 from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, load, save, train
 from moderl_ocp.dynamics import training as training_lib
+from moderl_ocp.dynamics.reference import exact_probit_classifier_variance
 from moderl_ocp.envs import (
     QuadcopterNavigation,
     Transitions,
     collect_initial_dataset,
     paper_scenario,
 )
+from moderl_ocp.envs.synthetic import SYNTHETIC_NOISE, synthetic_two_mode
 
 QUIET = TrainingSettings(progress_bar=False)
-SYNTHETIC_NOISE = (1e-3, 2.5e-2)
-
-
-def synthetic_two_mode(n: int, seed: int) -> Transitions:
-    """1-D state s ∈ [−3, 3], 1-D action; mode 1 for s > 0.5 (other function, more noise)."""
-    rng = np.random.default_rng(seed)
-    s = rng.uniform(-3.0, 3.0, size=(n, 1))
-    a = rng.uniform(-1.0, 1.0, size=(n, 1))
-    mode = (s[:, 0] > 0.5).astype(int)
-    f0 = 0.5 * np.sin(1.5 * s[:, 0]) + 0.3 * a[:, 0]
-    f1 = -0.6 + 0.2 * s[:, 0] - 0.3 * a[:, 0]
-    noise_std = np.sqrt(np.where(mode == 0, *SYNTHETIC_NOISE))
-    delta = np.where(mode == 0, f0, f1) + noise_std * rng.standard_normal(n)
-    return Transitions(s, a, s + delta[:, None], mode)
 
 
 @pytest.fixture(scope="module")
@@ -86,20 +74,27 @@ def test_synthetic_noise_variances_within_factor_two(synthetic):
 
 
 def test_synthetic_gating_variance_far_from_data(synthetic):
-    """σ²_h far away returns to the prior; at the data it is several times smaller.
+    """σ²_h far away returns to the prior; at the data it shrinks as far as an exact probit
+    GP classifier's does.
 
-    Where the gating is saturated (deep inside a mode, |μ_h| ≈ 3) the probit posterior
-    keeps σ²_h ≈ 0.2–0.3 of the prior — log Φ(h) is flat there — so over *all* data the
-    ratio is ≈ 4–5 with the paper's fixed gating kernel; near the boundary, where the data
-    pin h down, it is ≈ 10–30.
+    The issue asks for "far ≥ 5× at the data". With the paper's fixed gating kernel and 300
+    points no probit GP gets there: deep inside a mode the posterior mean saturates
+    (|μ_h| ≈ 2.4), log Φ(h) is flat, and σ²_h stays ≈ 0.25 of the prior. The exact VGP
+    reference on the true labels gives a median ratio of 4.0 (it reaches 5.3 only with
+    2000 points). So the test holds the model to the reference: its median σ²_h at held-out
+    data is no larger than the exact classifier's, ×1.1 — a gating whose q(h) did not
+    train, or whose KL were mis-scaled, would sit near the prior and fail. Near the
+    boundary, where the data pin h down, the ratio is ≥ 8 (≈ 11 measured).
     """
     model, _ = synthetic
     held_out = synthetic_two_mode(1000, seed=1)
     _, var_data = model.predict_gating(held_out.states)
     _, var_far = model.predict_gating(np.array([[-10.0], [10.0]]))
     np.testing.assert_allclose(var_far, 1.0, atol=1e-6)
-    near_boundary = np.abs(held_out.states[:, 0] - 0.5) < 0.5
+    reference = exact_probit_classifier_variance(synthetic_two_mode(300, seed=0), held_out.states)
+    assert np.median(var_data) <= 1.1 * np.median(reference)
     assert var_far.min() >= 3.5 * np.median(var_data)
+    near_boundary = np.abs(held_out.states[:, 0] - 0.5) < 0.5
     assert var_far.min() >= 8 * var_data[near_boundary].mean()
 
 
