@@ -36,6 +36,9 @@ class AgentSettings:
         num_experts: K, number of dynamic modes of the model.
         num_inducing_experts: M_f, inducing points per expert (paper: 50).
         num_inducing_gating: M_h, inducing points of the gating network (paper: 90).
+        gating_lengthscale: the gating kernel's lengthscale, fixed during training (paper:
+            0.8); a smaller one lets the learned boundary follow sharper corners but
+            extends the δ-region less far beyond the data.
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
@@ -65,6 +68,7 @@ class AgentSettings:
     num_experts: int = 2
     num_inducing_experts: int = 50
     num_inducing_gating: int = 90
+    gating_lengthscale: float = 0.8
     max_epochs: int = 20000
     patience: int = 50
     mode_probability: str = "paper"
@@ -108,6 +112,8 @@ class AgentSettings:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 <= value < float("inf")):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
+        if not (isinstance(self.gating_lengthscale, int | float) and self.gating_lengthscale > 0):
+            raise ValueError(f"gating_lengthscale must be > 0; got {self.gating_lengthscale!r}")
         if self.num_experts < 2:
             raise ValueError(f"num_experts must be >= 2; got {self.num_experts!r}")
         if self.max_epochs < 1 or self.patience < 1:

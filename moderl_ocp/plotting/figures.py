@@ -161,6 +161,19 @@ def _mean_ci(curves: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return np.arange(length), mean, 1.96 * sem
 
 
+def _label_symlog_axis(ax) -> None:
+    """Readable ticks (1, 2, 5 × 10^k, both signs) on a symlog axis, which by default labels
+    only whole decades — one label when returns span -3000 to -300."""
+    low, high = ax.get_ylim()
+    mags = np.concatenate([[1.0, 2.0, 5.0] * 10.0 ** np.array([k] * 3) for k in range(0, 7)])
+    ticks = np.unique(np.concatenate([-mags, [0.0], mags]))
+    ticks = ticks[(ticks >= low) & (ticks <= high)]
+    if ticks.size >= 2:
+        ax.set_yticks(ticks)
+        ax.set_yticklabels([f"{t:,.0f}" for t in ticks])
+        ax.minorticks_off()
+
+
 def plot_training_curves(groups: Mapping[str, Sequence[Sequence[dict]]]):
     """Paper Fig. 5 and Fig. 8: return and accumulated violating episodes against episode,
     mean and 95 % interval over seeds. ``groups`` maps a label (e.g. "δ=0.3") to a list of
@@ -180,6 +193,7 @@ def plot_training_curves(groups: Mapping[str, Sequence[Sequence[dict]]]):
     ax_r.set_xlabel("episode i")
     ax_r.set_ylabel("episode return")
     ax_r.set_yscale("symlog")
+    _label_symlog_axis(ax_r)
     ax_r.legend(fontsize=8)
     ax_r.set_title("Training curves (mean, 95% interval)")
     ax_v.set_xlabel("episode i")
