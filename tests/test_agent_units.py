@@ -44,6 +44,9 @@ def test_delta_schedule_tightens_and_is_clipped():
         ("scenario", "moon", "scenario must be one of"),
         ("num_experts", 1, "num_experts"),
         ("risk", "bonferroni", "risk must be"),
+        ("state_margin", -0.1, "state_margin must be"),
+        ("state_backoff", float("inf"), "state_backoff must be"),
+        ("gating_lengthscale", 0.0, "gating_lengthscale must be"),
     ],
 )
 def test_settings_validation(field, value, match):
@@ -209,3 +212,14 @@ def test_planner_recovers_from_an_infeasible_warm_start_and_from_a_failed_solve(
     plan2 = planner.plan(snap, beta=0.0, delta=0.3, warm_start=plan.actions)
     assert calls == [True, False]  # the warm-started solve, then the §5.1 fallback
     assert plan2.success and plan2.max_violation <= 1e-6  # the fallback result was kept
+
+
+def test_planner_problem_carries_the_domain_back_off():
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import paper_scenario
+
+    settings = AgentSettings(state_margin=0.2, state_backoff=1.5, risk="joint")
+    prob = Planner(paper_scenario(), settings)._problem(beta=2.0, delta=0.25)
+    assert (prob.state_margin, prob.state_backoff) == (0.2, 1.5)
+    assert (prob.beta, prob.delta, prob.risk) == (2.0, 0.25, "joint")
+    assert prob.state_low == paper_scenario().domain_low
