@@ -7,6 +7,9 @@ Sections:
 * paper: paper sizes (models/paper_d0, T = 15, M_f = 50, M_h = 90), cold solves (fresh
   optimizer + §5.1 warm start) per strategy, and warm-started MPC steps (models/paper_full,
   shrinking horizon, one closed-loop episode per repeat).
+  With ``--d0-models DIR ...`` (e.g. ``runs/<sweep>/*/snapshots/ep_000``, the episode-0
+  models of a sweep) it also prints the moderl cold solve on each, with the scenario's
+  state back-off and with the bare domain bound.
 * formulation: single vs multiple shooting × limited-memory vs exact Hessian.
 * scaling: T ∈ {10, 15, 30, 60} on paper_d0; M_f ∈ {50, 100, 200} on synthetic snapshots
   (moderl_ocp.ocp.testing.synthetic_snapshot: closed-form optimal q(u) for fixed
@@ -68,6 +71,27 @@ def _cold(model, strategy, repeats, settings=None, horizon=15):
         "build": opt.build_time_s,
         "result": res,
     }
+
+
+def section_d0_models(dirs: list[str]) -> None:
+    """moderl cold solves (one each) on several D0 models: back-off vs bare domain bound."""
+    _row("\n## moderl cold solve on D0 models (one solve each; seconds / final-solve iters)")
+    _row("model", "back-off m=0.1, z=2", "bare bound m=0, z=0")
+    columns: dict[str, list[float]] = {"backoff": [], "bare": []}
+    for d in dirs:
+        model = load_model(d)
+        cells = []
+        for name, margin, z in (("backoff", 0.1, 2.0), ("bare", 0.0, 0.0)):
+            prob = OCPProblem.from_scenario(SC, strategy="moderl", beta=BETA["moderl"],
+                                            state_margin=margin, state_backoff=z,
+                                            desired_mode=model.desired_mode)  # fmt: skip
+            t0 = time.perf_counter()
+            res = TrajectoryOptimizer(model, prob).solve()
+            elapsed = time.perf_counter() - t0
+            columns[name].append(elapsed)
+            cells.append(f"{elapsed:.2f} / {res.iterations}" + ("" if res.success else " failed"))
+        _row(d, *cells)
+    _row("median", *(f"{statistics.median(v):.2f}" for v in columns.values()))
 
 
 def section_paper(repeats: int) -> None:
@@ -229,12 +253,18 @@ def main() -> None:
     parser.add_argument(
         "--only", choices=("paper", "formulation", "scaling", "slsqp"), default=None
     )
+    parser.add_argument(
+        "--d0-models", nargs="+", default=[], metavar="DIR",
+        help="also time moderl cold solves on these D0 models (with the paper section)",
+    )  # fmt: skip
     args = parser.parse_args()
     sections = {"paper": section_paper, "formulation": section_formulation,
                 "slsqp": section_slsqp, "scaling": section_scaling}  # fmt: skip
     for name, fn in sections.items():
         if args.only in (None, name):
             fn(args.repeats)
+            if name == "paper" and args.d0_models:
+                section_d0_models(args.d0_models)
 
 
 if __name__ == "__main__":
