@@ -223,3 +223,14 @@ def test_planner_problem_carries_the_domain_back_off():
     assert (prob.state_margin, prob.state_backoff) == (0.2, 1.5)
     assert (prob.beta, prob.delta, prob.risk) == (2.0, 0.25, "joint")
     assert prob.state_low == paper_scenario().domain_low
+
+
+def test_beta_after_reached_replaces_the_schedule_once_reached():
+    s = AgentSettings(beta_after_reached=0.0)
+    assert s.beta_for(12, reached_before=False) == s.beta_schedule(12) > 9
+    assert s.beta_for(12, reached_before=True) == 0.0
+    assert AgentSettings().beta_for(12, reached_before=True) == s.beta_schedule(12)
+    assert AgentSettings().with_overrides(["beta_after_reached=0.5"]).beta_after_reached == 0.5
+    assert s.with_overrides(["beta_after_reached=none"]).beta_after_reached is None
+    with pytest.raises(ValueError, match="beta_after_reached"):
+        AgentSettings(beta_after_reached=-1.0)

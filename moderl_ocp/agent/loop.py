@@ -195,7 +195,8 @@ class ModeRLRun:
     def run_episode(self) -> dict:
         """Train, plan, execute, record and checkpoint one episode."""
         i = self.state.completed_episodes
-        beta = self.settings.beta_schedule(i)
+        reached_before = any(m["reached_target"] for m in self.state.metrics)
+        beta = self.settings.beta_for(i, reached_before)
         delta = self.settings.delta_schedule(i)
         train_time, train_status = self._train(i)
         snap = self._snapshot(i)

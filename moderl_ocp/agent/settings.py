@@ -25,6 +25,10 @@ class AgentSettings:
         beta: initial exploration weight β0 ≥ 0 (paper: 10).
         beta_rate: β_i = β0 · beta_rate^(i / beta_steps) (paper: 0.96).
         beta_steps: episodes per β decay step (paper: 10).
+        beta_after_reached: if set, β for every episode after the first one that reached
+            the target (exploration has found the way; the exploration term pulls plans onto
+            the constraint boundary, where the learned gating is least reliable). ``None``
+            (the paper) keeps the schedule.
         use_mpc: execute the plan with receding-horizon MPC instead of open loop.
         mpc_horizon: ``shrinking`` (plan to the episode end, T − t steps) or ``receding``
             (always T steps ahead) when ``use_mpc``.
@@ -60,6 +64,7 @@ class AgentSettings:
     beta: float = 10.0
     beta_rate: float = 0.96
     beta_steps: int = 10
+    beta_after_reached: float | None = None
     use_mpc: bool = False
     mpc_horizon: str = "shrinking"
     solved_distance: float = 0.25
@@ -92,6 +97,13 @@ class AgentSettings:
             raise ValueError(f"delta_min must be in (0, 1); got {self.delta_min!r}")
         if self.beta < 0:
             raise ValueError(f"beta must be >= 0; got {self.beta!r}")
+        if self.beta_after_reached is not None and not (
+            isinstance(self.beta_after_reached, int | float)
+            and 0 <= self.beta_after_reached < float("inf")
+        ):
+            raise ValueError(
+                f"beta_after_reached must be None or a finite number >= 0; got {self.beta_after_reached!r}"
+            )
         for name in ("delta_rate", "beta_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
@@ -120,6 +132,13 @@ class AgentSettings:
             raise ValueError(
                 f"max_epochs and patience must be >= 1; got {self.max_epochs}, {self.patience}"
             )
+
+    def beta_for(self, episode: int, reached_before: bool) -> float:
+        """β of ``episode``: the schedule, or ``beta_after_reached`` once the target has been
+        reached in an earlier episode (when that is set)."""
+        if reached_before and self.beta_after_reached is not None:
+            return float(self.beta_after_reached)
+        return self.beta_schedule(episode)
 
     @property
     def beta_schedule(self) -> ExponentialSchedule:
@@ -165,6 +184,8 @@ class AgentSettings:
                     value = int(text)
                 elif kind in ("float", float):
                     value = float(text)
+                elif kind == "float | None":
+                    value = None if text.lower() in ("none", "") else float(text)
                 else:
                     value = text
             except ValueError as err:
