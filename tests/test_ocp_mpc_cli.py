@@ -62,6 +62,43 @@ def test_solver_failure_is_a_status_not_an_exception():
     assert res.means.shape == (7, 2) and res.covariances.shape == (7, 2, 2)
 
 
+@pytest.mark.parametrize("on_failure", ["previous_plan", "best_iterate"])
+def test_failed_infeasible_step_falls_back_to_the_shifted_plan(on_failure):
+    """A step whose solve fails with an iterate that crosses the boundary applies the
+    previous plan's next action instead (``previous_plan``), or the iterate (``best_iterate``)."""
+    from dataclasses import replace
+
+    settings = MPCSettings(horizon_mode="receding", fill="zero", on_failure=on_failure)
+    mpc = MPC(PROB, linear_gaussian_model(boundary_offset=1.0), settings)
+    mpc.reset()
+    s0 = np.array(PROB.start)
+    first = mpc(s0)
+    opt = mpc.optimizer(PROB.horizon)
+    good_plan = mpc.steps[0].result.actions
+    s1 = s0 + 0.2 * first  # the model's exact next state
+    shifted = np.vstack([good_plan[1:], np.zeros((1, 2))])
+    assert opt.max_violation(shifted, start=s1) <= 1e-6  # the fallback is feasible
+    bad = np.tile([5.0, 0.0], (PROB.horizon, 1))  # full speed across x = 1
+    bad_violation = opt.max_violation(bad, start=s1)
+    assert bad_violation > 0.1
+    real_solve = opt.solve
+
+    def failing_solve(*args, **kwargs):
+        res = real_solve(*args, **kwargs)
+        return replace(res, actions=bad, success=False, status="Restoration_Failed",
+                       max_violation=bad_violation)  # fmt: skip
+
+    opt.solve = failing_solve
+    action = mpc(s1)
+    step = mpc.steps[-1]
+    if on_failure == "previous_plan":
+        assert step.fallback and step.applied_violation <= 1e-6
+        np.testing.assert_allclose(action, shifted[0])
+    else:
+        assert not step.fallback and step.applied_violation == pytest.approx(bad_violation)
+        np.testing.assert_allclose(action, bad[0])
+
+
 D0 = Path(__file__).resolve().parents[1] / "models" / "paper_d0"
 
 

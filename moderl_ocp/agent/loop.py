@@ -214,7 +214,7 @@ class ModeRLRun:
             self.run_dir / "episodes" / f"ep_{i:03d}.npz",
             actions=plan.actions, pred_means=plan.means, pred_covs=plan.covariances,
             pred_mode_probs=plan.mode_probs, states=executed["states"],
-            executed_actions=executed["actions"], modes=executed["modes"],
+            executed_actions=executed["actions"], modes=executed["modes"], **executed["mpc"],
         )  # fmt: skip
         if plan.usable:
             self.state.last_actions = np.asarray(plan.actions).tolist()
@@ -303,6 +303,13 @@ class ModeRLRun:
             obs = nxt
             if terminated or truncated:
                 break
+        steps = policy.steps if policy is not None else []
+        mpc_record = {
+            "mpc_success": np.array([st.result.success for st in steps], dtype=bool),
+            "mpc_fallback": np.array([st.fallback for st in steps], dtype=bool),
+            "mpc_recovered": np.array([st.recovered for st in steps], dtype=bool),
+            "mpc_violation": np.array([st.applied_violation for st in steps], dtype=np.float64),
+        }
         states_arr = np.array(states)
         transitions = Transitions(
             states_arr[:-1], np.array(actions), np.array(next_states), np.array(modes[:-1])
@@ -310,7 +317,7 @@ class ModeRLRun:
         return {
             "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
             "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
-            "terminated": bool(terminated),
+            "terminated": bool(terminated), "mpc": mpc_record,
         }  # fmt: skip
 
     def _metrics(
@@ -338,6 +345,9 @@ class ModeRLRun:
             "delta": float(delta),
             "entropy": float(plan.entropy),
             "max_violation": float(plan.max_violation),
+            "mpc_failed_steps": int(np.sum(~ex["mpc"]["mpc_success"])),
+            "mpc_fallback_steps": int(np.sum(ex["mpc"]["mpc_fallback"])),
+            "mpc_recovered_steps": int(np.sum(ex["mpc"]["mpc_recovered"])),
         })  # fmt: skip
 
     def _checkpoint(self) -> None:

@@ -39,6 +39,11 @@ class MPCSettings:
         warm_start_ipopt: the IPOPT options used with ``warm_start_multipliers``.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
+        on_failure: what a step does when its solve fails *and* the returned iterate
+            violates the constraints: ``previous_plan`` (default) applies the previous
+            plan shifted by one step instead, if that violates them less from the measured
+            state (the usual MPC fallback: the tail of the last feasible plan);
+            ``best_iterate`` always applies the solver's best iterate.
     """
 
     horizon_mode: Literal["receding", "shrinking"] = "receding"
@@ -56,6 +61,7 @@ class MPCSettings:
         ("warm_start_slack_bound_push", 1e-6),
     )
     fill: Literal["repeat", "zero"] = "repeat"
+    on_failure: Literal["previous_plan", "best_iterate"] = "previous_plan"
 
     def __post_init__(self) -> None:
         if self.horizon_mode not in ("receding", "shrinking"):
@@ -78,6 +84,11 @@ class MPCSettings:
             )
         if self.fill not in ("repeat", "zero"):
             raise ValueError(f"MPCSettings.fill must be 'repeat' or 'zero'; got {self.fill!r}")
+        if self.on_failure not in ("previous_plan", "best_iterate"):
+            raise ValueError(
+                "MPCSettings.on_failure must be 'previous_plan' or 'best_iterate'; "
+                f"got {self.on_failure!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -93,6 +104,10 @@ class MPCStep:
         recovered: True when the measured state violated the constraint and the level was
             lowered for this step (see ``MPCSettings.recovery``).
         result: the full :class:`OCPResult` of the step.
+        fallback: True when the solve failed infeasibly and the shifted previous plan was
+            applied instead (see ``MPCSettings.on_failure``).
+        applied_violation: the constraint violation, from the measured state, of the plan
+            whose first action was applied.
     """
 
     t: int
@@ -102,6 +117,8 @@ class MPCStep:
     solve_time_s: float
     recovered: bool
     result: OCPResult
+    fallback: bool = False
+    applied_violation: float = 0.0
 
 
 class MPC:
@@ -238,11 +255,24 @@ class MPC:
             probability_level=level,
             repair_guess=self.settings.repair_guess,
         )
+        plan, violation, fallback = result.actions, result.max_violation, False
+        tol = opt.settings.feasibility_tol
+        if (
+            self.settings.on_failure == "previous_plan"
+            and not result.success
+            and violation > tol
+            and guess is not None
+        ):
+            guess_violation = opt.max_violation(guess, start=s, probability_level=level)
+            if guess_violation < violation:
+                plan, violation, fallback = guess, guess_violation, True
         elapsed = time.perf_counter() - t0
-        self._plan = result.actions
+        self._plan = plan
         self._last = opt
-        action = result.actions[0].copy()
-        self.steps.append(MPCStep(self._t, s, action, horizon, elapsed, recovered, result))
+        action = np.array(plan[0], dtype=np.float64)
+        self.steps.append(
+            MPCStep(self._t, s, action, horizon, elapsed, recovered, result, fallback, violation)
+        )
         self._t += 1
         return action
 

@@ -284,6 +284,15 @@ class TrajectoryOptimizer:
             "entropy": float(out[4]),
         }
 
+    def max_violation(
+        self, actions: np.ndarray, start: Any = None, probability_level: float | None = None
+    ) -> float:
+        """The largest constraint violation (mode, action and state bounds) of ``actions``
+        (T, Du) rolled out from ``start`` (default: the problem's); 0 when feasible."""
+        level = self.problem.probability_level if probability_level is None else probability_level
+        a = np.asarray(actions, dtype=np.float64)
+        return self._violation(self.evaluate(a, start), a, float(level))
+
     def start_probability(self, start: Any) -> float:
         """Pr(α = k*) at a (Ds,) state (with zero covariance)."""
         return float(self._start_prob(_as_state("start", start, self.problem.state_dim)))
