@@ -62,43 +62,6 @@ def test_solver_failure_is_a_status_not_an_exception():
     assert res.means.shape == (7, 2) and res.covariances.shape == (7, 2, 2)
 
 
-@pytest.mark.parametrize("on_failure", ["previous_plan", "best_iterate"])
-def test_failed_infeasible_step_falls_back_to_the_shifted_plan(on_failure):
-    """A step whose solve fails with an iterate that crosses the boundary applies the
-    previous plan's next action instead (``previous_plan``), or the iterate (``best_iterate``)."""
-    from dataclasses import replace
-
-    settings = MPCSettings(horizon_mode="receding", fill="zero", on_failure=on_failure)
-    mpc = MPC(PROB, linear_gaussian_model(boundary_offset=1.0), settings)
-    mpc.reset()
-    s0 = np.array(PROB.start)
-    first = mpc(s0)
-    opt = mpc.optimizer(PROB.horizon)
-    good_plan = mpc.steps[0].result.actions
-    s1 = s0 + 0.2 * first  # the model's exact next state
-    shifted = np.vstack([good_plan[1:], np.zeros((1, 2))])
-    assert opt.max_violation(shifted, start=s1) <= 1e-6  # the fallback is feasible
-    bad = np.tile([5.0, 0.0], (PROB.horizon, 1))  # full speed across x = 1
-    bad_violation = opt.max_violation(bad, start=s1)
-    assert bad_violation > 0.1
-    real_solve = opt.solve
-
-    def failing_solve(*args, **kwargs):
-        res = real_solve(*args, **kwargs)
-        return replace(res, actions=bad, success=False, status="Restoration_Failed",
-                       max_violation=bad_violation)  # fmt: skip
-
-    opt.solve = failing_solve
-    action = mpc(s1)
-    step = mpc.steps[-1]
-    if on_failure == "previous_plan":
-        assert step.fallback and step.applied_violation <= 1e-6
-        np.testing.assert_allclose(action, shifted[0])
-    else:
-        assert not step.fallback and step.applied_violation == pytest.approx(bad_violation)
-        np.testing.assert_allclose(action, bad[0])
-
-
 D0 = Path(__file__).resolve().parents[1] / "models" / "paper_d0"
 
 
@@ -139,3 +102,40 @@ def test_exploring_strategies_report_their_entropy(strategy):
     assert res.entropy_kind == prob.entropy_kind and res.entropy == pytest.approx(ref)
     assert res.objective == pytest.approx(res.cost - 0.5 * res.entropy)
     assert res.max_violation <= 1e-6
+
+
+def test_recovery_lowers_the_level_only_for_the_first_steps():
+    """From a state beyond the boundary the default recovery (1 step) must bring the plan
+    back to 1 − δ from its second state on; recovery_steps=None only asks for p(s) − margin."""
+    outside = np.array([1.05, 0.0])
+    probs = {}
+    for steps in (1, None):
+        mpc = MPC(PROB, linear_gaussian_model(boundary_offset=1.0),
+                  MPCSettings(recovery_steps=steps))  # fmt: skip
+        mpc.reset()
+        mpc(outside)
+        step = mpc.steps[-1]
+        assert step.recovered and step.result.success
+        p0 = mpc.optimizer(PROB.horizon).start_probability(outside)
+        assert p0 < PROB.probability_level
+        probs[steps] = step.result.mode_probs
+        assert step.result.probability_level == pytest.approx(p0 - 1e-3)
+    assert probs[1][1] >= probs[1][0] - 1e-3 - 1e-6
+    assert np.all(probs[1][2:] >= PROB.probability_level - 1e-6)
+    assert np.all(probs[None][1:] >= probs[None][0] - 1e-3 - 1e-6)
+    assert probs[None][2:].max() < PROB.probability_level  # it settles outside instead
+    with pytest.raises(ValueError, match="recovery_steps"):
+        MPCSettings(recovery_steps=0)
+
+
+def test_per_step_probability_levels():
+    opt = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=1.0), PROB)
+    levels = np.array([0.5, 0.5, 0.9, 0.9, 0.95, 0.95])
+    res = opt.solve(probability_level=levels)
+    assert res.success and res.max_violation <= 1e-6
+    assert np.all(res.mode_probs[1:] >= levels - 1e-6)
+    assert res.probability_level == 0.5
+    with pytest.raises(ValueError, match="probability_level"):
+        opt.solve(probability_level=[0.5, 0.9])
+    with pytest.raises(ValueError, match="probability_level"):
+        opt.solve(probability_level=1.0)

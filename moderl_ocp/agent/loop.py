@@ -306,9 +306,8 @@ class ModeRLRun:
         steps = policy.steps if policy is not None else []
         mpc_record = {
             "mpc_success": np.array([st.result.success for st in steps], dtype=bool),
-            "mpc_fallback": np.array([st.fallback for st in steps], dtype=bool),
             "mpc_recovered": np.array([st.recovered for st in steps], dtype=bool),
-            "mpc_violation": np.array([st.applied_violation for st in steps], dtype=np.float64),
+            "mpc_violation": np.array([st.result.max_violation for st in steps], dtype=np.float64),
         }
         states_arr = np.array(states)
         transitions = Transitions(
@@ -346,7 +345,6 @@ class ModeRLRun:
             "entropy": float(plan.entropy),
             "max_violation": float(plan.max_violation),
             "mpc_failed_steps": int(np.sum(~ex["mpc"]["mpc_success"])),
-            "mpc_fallback_steps": int(np.sum(ex["mpc"]["mpc_fallback"])),
             "mpc_recovered_steps": int(np.sum(ex["mpc"]["mpc_recovered"])),
         })  # fmt: skip
 

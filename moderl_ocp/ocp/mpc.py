@@ -26,10 +26,15 @@ class MPCSettings:
             ``problem.horizon``).
         min_horizon: the shortest horizon ``shrinking`` uses (≥ 1).
         recovery: when the measured state already violates the mode constraint (noise
-            can push it out), solve with the level lowered to Pr(α = k* | s) −
-            ``recovery_margin`` for this step instead of raising, so the plan at least
-            does not get worse. If False, such a state raises ``ValueError``.
+            or model error can push it out), solve with the level lowered to
+            Pr(α = k* | s) − ``recovery_margin`` for the first ``recovery_steps`` steps of
+            the plan, and the full level after them, instead of raising. If False, such a
+            state raises ``ValueError``.
         recovery_margin: see ``recovery``.
+        recovery_steps: how many steps of the plan get the lowered level (≥ 1; ``None``:
+            the whole horizon). The default 1 requires the plan to be back inside the
+            δ-region from its second step on; lowering the level for the whole horizon lets
+            every re-solve settle a little further outside it.
         repair_guess: if True, a shifted plan that violates the constraint from the new
             state is replaced by the §5.1 fake-target warm start; if False (default,
             measured faster) it is handed to IPOPT as it is.
@@ -39,11 +44,6 @@ class MPCSettings:
         warm_start_ipopt: the IPOPT options used with ``warm_start_multipliers``.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
-        on_failure: what a step does when its solve fails *and* the returned iterate
-            violates the constraints: ``previous_plan`` (default) applies the previous
-            plan shifted by one step instead, if that violates them less from the measured
-            state (the usual MPC fallback: the tail of the last feasible plan);
-            ``best_iterate`` always applies the solver's best iterate.
     """
 
     horizon_mode: Literal["receding", "shrinking"] = "receding"
@@ -51,6 +51,7 @@ class MPCSettings:
     min_horizon: int = 1
     recovery: bool = True
     recovery_margin: float = 1e-3
+    recovery_steps: int | None = 1
     repair_guess: bool = False
     warm_start_multipliers: bool = True
     warm_start_ipopt: tuple[tuple[str, Any], ...] = (
@@ -61,7 +62,6 @@ class MPCSettings:
         ("warm_start_slack_bound_push", 1e-6),
     )
     fill: Literal["repeat", "zero"] = "repeat"
-    on_failure: Literal["previous_plan", "best_iterate"] = "previous_plan"
 
     def __post_init__(self) -> None:
         if self.horizon_mode not in ("receding", "shrinking"):
@@ -82,13 +82,17 @@ class MPCSettings:
             raise ValueError(
                 f"MPCSettings.recovery_margin must be in [0, 1); got {self.recovery_margin!r}"
             )
+        if self.recovery_steps is not None and (
+            isinstance(self.recovery_steps, bool)
+            or int(self.recovery_steps) != self.recovery_steps
+            or self.recovery_steps < 1
+        ):
+            raise ValueError(
+                "MPCSettings.recovery_steps must be None or an integer >= 1; "
+                f"got {self.recovery_steps!r}"
+            )
         if self.fill not in ("repeat", "zero"):
             raise ValueError(f"MPCSettings.fill must be 'repeat' or 'zero'; got {self.fill!r}")
-        if self.on_failure not in ("previous_plan", "best_iterate"):
-            raise ValueError(
-                "MPCSettings.on_failure must be 'previous_plan' or 'best_iterate'; "
-                f"got {self.on_failure!r}"
-            )
 
 
 @dataclass(frozen=True)
@@ -104,10 +108,6 @@ class MPCStep:
         recovered: True when the measured state violated the constraint and the level was
             lowered for this step (see ``MPCSettings.recovery``).
         result: the full :class:`OCPResult` of the step.
-        fallback: True when the solve failed infeasibly and the shifted previous plan was
-            applied instead (see ``MPCSettings.on_failure``).
-        applied_violation: the constraint violation, from the measured state, of the plan
-            whose first action was applied.
     """
 
     t: int
@@ -117,8 +117,6 @@ class MPCStep:
     solve_time_s: float
     recovered: bool
     result: OCPResult
-    fallback: bool = False
-    applied_violation: float = 0.0
 
 
 class MPC:
@@ -245,8 +243,12 @@ class MPC:
         recovered = False
         if self.problem.constrained and self.settings.recovery:
             p0 = opt.start_probability(s)
-            if p0 < self.problem.probability_level:
-                level, recovered = max(p0 - self.settings.recovery_margin, 0.0), True
+            full = opt.problem.probability_level
+            if p0 < full:
+                steps = self.settings.recovery_steps or horizon
+                level = np.full(horizon, full)
+                level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
+                recovered = True
         t0 = time.perf_counter()
         result = opt.solve(
             start=s,
@@ -255,24 +257,11 @@ class MPC:
             probability_level=level,
             repair_guess=self.settings.repair_guess,
         )
-        plan, violation, fallback = result.actions, result.max_violation, False
-        tol = opt.settings.feasibility_tol
-        if (
-            self.settings.on_failure == "previous_plan"
-            and not result.success
-            and violation > tol
-            and guess is not None
-        ):
-            guess_violation = opt.max_violation(guess, start=s, probability_level=level)
-            if guess_violation < violation:
-                plan, violation, fallback = guess, guess_violation, True
         elapsed = time.perf_counter() - t0
-        self._plan = plan
+        self._plan = result.actions
         self._last = opt
-        action = np.array(plan[0], dtype=np.float64)
-        self.steps.append(
-            MPCStep(self._t, s, action, horizon, elapsed, recovered, result, fallback, violation)
-        )
+        action = result.actions[0].copy()
+        self.steps.append(MPCStep(self._t, s, action, horizon, elapsed, recovered, result))
         self._t += 1
         return action
 

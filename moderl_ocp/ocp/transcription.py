@@ -38,6 +38,18 @@ def _diagonals(covs: ca.MX, ds: int, T: int) -> ca.MX:
     return ca.vertcat(*[covs[i, i : ds * T : ds] for i in range(ds)])
 
 
+def _levels(level: Any, horizon: int) -> np.ndarray:
+    """(T,) per-step probability bounds from a number or a (T,) sequence, each in [0, 1)."""
+    arr = np.asarray(level, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(horizon, float(arr))
+    if arr.shape != (horizon,) or not np.all((arr >= 0.0) & (arr < 1.0)):
+        raise ValueError(
+            f"probability_level must be a number or {horizon} numbers in [0, 1); got {level!r}"
+        )
+    return arr
+
+
 def _as_state(name: str, value: Any, dim: int) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64).reshape(-1)
     if arr.shape != (dim,) or not np.isfinite(arr).all():
@@ -145,7 +157,7 @@ class TrajectoryOptimizer:
         self._p_s0 = opti.parameter(ds)
         self._p_target = opti.parameter(ds)
         self._p_beta = opti.parameter()
-        self._p_level = opti.parameter()
+        self._p_level = opti.parameter(1, T)  # per-step bounds 1 − δ_t (MPC recovery)
         self._A = opti.variable(du, T)
         self._cached = None
         if st.transcription == "single" and st.derivatives == "cached":
@@ -231,13 +243,14 @@ class TrajectoryOptimizer:
 
     # ------------------------------------------------------------------ helpers
     def _set_parameters(
-        self, s0: np.ndarray, target: np.ndarray, beta: float, level: float
+        self, s0: np.ndarray, target: np.ndarray, beta: float, level: float | np.ndarray
     ) -> None:
         opti = self.opti
+        level = np.broadcast_to(np.asarray(level, dtype=np.float64), (self.problem.horizon,))
         opti.set_value(self._p_s0, s0)
         opti.set_value(self._p_target, target)
         opti.set_value(self._p_beta, beta)
-        opti.set_value(self._p_level, level)
+        opti.set_value(self._p_level, level[None, :])
 
     def _set_initial(self, s0: np.ndarray, actions: np.ndarray) -> None:
         self.opti.set_initial(self._A, actions.T)
@@ -284,20 +297,11 @@ class TrajectoryOptimizer:
             "entropy": float(out[4]),
         }
 
-    def max_violation(
-        self, actions: np.ndarray, start: Any = None, probability_level: float | None = None
-    ) -> float:
-        """The largest constraint violation (mode, action and state bounds) of ``actions``
-        (T, Du) rolled out from ``start`` (default: the problem's); 0 when feasible."""
-        level = self.problem.probability_level if probability_level is None else probability_level
-        a = np.asarray(actions, dtype=np.float64)
-        return self._violation(self.evaluate(a, start), a, float(level))
-
     def start_probability(self, start: Any) -> float:
         """Pr(α = k*) at a (Ds,) state (with zero covariance)."""
         return float(self._start_prob(_as_state("start", start, self.problem.state_dim)))
 
-    def _violation(self, ev: dict, actions: np.ndarray, level: float) -> float:
+    def _violation(self, ev: dict, actions: np.ndarray, level: float | np.ndarray) -> float:
         viol = 0.0
         if self.problem.constrained:
             viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
@@ -349,7 +353,7 @@ class TrajectoryOptimizer:
         s0: np.ndarray,
         target: np.ndarray,
         beta: float,
-        level: float,
+        level: float | np.ndarray,
         guess: np.ndarray,
         lam_g: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, Any], np.ndarray | None]:
@@ -395,7 +399,7 @@ class TrajectoryOptimizer:
         return self._warm
 
     def _fake_target_guess(
-        self, s0: np.ndarray, target: np.ndarray, level: float, timings: list[float]
+        self, s0: np.ndarray, target: np.ndarray, level: np.ndarray, timings: list[float]
     ) -> tuple[np.ndarray, dict]:
         """Paper §5.1: unconstrained solves towards fake targets inside S0."""
         width = self.settings.initial_width
@@ -432,7 +436,7 @@ class TrajectoryOptimizer:
         delta: float | None = None,
         initial_guess: np.ndarray | OCPResult | None = None,
         lam_g: np.ndarray | None = None,
-        probability_level: float | None = None,
+        probability_level: float | np.ndarray | None = None,
         repair_guess: bool = True,
     ) -> OCPResult:
         """Solve the problem (from ``start``, towards ``target``, with ``beta``/``delta``
@@ -453,8 +457,9 @@ class TrajectoryOptimizer:
             delta: constraint level δ ∈ (0, 1) (default: ``problem.delta``).
             initial_guess: (T, Du) actions or an :class:`OCPResult` to start from.
             lam_g: constraint multipliers to warm start IPOPT with (advanced; MPC).
-            probability_level: override of the per-step bound 1 − δ_t (advanced; MPC
-                recovery when the measured state already violates the constraint).
+            probability_level: override of the per-step bound 1 − δ_t, a number or one
+                per step (T,) (advanced; MPC recovery when the measured state already
+                violates the constraint).
             repair_guess: replace a given/previous guess that violates the constraint by
                 the §5.1 warm start (True, the paper's procedure); False hands it to IPOPT
                 as it is (MPC: a shifted plan is usually only slightly infeasible).
@@ -470,17 +475,16 @@ class TrajectoryOptimizer:
         tg = _as_state("target", prob.target if target is None else target, ds)
         b = prob.beta if beta is None else validate_beta(beta)
         d = prob.delta if delta is None else validate_delta(delta)
-        level = (
-            constraint_level(d, T, prob.risk)
-            if probability_level is None
-            else float(probability_level)
+        level = _levels(
+            constraint_level(d, T, prob.risk) if probability_level is None else probability_level,
+            T,
         )
         if prob.constrained:
             p0 = self.start_probability(s0)
-            if p0 < level:
+            if p0 < level[0]:
                 raise ValueError(
                     f"start state {s0.tolist()} already violates the mode constraint: "
-                    f"Pr(alpha = {prob.desired_mode}) = {p0:.4f} < 1 - delta_t = {level:.4f} "
+                    f"Pr(alpha = {prob.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f} "
                     f"(delta={d}, risk={prob.risk!r})"
                 )
 
@@ -533,7 +537,7 @@ class TrajectoryOptimizer:
             entropy=ev["entropy"],
             entropy_kind=prob.entropy_kind,
             beta=b,
-            probability_level=level,
+            probability_level=float(level.min()),
             status=str(stats.get("return_status", _FAILED)),
             success=bool(stats.get("success", False)),
             iterations=int(stats.get("iter_count", 0)),
@@ -553,7 +557,7 @@ class TrajectoryOptimizer:
         return result
 
     def _result_parts(
-        self, actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: float, beta: float
+        self, actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: np.ndarray, beta: float
     ) -> dict[str, Any]:
         ev = self.evaluate(actions, s0, tg)
         ev["max_violation"] = self._violation(ev, actions, level)
