@@ -31,10 +31,11 @@ class MPCSettings:
             the plan, and the full level after them, instead of raising. If False, such a
             state raises ``ValueError``.
         recovery_margin: see ``recovery``.
-        recovery_steps: how many steps of the plan get the lowered level (≥ 1; ``None``:
-            the whole horizon). The default 1 requires the plan to be back inside the
-            δ-region from its second step on; lowering the level for the whole horizon lets
-            every re-solve settle a little further outside it.
+        recovery_steps: how many steps of the plan get the lowered level (≥ 1), or
+            ``None`` (default): the whole horizon. 1 requires the plan to be back inside the
+            δ-region from its second step on; in the ModeRL sweeps that was slower to reach
+            the target (3 of 5 seeds within 20 episodes against 5 of 5) and did not lower
+            the violations (56 % against 53 % of episodes).
         repair_guess: if True, a shifted plan that violates the constraint from the new
             state is replaced by the §5.1 fake-target warm start; if False (default,
             measured faster) it is handed to IPOPT as it is.
@@ -51,7 +52,7 @@ class MPCSettings:
     min_horizon: int = 1
     recovery: bool = True
     recovery_margin: float = 1e-3
-    recovery_steps: int | None = 1
+    recovery_steps: int | None = None
     repair_guess: bool = False
     warm_start_multipliers: bool = True
     warm_start_ipopt: tuple[tuple[str, Any], ...] = (
