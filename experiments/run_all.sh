@@ -12,10 +12,15 @@ $BIN/python experiments/fig3_strategies.py --out runs/fig3
 # Q2: ModeRL solves the task (δ = 0.3), open loop as in the paper, and with MPC
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --episodes "$EPISODES" --out runs/q2-open
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --episodes "$EPISODES" --mpc --out runs/q2-mpc
-$BIN/python experiments/compare_runs.py "open loop=runs/q2-open" "MPC=runs/q2-mpc" --out runs/q2-compare
+$BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --episodes "$EPISODES" --mpc \
+  --set beta_after_reached=0 --out runs/q2-mpc-exploit
+$BIN/python experiments/compare_runs.py "open loop=runs/q2-open" "MPC=runs/q2-mpc" \
+  "MPC, β = 0 once reached=runs/q2-mpc-exploit" --out runs/q2-compare
 # Q3: the aleatoric ablation; Q4: the myopic ablation
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --strategy aleatoric myopic --episodes "$EPISODES" --out runs/q3q4
 # Q5: the constraint-level ablation, plus a δ schedule from 0.4 (×0.75 every 10 episodes)
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.1 0.2 0.3 0.4 0.5 --episodes "$EPISODES" --out runs/q5-delta
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.4 --set delta_rate=0.75 --episodes "$EPISODES" --mpc \
   --out runs/q5-schedule-mpc
+$BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --set delta_rate=0.5 --episodes "$EPISODES" --mpc \
+  --out runs/q5-schedule05-mpc
