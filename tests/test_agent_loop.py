@@ -70,6 +70,32 @@ def test_killed_run_resumes_without_loss_or_duplicates(tmp_path):
     assert (run_dir / "figures" / "fig2_episodes.png").exists()
 
 
+def test_resumed_run_repeats_the_uninterrupted_one(tmp_path):
+    """Stop after episode 0, resume from the checkpoint in a new run object: episode 1 is
+    the one an uninterrupted run has (model parameters, Adam state, data, plan warm start
+    and environment RNG all come back)."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    settings = TINY_SETTINGS.replace(episodes=2, seed=3)
+    whole = ModeRLRun.start(settings, tmp_path / "whole")
+    whole.run()
+    part = ModeRLRun.start(settings.replace(episodes=1), tmp_path / "part")
+    part.run()
+    resumed = ModeRLRun.resume(tmp_path / "part", episodes=2)
+    resumed.run()
+    timing = {"train_time_s", "solve_time_s"}
+    a, b = whole.state.metrics[1], resumed.state.metrics[1]
+    assert set(a) == set(b)
+    for key in sorted(set(a) - timing):
+        if isinstance(a[key], float):
+            assert b[key] == pytest.approx(a[key], rel=1e-9, abs=1e-9), key
+        else:
+            assert b[key] == a[key], key
+    ea = np.load(tmp_path / "whole" / "episodes" / "ep_001.npz")
+    eb = np.load(tmp_path / "part" / "episodes" / "ep_001.npz")
+    np.testing.assert_allclose(ea["states"], eb["states"], rtol=1e-9, atol=1e-12)
+
+
 def test_training_and_solver_failures_are_handled(tmp_path, monkeypatch):
     import moderl_ocp.dynamics as dyn
     from moderl_ocp.agent import loop as loop_mod

@@ -224,3 +224,29 @@ def test_softmax_gating_trains_and_predicts():
     np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-12)
     assert 0 <= model.desired_mode < 3 and model.desired_mode_source == "auto"
     assert model.predict_mode_entropy(data.states).shape == (200,)
+
+
+def test_reloaded_model_with_its_adam_state_trains_on_identically(d0, scenario_env, tmp_path):
+    """save + optimizer_state, then load + restore_optimizer_state: a second training call
+    gives the same loss history and parameters as continuing in memory; a reload without
+    the Adam state does not (its fresh moments change the first steps)."""
+    from moderl_ocp.dynamics import optimizer_state, restore_optimizer_state
+
+    short = TrainingSettings(max_epochs=40, progress_bar=False, seed=3)
+    model = MixtureOfSVGPExperts.from_transitions(d0, seed=0)
+    train(model, d0, short)
+    save(model, tmp_path / "m")
+    state = optimizer_state(model)
+    assert state and int(state["adam_000"]) > 0  # the step counter
+    more = d0 + collect_initial_dataset(scenario_env, num_trajectories=10, seed=7)
+    resumed, fresh = load(tmp_path / "m"), load(tmp_path / "m")
+    restore_optimizer_state(resumed, state, short)
+    h_mem = train(model, more, short)
+    h_res = train(resumed, more, short)
+    h_fresh = train(fresh, more, short)
+    np.testing.assert_allclose(h_res, h_mem, rtol=1e-10, atol=1e-10)
+    for a, b in zip(model.trainable_variables, resumed.trainable_variables, strict=True):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(h_fresh - h_mem)) > 1e-6
+    with pytest.raises(ValueError, match="optimizer state"):
+        restore_optimizer_state(load(tmp_path / "m"), {"adam_000": state["adam_000"]}, short)

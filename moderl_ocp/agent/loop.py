@@ -45,6 +45,7 @@ from moderl_ocp.envs import QuadcopterNavigation, Transitions, collect_initial_d
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint"
+OPTIMIZER_FILE = "optimizer.npz"
 
 
 @dataclass
@@ -168,6 +169,7 @@ class ModeRLRun:
         run.state = _State(**raw)
         run.data = Transitions.load(ckpt / "data.npz")
         run.model = load(ckpt / "model")
+        run._restore_optimizer(ckpt)
         run.env.reset(seed=settings.seed)
         run.env.np_random.bit_generator.state = run.state.env_rng
         run._write_metrics()  # drop lines of an episode that did not complete
@@ -229,7 +231,7 @@ class ModeRLRun:
 
     # --------------------------------------------------------------- pieces
     def _train(self, episode: int) -> tuple[float, str]:
-        from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, load, train
+        from moderl_ocp.dynamics import MixtureOfSVGPExperts, load, train
 
         s = self.settings
         t0 = time.perf_counter()
@@ -243,10 +245,7 @@ class ModeRLRun:
 
         if self.model is None:
             self.model = new_model()  # k* is found on D0 by the first training
-        settings = TrainingSettings(
-            max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
-            progress_bar=False,  # the per-episode line is the progress
-        )  # fmt: skip
+        settings = self._training_settings(episode)
         status = "ok"
         try:
             history = np.asarray(train(self.model, self.data, settings), dtype=float)
@@ -261,9 +260,33 @@ class ModeRLRun:
             ckpt = _checkpoint_dir(self.run_dir)
             if ckpt is not None:
                 self.model = load(ckpt / "model")
+                self._restore_optimizer(ckpt)
             else:  # nothing trained yet: start again from an untrained model
                 self.model = new_model(desired_mode=self.scenario.desired_mode)
         return time.perf_counter() - t0, status
+
+    def _training_settings(self, episode: int):
+        from moderl_ocp.dynamics import TrainingSettings
+
+        s = self.settings
+        return TrainingSettings(
+            max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
+            progress_bar=False,  # the per-episode line is the progress
+        )  # fmt: skip
+
+    def _restore_optimizer(self, ckpt: Path) -> None:
+        """Give the loaded model its Adam state back, so training continues as without the
+        reload (checkpoints written before the state was saved have none: fresh Adam)."""
+        from moderl_ocp.dynamics import restore_optimizer_state
+
+        path = ckpt / OPTIMIZER_FILE
+        if not path.exists():
+            log.warning("%s has no %s: training continues with a fresh Adam", ckpt, OPTIMIZER_FILE)
+            return
+        with np.load(path) as data:
+            state = {k: data[k] for k in data.files}
+        if state:  # empty when the checkpointed model was never trained (failed episode 0)
+            restore_optimizer_state(self.model, state, self._training_settings(0))
 
     def _snapshot(self, episode: int):
         from moderl_ocp.export import save_snapshot, snapshot
@@ -349,7 +372,7 @@ class ModeRLRun:
         })  # fmt: skip
 
     def _checkpoint(self) -> None:
-        from moderl_ocp.dynamics import save
+        from moderl_ocp.dynamics import optimizer_state, save
 
         tmp = self.run_dir / f".{CHECKPOINT}.tmp"
         if tmp.exists():
@@ -357,6 +380,7 @@ class ModeRLRun:
         tmp.mkdir(parents=True)
         self.data.save(tmp / "data.npz")
         save(self.model, tmp / "model")
+        np.savez(tmp / OPTIMIZER_FILE, **optimizer_state(self.model))
         atomic_write_json(tmp / "state.json", self.state.to_dict())
         replace_directory(tmp, self.run_dir / CHECKPOINT)
         self._write_metrics()

@@ -7,6 +7,8 @@ Public API:
 * :class:`MixtureOfSVGPExperts` — the model (``from_transitions`` builds one from data);
 * :class:`TrainingSettings` and :func:`train` — ELBO maximisation with early stopping;
 * :func:`save` / :func:`load` — ``params.npz`` + ``config.json`` round trip;
+* :func:`optimizer_state` / :func:`restore_optimizer_state` — the Adam state, so that a
+  reloaded model trains on exactly as before (checkpoints);
 * :mod:`moderl_ocp.dynamics.elbo` — the bound of paper Eq. 12 and its estimators;
 * :mod:`moderl_ocp.dynamics.predictions` — numpy predictions (also model methods).
 """
@@ -24,6 +26,19 @@ _gpflow.config.set_default_float(_np.float64)
 
 from moderl_ocp.dynamics.io import load, save  # noqa: E402
 from moderl_ocp.dynamics.model import MixtureOfSVGPExperts  # noqa: E402
-from moderl_ocp.dynamics.training import TrainingSettings, train  # noqa: E402
+from moderl_ocp.dynamics.training import (  # noqa: E402
+    TrainingSettings,
+    optimizer_state,
+    restore_optimizer_state,
+    train,
+)
 
-__all__ = ["MixtureOfSVGPExperts", "TrainingSettings", "load", "save", "train"]
+__all__ = [
+    "MixtureOfSVGPExperts",
+    "TrainingSettings",
+    "load",
+    "optimizer_state",
+    "restore_optimizer_state",
+    "save",
+    "train",
+]

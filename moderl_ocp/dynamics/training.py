@@ -183,6 +183,50 @@ def _trainer_for(model: MixtureOfSVGPExperts, settings: TrainingSettings) -> _Tr
     return trainer
 
 
+def optimizer_state(model: MixtureOfSVGPExperts) -> dict[str, np.ndarray]:
+    """The Adam state (step count and moment estimates) of ``model``'s trainer, as arrays
+    named ``adam_000``, ``adam_001``, …; empty if the model has not been trained yet.
+
+    Save it next to the model (:func:`moderl_ocp.dynamics.save` holds the parameters only)
+    and give it to :func:`restore_optimizer_state` after loading, so that training
+    continues exactly as if the process had not stopped.
+    """
+    trainer = _TRAINERS.get(model)
+    if trainer is None:
+        return {}
+    return {f"adam_{i:03d}": v.numpy() for i, v in enumerate(trainer.optimizer.variables)}
+
+
+def restore_optimizer_state(
+    model: MixtureOfSVGPExperts,
+    state: dict[str, np.ndarray],
+    settings: TrainingSettings | None = None,
+) -> None:
+    """Give ``model`` a trainer for ``settings`` whose Adam state is ``state`` (from
+    :func:`optimizer_state` of a model with the same structure and trainable set).
+
+    Raises:
+        ValueError: ``state`` does not fit the optimizer (count or shapes differ).
+    """
+    if settings is None:
+        settings = TrainingSettings()
+    trainer = _trainer_for(model, settings)
+    variables = list(trainer.optimizer.variables)
+    names = [f"adam_{i:03d}" for i in range(len(variables))]
+    if sorted(state) != names:
+        raise ValueError(
+            f"optimizer state has {len(state)} arrays; this model's Adam has {len(variables)}"
+        )
+    for name, var in zip(names, variables, strict=True):
+        value = np.asarray(state[name])
+        if tuple(value.shape) != tuple(var.shape):
+            raise ValueError(
+                f"optimizer state {name} has shape {value.shape}; expected {tuple(var.shape)}"
+            )
+    for name, var in zip(names, variables, strict=True):
+        var.assign(np.asarray(state[name], dtype=var.dtype.as_numpy_dtype))
+
+
 def check_transitions(
     model: MixtureOfSVGPExperts, transitions: Any
 ) -> tuple[np.ndarray, np.ndarray]:
