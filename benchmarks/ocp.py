@@ -225,7 +225,9 @@ def section_slsqp(repeats: int) -> None:
     )
     _row("strategy", "IPOPT s / it / obj / viol", "SLSQP s / it / obj / viol", "SLSQP/IPOPT time")
     for strategy in ("greedy_constrained", "moderl"):
-        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=BETA[strategy])
+        # no state bounds: slsqp_solve poses the mode constraint and the action box only
+        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=BETA[strategy],
+                                        state_low=None, state_high=None)  # fmt: skip
         opt = TrajectoryOptimizer(model, prob)
         guess = opt.solve().stats  # builds everything once
         ipo, sl = [], []
@@ -258,6 +260,8 @@ def main() -> None:
         help="also time moderl cold solves on these D0 models (with the paper section)",
     )  # fmt: skip
     args = parser.parse_args()
+    if args.d0_models and args.only not in (None, "paper"):
+        parser.error(f"--d0-models belongs to the paper section; got --only {args.only}")
     sections = {"paper": section_paper, "formulation": section_formulation,
                 "slsqp": section_slsqp, "scaling": section_scaling}  # fmt: skip
     for name, fn in sections.items():

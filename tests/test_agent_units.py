@@ -47,6 +47,9 @@ def test_delta_schedule_tightens_and_is_clipped():
         ("state_margin", -0.1, "state_margin must be"),
         ("state_backoff", float("inf"), "state_backoff must be"),
         ("gating_lengthscale", 0.0, "gating_lengthscale must be"),
+        ("state_margin", 3.0, "leaves no room"),
+        ("state_margin", True, "state_margin must be"),
+        ("beta_after_reached", True, "beta_after_reached"),
     ],
 )
 def test_settings_validation(field, value, match):

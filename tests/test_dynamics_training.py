@@ -80,9 +80,10 @@ def test_synthetic_gating_variance_far_from_data(synthetic):
     The issue asks for "far ≥ 5× at the data". With the paper's fixed gating kernel and 300
     points no probit GP gets there: deep inside a mode the posterior mean saturates
     (|μ_h| ≈ 2.4), log Φ(h) is flat, and σ²_h stays ≈ 0.25 of the prior. The exact VGP
-    reference on the true labels gives a median ratio of 4.0 (it reaches 5.3 only with
-    2000 points). So the test holds the model to the reference: its median σ²_h at held-out
-    data is no larger than the exact classifier's, ×1.1 — a gating whose q(h) did not
+    reference on the true labels gives a median ratio of 4.0 (a probit SVGP on the true
+    labels reaches 5.3 only with 2000 points). So the test holds the model to the
+    reference: its median σ²_h at held-out data is no larger than the exact
+    classifier's, ×1.1 — a gating whose q(h) did not
     train, or whose KL were mis-scaled, would sit near the prior and fail. Near the
     boundary, where the data pin h down, the ratio is ≥ 8 (≈ 11 measured).
     """
@@ -250,3 +251,6 @@ def test_reloaded_model_with_its_adam_state_trains_on_identically(d0, scenario_e
     assert np.max(np.abs(h_fresh - h_mem)) > 1e-6
     with pytest.raises(ValueError, match="optimizer state"):
         restore_optimizer_state(load(tmp_path / "m"), {"adam_000": state["adam_000"]}, short)
+    # a change of k* changes the trainable set: the old Adam state is stale and not offered
+    model.set_desired_mode(1 - model.desired_mode)
+    assert optimizer_state(model) == {}

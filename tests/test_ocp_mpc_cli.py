@@ -105,8 +105,8 @@ def test_exploring_strategies_report_their_entropy(strategy):
 
 
 def test_recovery_lowers_the_level_only_for_the_first_steps():
-    """From a state beyond the boundary the default recovery (1 step) must bring the plan
-    back to 1 − δ from its second state on; recovery_steps=None only asks for p(s) − margin."""
+    """From a state beyond the boundary, recovery_steps=1 must bring the plan back to 1 − δ
+    from its second state on; recovery_steps=None (the default) asks for p(s) − margin only."""
     outside = np.array([1.05, 0.0])
     probs = {}
     for steps in (1, None):
@@ -126,6 +126,7 @@ def test_recovery_lowers_the_level_only_for_the_first_steps():
     assert probs[None][2:].max() < PROB.probability_level  # it settles outside instead
     with pytest.raises(ValueError, match="recovery_steps"):
         MPCSettings(recovery_steps=0)
+    assert MPCSettings(recovery_steps=2.0).recovery_steps == 2
 
 
 def test_per_step_probability_levels():

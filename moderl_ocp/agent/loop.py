@@ -285,8 +285,12 @@ class ModeRLRun:
             return
         with np.load(path) as data:
             state = {k: data[k] for k in data.files}
-        if state:  # empty when the checkpointed model was never trained (failed episode 0)
+        if not state:  # the model was never trained, or its trainer was stale: fresh Adam
+            return
+        try:
             restore_optimizer_state(self.model, state, self._training_settings(0))
+        except ValueError as err:
+            log.warning("%s: %s; training continues with a fresh Adam", path, err)
 
     def _snapshot(self, episode: int):
         from moderl_ocp.export import save_snapshot, snapshot

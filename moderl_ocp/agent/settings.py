@@ -6,6 +6,11 @@ from dataclasses import asdict, dataclass, fields
 
 from moderl_ocp.agent.schedules import ExponentialSchedule
 
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 STRATEGIES = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
 
 
@@ -98,8 +103,7 @@ class AgentSettings:
         if self.beta < 0:
             raise ValueError(f"beta must be >= 0; got {self.beta!r}")
         if self.beta_after_reached is not None and not (
-            isinstance(self.beta_after_reached, int | float)
-            and 0 <= self.beta_after_reached < float("inf")
+            _is_number(self.beta_after_reached) and 0 <= self.beta_after_reached < float("inf")
         ):
             raise ValueError(
                 f"beta_after_reached must be None or a finite number >= 0; got {self.beta_after_reached!r}"
@@ -122,9 +126,16 @@ class AgentSettings:
                 raise ValueError(f"{name} must be >= 1; got {getattr(self, name)!r}")
         for name in ("state_margin", "state_backoff"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0 <= value < float("inf")):
+            if not (_is_number(value) and 0 <= value < float("inf")):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
-        if not (isinstance(self.gating_lengthscale, int | float) and self.gating_lengthscale > 0):
+        scenario = SCENARIOS[self.scenario]()
+        width = min(h - lo for lo, h in zip(scenario.domain_low, scenario.domain_high, strict=True))
+        if 2 * self.state_margin >= width:
+            raise ValueError(
+                f"state_margin {self.state_margin} leaves no room in the {self.scenario!r} "
+                f"domain {scenario.domain_low}..{scenario.domain_high}; it must be < {width / 2}"
+            )
+        if not (_is_number(self.gating_lengthscale) and self.gating_lengthscale > 0):
             raise ValueError(f"gating_lengthscale must be > 0; got {self.gating_lengthscale!r}")
         if self.num_experts < 2:
             raise ValueError(f"num_experts must be >= 2; got {self.num_experts!r}")

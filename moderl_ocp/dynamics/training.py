@@ -192,7 +192,10 @@ def optimizer_state(model: MixtureOfSVGPExperts) -> dict[str, np.ndarray]:
     continues exactly as if the process had not stopped.
     """
     trainer = _TRAINERS.get(model)
-    if trainer is None:
+    # a trainer whose variables are no longer the model's trainable set (e.g. k* was
+    # determined after the first training, which changes what is fixed) is stale: the next
+    # train() starts a fresh Adam, so there is no state to carry over
+    if trainer is None or not trainer.matches(model, trainer.settings):
         return {}
     return {f"adam_{i:03d}": v.numpy() for i, v in enumerate(trainer.optimizer.variables)}
 

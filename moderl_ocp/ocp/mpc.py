@@ -83,15 +83,18 @@ class MPCSettings:
             raise ValueError(
                 f"MPCSettings.recovery_margin must be in [0, 1); got {self.recovery_margin!r}"
             )
-        if self.recovery_steps is not None and (
-            isinstance(self.recovery_steps, bool)
-            or int(self.recovery_steps) != self.recovery_steps
-            or self.recovery_steps < 1
-        ):
-            raise ValueError(
-                "MPCSettings.recovery_steps must be None or an integer >= 1; "
-                f"got {self.recovery_steps!r}"
-            )
+        if self.recovery_steps is not None:
+            if (
+                isinstance(self.recovery_steps, bool)
+                or not isinstance(self.recovery_steps, int | float)
+                or int(self.recovery_steps) != self.recovery_steps
+                or self.recovery_steps < 1
+            ):
+                raise ValueError(
+                    "MPCSettings.recovery_steps must be None or an integer >= 1; "
+                    f"got {self.recovery_steps!r}"
+                )
+            object.__setattr__(self, "recovery_steps", int(self.recovery_steps))
         if self.fill not in ("repeat", "zero"):
             raise ValueError(f"MPCSettings.fill must be 'repeat' or 'zero'; got {self.fill!r}")
 
@@ -107,7 +110,7 @@ class MPCStep:
         horizon: the horizon solved.
         solve_time_s: wall time of the solve.
         recovered: True when the measured state violated the constraint and the level was
-            lowered for this step (see ``MPCSettings.recovery``).
+            lowered in this step's solve (see ``MPCSettings.recovery``).
         result: the full :class:`OCPResult` of the step.
     """
 

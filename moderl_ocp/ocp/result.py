@@ -39,7 +39,8 @@ class OCPResult:
             ``entropy_kind``); 0 for the greedy strategies.
         entropy_kind: ``joint``/``myopic``/``aleatoric`` or None.
         beta: the exploration weight used.
-        probability_level: the per-step lower bound used (1 − δ or 1 − δ/T).
+        probability_level: the per-step lower bound used (1 − δ or 1 − δ/T); with per-step
+            levels (MPC recovery) the lowest of them.
         status: the solver's return status (IPOPT ``return_status``, e.g.
             ``Solve_Succeeded``), or ``Invalid_Number_Detected``-style failures.
         success: True when the solver reported success.
@@ -47,7 +48,8 @@ class OCPResult:
         solve_time_s: wall time of the whole ``solve()`` call, warm start included.
         solver_time_s: wall time of the final ``opti.solve()`` call alone.
         max_violation: max over t of max(0, level − Pr(α_t = k*)) for t = 1..T (0 for
-            unconstrained strategies), and of the action-bound violations.
+            unconstrained strategies), of the action-bound violations and, with state
+            bounds, of low + m + z·σ_t ≤ μ_t ≤ high − m − z·σ_t.
         warm_start: how the initial guess was obtained: ``given``, ``previous``,
             ``fake_target`` (paper §5.1) or ``zeros``.
         stats: further solver statistics (a plain dict: ``t_wall_*`` timings, number of
