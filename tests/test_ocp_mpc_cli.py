@@ -140,3 +140,26 @@ def test_per_step_probability_levels():
         opt.solve(probability_level=[0.5, 0.9])
     with pytest.raises(ValueError, match="probability_level"):
         opt.solve(probability_level=1.0)
+
+
+@pytest.mark.parametrize("backoff", [0.0, 2.0])
+def test_shifted_multipliers_cover_the_state_bounds(backoff):
+    """With state bounds every constraint block (actions, state bounds, mode) is shifted by
+    one step; before, any state bound made the multiplier warm start silently unavailable."""
+    prob = PROB.with_(state_low=(-3.0, -3.0), state_high=(3.0, 3.0), state_margin=0.1,
+                      state_backoff=backoff)  # fmt: skip
+    opt = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=1.0), prob)
+    opt.solve()
+    lam = opt._previous_lam_g
+    T, blocks = prob.horizon, [2, 2] + ([2] if backoff else []) + [1]
+    assert lam.size == opt.opti.ng == T * sum(blocks)
+    shifted = opt.shifted_multipliers(T)
+    assert shifted is not None and shifted.size == lam.size
+    offset = 0
+    for rows in blocks:
+        old = lam[offset : offset + rows * T].reshape(T, rows)
+        new = shifted[offset : offset + rows * T].reshape(T, rows)
+        np.testing.assert_array_equal(new[:-1], old[1:])
+        np.testing.assert_array_equal(new[-1], old[-1])
+        offset += rows * T
+    assert opt.shifted_multipliers(T - 2).size == (T - 2) * sum(blocks)

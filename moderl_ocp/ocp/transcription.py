@@ -326,21 +326,36 @@ class TrajectoryOptimizer:
         """The last result returned by :meth:`solve` (the next solve's default guess)."""
         return self._previous
 
+    def _constraint_blocks(self) -> list[int]:
+        """Rows per step of each constraint block, in the order they were posed: the action
+        box (Du), the state bounds (Ds once, or twice with a back-off), the mode constraint."""
+        prob = self.problem
+        blocks = [prob.action_dim]
+        if prob.state_low is not None:
+            blocks += [prob.state_dim] * (2 if prob.state_backoff > 0 else 1)
+        if prob.constrained:
+            blocks.append(1)
+        return blocks
+
     def shifted_multipliers(self, horizon: int) -> np.ndarray | None:
         """The last solve's constraint multipliers shifted one step ahead, for a problem of
-        ``horizon`` steps (single shooting only; None if unavailable)."""
+        ``horizon`` steps with the same constraints (single shooting only; None if
+        unavailable). Every per-step block drops its first step and repeats its last."""
         lam = self._previous_lam_g
-        T, du = self.problem.horizon, self.problem.action_dim
-        n_prob = T if self.problem.constrained else 0
-        if lam is None or self._X is not None or lam.size != du * T + n_prob:
+        T = self.problem.horizon
+        blocks = self._constraint_blocks()
+        if lam is None or self._X is not None or lam.size != T * sum(blocks):
             return None
-        bounds = lam[: du * T].reshape(T, du)[1:]
-        probs = lam[du * T :][1:]
-        while len(bounds) < horizon:
-            bounds = np.vstack([bounds, bounds[-1:]]) if len(bounds) else np.zeros((1, du))
-            if n_prob:
-                probs = np.append(probs, probs[-1] if probs.size else 0.0)
-        return np.concatenate([bounds[:horizon].ravel(), probs[:horizon] if n_prob else []])
+        out, offset = [], 0
+        for rows in blocks:
+            block = lam[offset : offset + rows * T].reshape(T, rows)[1:]  # column-major (rows, T)
+            offset += rows * T
+            if len(block) == 0:
+                block = np.zeros((1, rows))
+            while len(block) < horizon:
+                block = np.vstack([block, block[-1:]])
+            out.append(block[:horizon].ravel())
+        return np.concatenate(out)
 
     def reset(self) -> None:
         """Forget the previous solution (the next solve starts from the §5.1 warm start)."""
