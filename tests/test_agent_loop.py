@@ -155,3 +155,17 @@ def test_tiny_sweep_on_local_ray(tmp_path):
         assert len(metrics) == 1 and metrics[0]["delta"] == float(r["delta"])
     assert (tmp_path / "sweep" / "fig5_returns.png").exists()
     assert (tmp_path / "sweep" / "fig8_violations.pdf").exists()
+
+
+def test_resume_warns_about_settings_an_older_version_did_not_write(tmp_path, caplog):
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    ModeRLRun.start(TINY_SETTINGS.replace(episodes=1), tmp_path / "old")
+    path = tmp_path / "old" / "settings.json"
+    raw = json.loads(path.read_text())
+    del raw["state_margin"], raw["beta_after_reached"]
+    path.write_text(json.dumps(raw))
+    with caplog.at_level("WARNING", logger="moderl_ocp.agent.loop"):
+        run = ModeRLRun.resume(tmp_path / "old")
+    assert "beta_after_reached, state_margin" in caplog.text
+    assert run.settings.state_margin == AgentSettings().state_margin

@@ -25,7 +25,7 @@ import logging
 import math
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -142,7 +142,15 @@ class ModeRLRun:
         settings_path = run_dir / "settings.json"
         if not settings_path.exists():
             raise FileNotFoundError(f"{run_dir} is not a run directory (no settings.json)")
-        saved = AgentSettings.from_dict(json.loads(settings_path.read_text()))
+        raw_settings = json.loads(settings_path.read_text())
+        missing = sorted({f.name for f in fields(AgentSettings)} - set(raw_settings))
+        if missing:
+            log.warning(
+                "%s was written by an older version without %s; the resumed run uses their "
+                "defaults (%s)", settings_path, ", ".join(missing),
+                ", ".join(f"{k}={getattr(AgentSettings(), k)!r}" for k in missing),
+            )  # fmt: skip
+        saved = AgentSettings.from_dict(raw_settings)
         settings = saved.with_overrides(list(overrides or []))
         if episodes is not None:
             settings = settings.replace(episodes=episodes)
