@@ -124,17 +124,16 @@ class AgentSettings:
         for name in ("num_initial_trajectories", "num_inducing_experts", "num_inducing_gating"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1; got {getattr(self, name)!r}")
-        for name in ("state_margin", "state_backoff"):
-            value = getattr(self, name)
-            if not (_is_number(value) and 0 <= value < float("inf")):
-                raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
-        scenario = SCENARIOS[self.scenario]()
-        width = min(h - lo for lo, h in zip(scenario.domain_low, scenario.domain_high, strict=True))
-        if 2 * self.state_margin >= width:
-            raise ValueError(
-                f"state_margin {self.state_margin} leaves no room in the {self.scenario!r} "
-                f"domain {scenario.domain_low}..{scenario.domain_high}; it must be < {width / 2}"
+        from moderl_ocp.ocp.problem import OCPProblem
+
+        try:  # the planner's own checks, run now instead of after D0 and episode 0
+            OCPProblem.from_scenario(
+                SCENARIOS[self.scenario](),
+                state_margin=self.state_margin,
+                state_backoff=self.state_backoff,
             )
+        except (TypeError, ValueError) as err:
+            raise ValueError(str(err)) from err
         if not (_is_number(self.gating_lengthscale) and self.gating_lengthscale > 0):
             raise ValueError(f"gating_lengthscale must be > 0; got {self.gating_lengthscale!r}")
         if self.num_experts < 2:
