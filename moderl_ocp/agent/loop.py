@@ -58,6 +58,9 @@ class _State:
     env_rng: dict
     consecutive_solved: int
     desired_mode: int
+    risk_log_offset: float = 0.0
+    agent_succeeded: bool = False
+    first_success: int | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -84,7 +87,10 @@ class ModeRLRun:
         self.settings = settings
         self.run_dir = Path(run_dir)
         self.scenario = get_scenario(settings.scenario)
-        self.env = QuadcopterNavigation(scenario=self.scenario)
+        probe = 1 if settings.terminal_probe else 0
+        self.env = QuadcopterNavigation(
+            scenario=self.scenario, episode_steps=self.scenario.horizon + probe
+        )
         self.model = None
         self.data: Transitions | None = None
         self.state: _State | None = None
@@ -192,7 +198,13 @@ class ModeRLRun:
             self.settings.solved_consecutive > 0
             and s.consecutive_solved >= self.settings.solved_consecutive
         )
-        return s.completed_episodes >= self.settings.episodes or solved
+        after = self.settings.stop_after_success
+        exploited = (
+            after is not None
+            and s.first_success is not None
+            and s.completed_episodes - 1 - s.first_success >= after
+        )
+        return s.completed_episodes >= self.settings.episodes or solved or exploited
 
     def run(self, callback=None) -> list[dict]:
         """Run episodes until the total is reached or the task is solved; returns all metrics."""
@@ -206,20 +218,29 @@ class ModeRLRun:
         """Train, plan, execute, record and checkpoint one episode."""
         i = self.state.completed_episodes
         reached_before = any(m["reached_target"] for m in self.state.metrics)
-        beta = self.settings.beta_for(i, reached_before)
+        exploit = self.settings.exploit_after_success and self.state.agent_succeeded
+        beta = 0.0 if exploit else self.settings.beta_for(i, reached_before)
         delta = self.settings.delta_schedule(i)
+        budget = self._risk_budget(delta, exploit)
         train_time, train_status = self._train(i)
         snap = self._snapshot(i)
         t0 = time.perf_counter()
-        plan = self.planner.plan(snap, beta=beta, delta=delta, warm_start=self.state.last_actions)
+        plan = self.planner.plan(
+            snap, beta=beta, delta=delta, warm_start=self.state.last_actions, risk_budget=budget
+        )
         solve_time = time.perf_counter() - t0
-        executed = self._execute(plan, snap, beta, delta)
+        executed = self._execute(plan, snap, beta, delta, budget)
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
+        inferred = self._inferred_violation(new)
         self.data = self.data.concatenate(new)
         metrics = self._metrics(
             i, plan, executed, beta, delta, train_time, train_status, solve_time
         )
+        metrics.update(
+            inferred_violation=inferred, exploit=bool(exploit),
+            risk_budget=None if budget is None else float(budget),
+        )  # fmt: skip
         atomic_write_npz(
             self.run_dir / "episodes" / f"ep_{i:03d}.npz",
             actions=plan.actions, pred_means=plan.means, pred_covs=plan.covariances,
@@ -231,13 +252,39 @@ class ModeRLRun:
         self.state.metrics.append(metrics)
         self.state.completed_episodes = i + 1
         self.state.consecutive_solved = (
-            self.state.consecutive_solved + 1 if metrics["reached_target"] else 0
+            self.state.consecutive_solved + 1 if metrics["success"] else 0
         )
+        if metrics["success"] and self.state.first_success is None:
+            self.state.first_success = i
+        if metrics["reached_target"] and not inferred:
+            self.state.agent_succeeded = True  # what the agent itself can tell
+        if self.settings.risk_calibration > 0:
+            self.state.risk_log_offset += self.settings.risk_calibration * (delta - float(inferred))
         self.state.env_rng = to_jsonable(self.env.np_random.bit_generator.state)
         self._checkpoint()
         return metrics
 
     # --------------------------------------------------------------- pieces
+    def _risk_budget(self, delta: float, exploit: bool) -> float | None:
+        """``risk="episode"``: δ_i, times the closed-loop calibration factor unless exploiting
+        (capped at the horizon, where the union bound stops constraining anything)."""
+        if self.settings.risk != "episode":
+            return None
+        if exploit:
+            return float(delta)
+        return float(min(delta * math.exp(self.state.risk_log_offset), self.scenario.horizon))
+
+    def _inferred_violation(self, transitions: Transitions) -> bool:
+        """Whether the planning model attributes any of these transitions to a mode other
+        than k* (responsibility Pr(α = k* | s, a, s') < 1/2): the agent's own, label-free
+        judgement of whether it left the desired mode."""
+        if self.model is None or len(transitions) == 0:
+            return False
+        post = self.model.predict_responsibilities(
+            transitions.states, transitions.actions, transitions.next_states
+        )
+        return bool(np.any(post[:, self.model.desired_mode] < 0.5))
+
     def _train(self, episode: int) -> tuple[float, str]:
         from moderl_ocp.dynamics import MixtureOfSVGPExperts, load, train
 
@@ -253,6 +300,12 @@ class ModeRLRun:
 
         if self.model is None:
             self.model = new_model()  # k* is found on D0 by the first training
+        elif s.refresh_inducing:
+            from moderl_ocp.dynamics import refresh_gating_inducing, reset_optimizer_state
+
+            visited = np.vstack([self.data.states, self.data.next_states])
+            refresh_gating_inducing(self.model, visited, seed=s.seed + episode)
+            reset_optimizer_state(self.model)
         settings = self._training_settings(episode)
         status = "ok"
         try:
@@ -307,19 +360,21 @@ class ModeRLRun:
         save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
         return snap
 
-    def _execute(self, plan: Plan, snap, beta: float, delta: float) -> dict[str, Any]:
+    def _execute(self, plan: Plan, snap, beta: float, delta: float, budget) -> dict[str, Any]:
         env = self.env
+        sc = self.scenario
         obs, info = env.reset()
         states, actions, modes = [obs], [], [info["mode"]]
         next_states = []
         mpc_time = 0.0
         policy = (
-            self.planner.mpc_policy(snap, plan, beta=beta, delta=delta)
+            self.planner.mpc_policy(snap, plan, beta=beta, delta=delta, risk_budget=budget)
             if self.settings.use_mpc
             else None
         )
         total = 0.0
-        for t in range(self.scenario.horizon):
+        terminated = truncated = False
+        for t in range(sc.horizon):
             if policy is not None:
                 t0 = time.perf_counter()
                 a = policy(obs)
@@ -329,8 +384,8 @@ class ModeRLRun:
             if not np.all(np.isfinite(a)):
                 log.warning("non-finite action %s at step %d; holding still instead", a, t)
                 a = np.zeros_like(np.asarray(self.scenario.action_low))
-            nxt, reward, terminated, truncated, info = env.step(a)
-            total += reward
+            nxt, _, terminated, truncated, info = env.step(a)
+            total += sc.reward(obs, info["clipped_action"])
             actions.append(info["clipped_action"])
             next_states.append(nxt)
             states.append(nxt)
@@ -338,20 +393,36 @@ class ModeRLRun:
             obs = nxt
             if terminated or truncated:
                 break
+        total += sc.terminal_reward(obs)
+        probe = None
+        if self.settings.terminal_probe and not (terminated or truncated):
+            hover = np.clip(np.zeros(len(sc.action_low)), sc.action_low, sc.action_high)
+            probe_next, _, _, _, probe_info = env.step(hover)
+            probe = (obs, probe_info["clipped_action"], probe_next, modes[-1])
         steps = policy.steps if policy is not None else []
         mpc_record = {
             "mpc_success": np.array([st.result.success for st in steps], dtype=bool),
             "mpc_recovered": np.array([st.recovered for st in steps], dtype=bool),
             "mpc_violation": np.array([st.result.max_violation for st in steps], dtype=np.float64),
+            "mpc_committed_risk": np.array([st.committed_risk for st in steps], dtype=np.float64),
         }
         states_arr = np.array(states)
+        t_states, t_actions = list(states_arr[:-1]), list(actions)
+        t_next, t_modes = list(next_states), list(modes[:-1])
+        if probe is not None:
+            t_states.append(probe[0])
+            t_actions.append(probe[1])
+            t_next.append(probe[2])
+            t_modes.append(probe[3])
+            mpc_record["probe_state"] = np.asarray(probe[2])
         transitions = Transitions(
-            states_arr[:-1], np.array(actions), np.array(next_states), np.array(modes[:-1])
+            np.array(t_states), np.array(t_actions), np.array(t_next), np.array(t_modes)
         )
         return {
             "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
             "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
             "terminated": bool(terminated), "mpc": mpc_record,
+            "risk_spent": float(policy.risk_spent) if policy is not None else float("nan"),
         }  # fmt: skip
 
     def _metrics(
@@ -360,11 +431,16 @@ class ModeRLRun:
         final = ex["states"][-1]
         dist = float(np.linalg.norm(final - np.array(self.scenario.target)))
         k_star = self.scenario.desired_mode
+        violated = bool(np.any(ex["modes"] != k_star))
+        reached = bool(dist <= self.settings.solved_distance and not ex["terminated"])
         return to_jsonable({
             "episode": i,
             "return": float(ex["return"]),
-            "violated": bool(np.any(ex["modes"] != k_star)),
-            "reached_target": bool(dist <= self.settings.solved_distance and not ex["terminated"]),
+            "violated": violated,
+            "reached_target": reached,
+            "success": reached and not violated,
+            "summed_risk": float(plan.summed_risk),
+            "mpc_risk_spent": ex["risk_spent"],
             "final_distance": dist,
             "min_pred_mode_prob": float(np.min(plan.mode_probs)) if len(plan.mode_probs) else math.nan,
             "train_time_s": float(train_time),

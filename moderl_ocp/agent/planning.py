@@ -29,6 +29,7 @@ class Plan:
         iterations: solver iterations.
         entropy: the strategy's exploration term at the plan.
         max_violation: the largest violation of the mode constraint / bounds.
+        summed_risk: Σ_{t≥1} (1 − Pr(α_t = k*)) of the plan under the model.
     """
 
     actions: np.ndarray
@@ -41,6 +42,7 @@ class Plan:
     iterations: int
     entropy: float
     max_violation: float
+    summed_risk: float = float("nan")
 
 
 class Planner:
@@ -68,8 +70,11 @@ class Planner:
         )
         return TrajectoryOptimizer(model, self._problem(beta, delta))
 
-    def plan(self, snapshot, *, beta: float, delta: float, warm_start=None) -> Plan:
-        """Solve from s0; ``warm_start`` is the last successful (T, Du) plan or None.
+    def plan(
+        self, snapshot, *, beta: float, delta: float, warm_start=None, risk_budget=None
+    ) -> Plan:
+        """Solve from s0; ``warm_start`` is the last successful (T, Du) plan or None;
+        ``risk_budget`` is the summed-risk budget of ``risk="episode"`` (None: δ).
 
         With a warm start, IPOPT starts from it as it is (under the retrained model it is
         often slightly infeasible, and IPOPT recovers from there better than from the §5.1
@@ -84,15 +89,15 @@ class Planner:
             return (r.max_violation > tol, not r.success, r.objective)
 
         if warm_start is None:
-            result = opt.solve()
+            result = opt.solve(risk_budget=risk_budget)
         else:
             guess = np.asarray(warm_start, dtype=float)
-            result = opt.solve(initial_guess=guess, repair_guess=False)
+            result = opt.solve(initial_guess=guess, repair_guess=False, risk_budget=risk_budget)
             if not result.success:
                 log.info("solve from the previous plan ended %s; trying the §5.1 warm start",
                          result.status)  # fmt: skip
                 opt.reset()
-                result = min(result, opt.solve(), key=rank)
+                result = min(result, opt.solve(risk_budget=risk_budget), key=rank)
         usable = bool(result.success)
         if not usable:
             log.warning(
@@ -105,10 +110,10 @@ class Planner:
             covariances=np.array(result.covariances), mode_probs=np.array(result.mode_probs),
             status=str(result.status), success=bool(result.success), usable=usable,
             iterations=int(result.iterations), entropy=float(result.entropy),
-            max_violation=float(result.max_violation),
+            max_violation=float(result.max_violation), summed_risk=float(result.summed_risk),
         )  # fmt: skip
 
-    def mpc_policy(self, snapshot, plan: Plan, *, beta: float, delta: float):
+    def mpc_policy(self, snapshot, plan: Plan, *, beta: float, delta: float, risk_budget=None):
         """A closed-loop policy state → action that re-solves every step, warm-started by
         the open-loop plan; the horizon follows ``AgentSettings.mpc_horizon``."""
         from moderl_ocp.ocp import MPC, MPCSettings
@@ -121,5 +126,5 @@ class Planner:
             horizon_mode=self.settings.mpc_horizon, episode_length=self.scenario.horizon
         )
         mpc = MPC(opt, settings=settings)
-        mpc.reset(plan.actions if plan.usable else None)
+        mpc.reset(plan.actions if plan.usable else None, risk_budget=risk_budget)
         return mpc

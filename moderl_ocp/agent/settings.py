@@ -37,10 +37,13 @@ class AgentSettings:
         use_mpc: execute the plan with receding-horizon MPC instead of open loop.
         mpc_horizon: ``shrinking`` (plan to the episode end, T − t steps) or ``receding``
             (always T steps ahead) when ``use_mpc``.
-        solved_distance: the task counts as solved in an episode whose final distance to
-            the target is at most this (0.25).
-        solved_consecutive: stop early after this many consecutive solved episodes
+        solved_distance: an episode reached the target when its final distance to the
+            target is at most this (0.25); it is a *success* when it also never left the
+            desired mode (judged by the environment's true mode, for evaluation only).
+        solved_consecutive: stop early after this many consecutive successes
             (0 disables early stopping).
+        stop_after_success: if set, stop this many episodes after the first success (the
+            exploit phase that the results tables measure); None keeps going.
         num_initial_trajectories: N0, random trajectories in D0 (paper: 50).
         num_experts: K, number of dynamic modes of the model.
         num_inducing_experts: M_f, inducing points per expert (paper: 50).
@@ -51,7 +54,21 @@ class AgentSettings:
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
-        risk: ``per_step`` (paper) or ``joint`` (Bonferroni δ/T per step).
+        risk: ``per_step`` (paper), ``joint`` (Bonferroni δ/T per step) or ``episode``
+            (one summed-risk budget per episode, kept across MPC re-plans; docs/agent.md).
+        risk_calibration: ``episode`` only: the rate η of the closed-loop calibration of
+            the budget: b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j)), where v̂_j ∈ {0, 1} is
+            whether the agent *inferred* from episode j's transitions (the model's
+            responsibilities) that it left the desired mode. 0 keeps b_i = δ_i.
+        refresh_inducing: before each retraining, move the gating network's inducing
+            inputs onto a space-filling subset of all visited states (carrying the
+            posterior over); the paper keeps them where D0 put them.
+        terminal_probe: after the T planned steps take one more (zero) action and keep the
+            transition, so the mode at the final state s_T is observed like every other
+            (the probe's own next state counts for neither return nor violation).
+        exploit_after_success: once the agent infers a success of its own (target reached,
+            no transition that it attributes to another mode), plan with β = 0 and the
+            uncalibrated budget δ_i.
         state_margin: the plan's predicted means keep this distance from the domain edge
             (the environment terminates an episode that leaves the domain).
         state_backoff: and, in addition, this many predicted standard deviations.
@@ -74,6 +91,7 @@ class AgentSettings:
     mpc_horizon: str = "shrinking"
     solved_distance: float = 0.25
     solved_consecutive: int = 3
+    stop_after_success: int | None = None
     num_initial_trajectories: int = 50
     num_experts: int = 2
     num_inducing_experts: int = 50
@@ -83,6 +101,10 @@ class AgentSettings:
     patience: int = 50
     mode_probability: str = "paper"
     risk: str = "per_step"
+    risk_calibration: float = 0.0
+    refresh_inducing: bool = False
+    terminal_probe: bool = False
+    exploit_after_success: bool = False
     state_margin: float = 0.1
     state_backoff: float = 2.0
     progress: bool = True
@@ -119,8 +141,26 @@ class AgentSettings:
             raise ValueError(
                 f"mpc_horizon must be 'shrinking' or 'receding'; got {self.mpc_horizon!r}"
             )
-        if self.risk not in ("per_step", "joint"):
-            raise ValueError(f"risk must be 'per_step' or 'joint'; got {self.risk!r}")
+        from moderl_ocp.ocp.problem import RISKS
+
+        if self.risk not in RISKS:
+            raise ValueError(f"risk must be one of {RISKS}; got {self.risk!r}")
+        if not (_is_number(self.risk_calibration) and 0 <= self.risk_calibration < 100):
+            raise ValueError(
+                f"risk_calibration must be a number in [0, 100); got {self.risk_calibration!r}"
+            )
+        if self.risk_calibration > 0 and self.risk != "episode":
+            raise ValueError(
+                f"risk_calibration={self.risk_calibration} needs risk='episode'; got risk={self.risk!r}"
+            )
+        if self.stop_after_success is not None and (
+            not isinstance(self.stop_after_success, int)
+            or isinstance(self.stop_after_success, bool)
+            or self.stop_after_success < 0
+        ):
+            raise ValueError(
+                f"stop_after_success must be None or an integer >= 0; got {self.stop_after_success!r}"
+            )
         for name in ("num_initial_trajectories", "num_inducing_experts", "num_inducing_gating"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1; got {getattr(self, name)!r}")
@@ -196,6 +236,8 @@ class AgentSettings:
                     value = float(text)
                 elif kind == "float | None":
                     value = None if text.lower() in ("none", "") else float(text)
+                elif kind == "int | None":
+                    value = None if text.lower() in ("none", "") else int(text)
                 else:
                     value = text
             except ValueError as err:

@@ -36,20 +36,43 @@ def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
     return run.run()
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval (95 % for z = 1.96) of a binomial proportion."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
 def summarise(metrics: list[dict], solved_distance: float = 0.25) -> dict:
-    """Per-run summary: episodes, first episode that reached the target, violations."""
+    """Per-run summary. A *success* is an episode that reached the target without leaving
+    the desired mode (``success`` in metrics.jsonl; older runs: reached and not violated)."""
     n = len(metrics)
+    success = [bool(m.get("success", m["reached_target"] and not m["violated"])) for m in metrics]
     reached = [m["episode"] for m in metrics if m["reached_target"]]
-    first = reached[0] if reached else None
+    first_s = next((m["episode"] for m, ok in zip(metrics, success, strict=True) if ok), None)
+    solved_by = None
+    for j in range(2, n):
+        if all(success[j - 2 : j + 1]):
+            solved_by = metrics[j]["episode"]
+            break
     violated = [bool(m["violated"]) for m in metrics]
-    after = sum(violated[first + 1 :]) if first is not None else None
+    after = sum(violated[first_s + 1 :]) if first_s is not None else None
+    walls = [m["train_time_s"] + m["solve_time_s"] for m in metrics]
     return {
         "episodes": n,
-        "first_reached": first,
+        "first_success": first_s,
+        "solved_by": solved_by,
+        "successes": int(sum(success)),
+        "first_reached": reached[0] if reached else None,
         "violating_episodes": int(sum(violated)),
         "violation_fraction": float(np.mean(violated)) if n else float("nan"),
-        "violations_after_first_reached": after,
+        "violations_after_first_success": after,
+        "episodes_after_first_success": (n - 1 - first_s) if first_s is not None else None,
         "final_distance_last": metrics[-1]["final_distance"] if n else float("nan"),
+        "median_episode_time_s": float(np.median(walls)) if n else float("nan"),
         "mean_train_time_s": float(np.mean([m["train_time_s"] for m in metrics]))
         if n
         else float("nan"),

@@ -9,6 +9,8 @@ Public API:
 * :func:`save` / :func:`load` — ``params.npz`` + ``config.json`` round trip;
 * :func:`optimizer_state` / :func:`restore_optimizer_state` — the Adam state, so that a
   reloaded model trains on exactly as before (checkpoints);
+* :func:`refresh_gating_inducing` — move the gating's inducing inputs onto all visited
+  states, carrying the posterior over (the MBRL loop's ``refresh_inducing``);
 * :mod:`moderl_ocp.dynamics.elbo` — the bound of paper Eq. 12 and its estimators;
 * :mod:`moderl_ocp.dynamics.predictions` — numpy predictions (also model methods).
 """
@@ -24,11 +26,13 @@ import numpy as _np  # noqa: E402
 
 _gpflow.config.set_default_float(_np.float64)
 
+from moderl_ocp.dynamics.inducing import refresh_gating_inducing  # noqa: E402
 from moderl_ocp.dynamics.io import load, save  # noqa: E402
 from moderl_ocp.dynamics.model import MixtureOfSVGPExperts  # noqa: E402
 from moderl_ocp.dynamics.training import (  # noqa: E402
     TrainingSettings,
     optimizer_state,
+    reset_optimizer_state,
     restore_optimizer_state,
     train,
 )
@@ -38,6 +42,8 @@ __all__ = [
     "TrainingSettings",
     "load",
     "optimizer_state",
+    "refresh_gating_inducing",
+    "reset_optimizer_state",
     "restore_optimizer_state",
     "save",
     "train",

@@ -473,6 +473,14 @@ class MixtureOfSVGPExperts(gpflow.Module):
 
         return predictions.next_state_moments(self, states, actions, **kwargs)
 
+    def predict_responsibilities(
+        self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray
+    ) -> np.ndarray:
+        """(N,) transitions → (N, K) Pr(α = k | s, a, s'). See :func:`.predictions.responsibilities`."""
+        from moderl_ocp.dynamics import predictions
+
+        return predictions.responsibilities(self, states, actions, next_states)
+
     def sample_next_state(
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator | int | None = None
     ) -> np.ndarray:

@@ -124,3 +124,29 @@ def sample_next_state(
     modes = np.minimum((u > np.cumsum(p, axis=1)).sum(axis=1), model.num_experts - 1)
     rows = np.arange(s.shape[0])
     return s + mu[modes, rows] + np.sqrt(var[modes, rows]) * rng.standard_normal(s.shape)
+
+
+def responsibilities(
+    model: MixtureOfSVGPExperts,
+    states: np.ndarray,
+    actions: np.ndarray,
+    next_states: np.ndarray,
+) -> np.ndarray:
+    """Posterior Pr(α = k | s, a, s') of every observed transition: (N,) rows → (N, K).
+
+    Bayes' rule with the gating prior Pr(α = k | s) and each expert's marginal likelihood
+    N(s' − s; μ_k(ŝ), v_k(ŝ)) (epistemic + noise variance, per dimension). This is how
+    the agent infers, from data alone, which mode governed a step (the mode is hidden).
+    """
+    s, x = _state_action_inputs(model, states, actions)
+    nxt = as_matrix("next_states", next_states, model.state_dim)
+    if nxt.shape[0] != s.shape[0]:
+        raise ValueError(f"next_states must have {s.shape[0]} rows like states; got {nxt.shape[0]}")
+    prior = np.clip(mode_probability(model, s), 1e-300, None)  # (N, K)
+    mu, var = experts_delta(model, x)  # (K, N, P)
+    delta = (nxt - s)[None]
+    loglik = -0.5 * np.sum(np.log(2 * np.pi * var) + (delta - mu) ** 2 / var, axis=-1)  # (K, N)
+    logpost = np.log(prior) + loglik.T
+    logpost -= logpost.max(axis=1, keepdims=True)
+    post = np.exp(logpost)
+    return post / post.sum(axis=1, keepdims=True)

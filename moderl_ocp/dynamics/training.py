@@ -200,6 +200,17 @@ def optimizer_state(model: MixtureOfSVGPExperts) -> dict[str, np.ndarray]:
     return {f"adam_{i:03d}": v.numpy() for i, v in enumerate(trainer.optimizer.variables)}
 
 
+def reset_optimizer_state(model: MixtureOfSVGPExperts) -> None:
+    """Zero the Adam moments and step count of ``model``'s trainer (keeping its compiled
+    graph), e.g. after :func:`moderl_ocp.dynamics.inducing.refresh_gating_inducing` has
+    moved variables to values the old moments no longer describe."""
+    trainer = _TRAINERS.get(model)
+    if trainer is None:
+        return
+    for var in trainer.optimizer.variables:
+        var.assign(tf.zeros_like(var))
+
+
 def restore_optimizer_state(
     model: MixtureOfSVGPExperts,
     state: dict[str, np.ndarray],

@@ -10,6 +10,7 @@ from moderl_ocp.envs.scenario import (
     get_scenario,
     obstacle_scenario,
     paper_scenario,
+    tip_scenario,
 )
 from moderl_ocp.envs.transitions import Transitions
 
@@ -23,5 +24,6 @@ __all__ = [
     "collect_initial_dataset",
     "get_scenario",
     "obstacle_scenario",
+    "tip_scenario",
     "paper_scenario",
 ]

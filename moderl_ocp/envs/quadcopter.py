@@ -29,11 +29,19 @@ class QuadcopterNavigation(gym.Env):
     Args:
         scenario: the task; defaults to :func:`paper_scenario`.
         render_mode: ``None`` or ``"rgb_array"``.
+        episode_steps: truncate after this many steps (default: the scenario's horizon T).
+            The ModeRL agent uses T + 1 for its terminal probe: one more step from s_T, so
+            that the mode at the final state is observed like every other.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
-    def __init__(self, scenario: Scenario | None = None, render_mode: str | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | None = None,
+        render_mode: str | None = None,
+        episode_steps: int | None = None,
+    ) -> None:
         if scenario is None:
             scenario = paper_scenario()
         if not isinstance(scenario, Scenario):
@@ -44,6 +52,17 @@ class QuadcopterNavigation(gym.Env):
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}"
             )
+        if episode_steps is None:
+            episode_steps = scenario.horizon
+        if (
+            isinstance(episode_steps, bool)
+            or not isinstance(episode_steps, int | np.integer)
+            or episode_steps < 1
+        ):
+            raise ValueError(
+                f"episode_steps must be None or an integer >= 1; got {episode_steps!r}"
+            )
+        self.episode_steps = int(episode_steps)
         self.scenario = scenario
         self.render_mode = render_mode
         self.observation_space = spaces.Box(
@@ -99,7 +118,7 @@ class QuadcopterNavigation(gym.Env):
         reward = self.scenario.reward(s, a)
         self._t += 1
         terminated = not self.scenario.in_domain(s_next)
-        truncated = (not terminated) and self._t >= self.scenario.horizon
+        truncated = (not terminated) and self._t >= self.episode_steps
         if terminated or truncated:
             reward += self.scenario.terminal_reward(s_next)
         self._state = s_next

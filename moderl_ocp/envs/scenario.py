@@ -324,11 +324,31 @@ def obstacle_scenario() -> Scenario:
     )
 
 
-SCENARIOS = {"paper": paper_scenario, "obstacle": obstacle_scenario}
+def tip_scenario() -> Scenario:
+    """A thin turbulent wedge from the left wall whose sharp tip (at x = 0.8) the direct path
+    from start to target crosses: the way round passes the tip, where a smooth gating GP
+    cuts the corner most."""
+    return Scenario(
+        name="tip",
+        domain_low=(-3.0, -3.0),
+        domain_high=(3.0, 3.0),
+        action_low=(-7.0, -5.5),
+        action_high=(7.0, 5.5),
+        dt=0.2,
+        horizon=15,
+        start=(-1.5, -2.5),
+        target=(-1.5, 2.5),
+        regions=(ModeRegion(1, ((-3.0, -0.6), (0.8, 0.0), (-3.0, 0.6))),),
+        noise_mean=(_OPERABLE_NOISE[0], _TURBULENT_NOISE[0]),
+        noise_var=(_OPERABLE_NOISE[1], _TURBULENT_NOISE[1]),
+    )
+
+
+SCENARIOS = {"paper": paper_scenario, "obstacle": obstacle_scenario, "tip": tip_scenario}
 
 
 def get_scenario(name: str) -> Scenario:
-    """A shipped scenario by name (``paper`` or ``obstacle``)."""
+    """A shipped scenario by name (``paper``, ``obstacle`` or ``tip``)."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; available: {sorted(SCENARIOS)}")
     return SCENARIOS[name]()

@@ -45,6 +45,9 @@ class MPCSettings:
         warm_start_ipopt: the IPOPT options used with ``warm_start_multipliers``.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
+        min_risk_budget: ``risk="episode"``: the smallest summed-risk budget a re-plan is
+            given once the episode's δ is (nearly) spent; such a step is marked
+            ``recovered``.
     """
 
     horizon_mode: Literal["receding", "shrinking"] = "receding"
@@ -63,6 +66,7 @@ class MPCSettings:
         ("warm_start_slack_bound_push", 1e-6),
     )
     fill: Literal["repeat", "zero"] = "repeat"
+    min_risk_budget: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.horizon_mode not in ("receding", "shrinking"):
@@ -95,6 +99,14 @@ class MPCSettings:
                     f"got {self.recovery_steps!r}"
                 )
             object.__setattr__(self, "recovery_steps", int(self.recovery_steps))
+        if not (
+            isinstance(self.min_risk_budget, int | float)
+            and np.isfinite(self.min_risk_budget)
+            and 0 < self.min_risk_budget < 1
+        ):
+            raise ValueError(
+                f"MPCSettings.min_risk_budget must be in (0, 1); got {self.min_risk_budget!r}"
+            )
         if self.fill not in ("repeat", "zero"):
             raise ValueError(f"MPCSettings.fill must be 'repeat' or 'zero'; got {self.fill!r}")
 
@@ -110,8 +122,13 @@ class MPCStep:
         horizon: the horizon solved.
         solve_time_s: wall time of the solve.
         recovered: True when the measured state violated the constraint and the level was
-            lowered in this step's solve (see ``MPCSettings.recovery``).
+            lowered in this step's solve (see ``MPCSettings.recovery``), or (``risk="episode"``)
+            when the plan could not keep within what was left of the episode's budget.
         result: the full :class:`OCPResult` of the step.
+        committed_risk: the risk this step spends from the episode's budget: 1 − the level
+            that bounded the next state (``per_step``: δ, ``joint``: δ/T), or
+            (``episode``) the plan's own 1 − Pr(α_1 = k*) for the next state.
+        risk_budget: ``episode``: what was left of δ when this step was solved; else None.
     """
 
     t: int
@@ -121,6 +138,8 @@ class MPCStep:
     solve_time_s: float
     recovered: bool
     result: OCPResult
+    committed_risk: float = 0.0
+    risk_budget: float | None = None
 
 
 class MPC:
@@ -129,7 +148,15 @@ class MPC:
     Each call solves the problem from the measured state, warm started with the previous
     plan shifted by one step (the first call uses the §5.1 warm start), and returns the
     plan's first action. Per-step records are in :attr:`steps` (solve times in
-    :attr:`solve_times`). Works in a plain Gymnasium loop::
+    :attr:`solve_times`).
+
+    One risk budget per episode: ``risk="joint"`` bounds every state of the episode at
+    1 − δ/T with T the episode length (not the shrinking horizon of the current re-plan),
+    and ``risk="episode"`` hands each re-plan only what is left of δ after the risk
+    already committed at the executed steps (:attr:`risk_spent`). Under the union bound,
+    the risks committed over an episode then add up to at most δ.
+
+    Works in a plain Gymnasium loop::
 
         mpc = MPC(problem, model)
         obs, _ = env.reset(seed=0)
@@ -182,6 +209,8 @@ class MPC:
         self._plan: np.ndarray | None = None
         self._last: TrajectoryOptimizer | None = None
         self._t = 0
+        self._spent = 0.0
+        self._episode_budget: float | None = None
         self.optimizer(self.problem.horizon)  # build the main optimizer up front
 
     def optimizer(self, horizon: int) -> TrajectoryOptimizer:
@@ -195,16 +224,24 @@ class MPC:
             self._optimizers[horizon] = TrajectoryOptimizer(self.model, prob, self.solver)
         return self._optimizers[horizon]
 
-    def reset(self, plan: np.ndarray | OCPResult | None = None) -> None:
+    def reset(
+        self, plan: np.ndarray | OCPResult | None = None, risk_budget: float | None = None
+    ) -> None:
         """Start a new episode: forget the plan and the step records.
 
         Args:
             plan: optional (T, Du) actions (or a result) to warm start the first step
                 with, e.g. the open-loop solution from the start state; None → the first
                 step uses the §5.1 warm start.
+            risk_budget: ``risk="episode"``: the episode's total budget on the summed risk
+                (default δ; the agent passes its calibrated budget).
         """
+        if risk_budget is not None and not (np.isfinite(risk_budget) and risk_budget > 0):
+            raise ValueError(f"risk_budget must be a finite number > 0; got {risk_budget!r}")
+        self._episode_budget = None if risk_budget is None else float(risk_budget)
         self.steps = []
         self._t = 0
+        self._spent = 0.0
         self._last = None
         for opt in self._optimizers.values():
             opt.reset()
@@ -243,31 +280,71 @@ class MPC:
         lam = None
         if self.settings.warm_start_multipliers and guess is not None and self._last is not None:
             lam = self._last.shifted_multipliers(horizon)
-        level = None
-        recovered = False
-        if self.problem.constrained and self.settings.recovery:
-            p0 = opt.start_probability(s)
-            full = opt.problem.probability_level
-            if p0 < full:
-                steps = self.settings.recovery_steps or horizon
-                level = np.full(horizon, full)
-                level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
-                recovered = True
+        level, budget, recovered = self._risk_for_step(opt, s, horizon)
         t0 = time.perf_counter()
         result = opt.solve(
             start=s,
             initial_guess=guess,
             lam_g=lam,
             probability_level=level,
+            risk_budget=budget,
             repair_guess=self.settings.repair_guess,
         )
         elapsed = time.perf_counter() - t0
         self._plan = result.actions
         self._last = opt
         action = result.actions[0].copy()
-        self.steps.append(MPCStep(self._t, s, action, horizon, elapsed, recovered, result))
+        committed = 0.0
+        if self.problem.constrained:
+            if budget is not None:
+                committed = float(1.0 - result.mode_probs[1])
+                recovered = recovered or result.max_violation > opt.settings.feasibility_tol
+            else:
+                committed = float(1.0 - (self._full_level() if level is None else level[0]))
+        self._spent += committed
+        self.steps.append(
+            MPCStep(self._t, s, action, horizon, elapsed, recovered, result, committed, budget)
+        )
         self._t += 1
         return action
+
+    @property
+    def episode_length(self) -> int:
+        """The number of steps of an episode (``MPCSettings.episode_length`` or T)."""
+        return self.settings.episode_length or self.problem.horizon
+
+    @property
+    def risk_spent(self) -> float:
+        """The risk committed at the steps executed so far in this episode (see ``MPCStep``)."""
+        return self._spent
+
+    def _full_level(self) -> float:
+        """The per-step level of the episode: 1 − δ, or 1 − δ/T_episode for ``joint``."""
+        from moderl_ocp.ocp.problem import constraint_level
+
+        return constraint_level(self.problem.delta, self.episode_length, self.problem.risk)
+
+    def _risk_for_step(
+        self, opt: TrajectoryOptimizer, state: np.ndarray, horizon: int
+    ) -> tuple[np.ndarray | None, float | None, bool]:
+        """(per-step levels or None, summed-risk budget or None, recovered) for this solve."""
+        prob = self.problem
+        if not prob.constrained:
+            return None, None, False
+        if prob.risk == "episode":
+            total = prob.delta if self._episode_budget is None else self._episode_budget
+            left = total - self._spent
+            floor = self.settings.min_risk_budget
+            return None, max(left, floor), left < floor
+        full = self._full_level()
+        level = np.full(horizon, full)
+        if self.settings.recovery:
+            p0 = opt.start_probability(state)
+            if p0 < full:
+                steps = self.settings.recovery_steps or horizon
+                level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
+                return level, None, True
+        return level, None, False
 
     @property
     def solve_times(self) -> np.ndarray:

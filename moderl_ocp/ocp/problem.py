@@ -14,11 +14,15 @@ from typing import Any, Literal
 import numpy as np
 
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
-Risk = Literal["per_step", "joint"]
+Risk = Literal["per_step", "joint", "episode"]
 ModeProbabilityVariant = Literal["paper", "integrated"]
 
 STRATEGIES: tuple[str, ...] = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
 """All strategy names, in the order of the paper's experiments."""
+
+RISKS: tuple[str, ...] = ("per_step", "joint", "episode")
+"""What δ bounds: each step (paper), each step at δ/T (Bonferroni), or the episode's
+summed risk Σ_t (1 − p_t) ≤ δ with the allocation over the steps left to the optimiser."""
 
 #: Which entropy (``gating_entropy(kind=...)``) each strategy maximises; None = no exploration.
 ENTROPY_KIND: dict[str, str | None] = {
@@ -86,6 +90,11 @@ class OCPProblem:
 
     with δ_t = δ (``risk="per_step"``, the paper) or δ/T (``risk="joint"``, Bonferroni: the
     whole trajectory then stays in mode k* with probability ≥ 1 − δ under the model).
+    ``risk="episode"`` replaces the per-step constraints by one union bound,
+    Σ_{t=1..T} (1 − Pr(α_t = k*)) ≤ δ, and lets the optimiser allocate the risk over the
+    steps (Ono & Williams' risk allocation): under the model, the whole trajectory then
+    stays in mode k* with probability ≥ 1 − δ (exactly so with the ``integrated`` mode
+    probability, which is the marginal Pr(α_t = k*) under the state distribution).
     The cost part is exactly the expected negative return of the environment's reward
     (paper Eq. 33), so ``result.cost`` can be compared with rollouts.
 
@@ -104,8 +113,9 @@ class OCPProblem:
             ``moderl`` (constraint + joint gating entropy over s_0..s_T), ``myopic``
             (constraint + mean of marginal gating entropies) or ``aleatoric``
             (constraint + entropy of the mode indicator).
-        risk: ``per_step`` (1 − δ at every step, paper Eq. 18b) or ``joint``
-            (1 − δ/T at every step).
+        risk: ``per_step`` (1 − δ at every step, paper Eq. 18b), ``joint``
+            (1 − δ/T at every step) or ``episode`` (Σ_t (1 − p_t) ≤ δ, one constraint; see
+            docs/ocp.md for what it promises).
         mode_probability: which mode-probability expression to constrain:
             ``paper`` (Eq. 18b, gating GP at the state mean) or ``integrated`` (also
             integrates over the state uncertainty); see :mod:`moderl_ocp.export`.
@@ -169,8 +179,8 @@ class OCPProblem:
             raise ValueError(
                 f"OCPProblem.strategy must be one of {STRATEGIES}; got {self.strategy!r}"
             )
-        if self.risk not in ("per_step", "joint"):
-            raise ValueError(f"OCPProblem.risk must be 'per_step' or 'joint'; got {self.risk!r}")
+        if self.risk not in RISKS:
+            raise ValueError(f"OCPProblem.risk must be one of {RISKS}; got {self.risk!r}")
         if self.mode_probability not in ("paper", "integrated"):
             raise ValueError(
                 "OCPProblem.mode_probability must be 'paper' or 'integrated'; "
@@ -246,8 +256,13 @@ class OCPProblem:
 
     @property
     def probability_level(self) -> float:
-        """The per-step lower bound 1 − δ (per_step) or 1 − δ/T (joint)."""
+        """The per-step lower bound 1 − δ (per_step), 1 − δ/T (joint) or 0 (episode)."""
         return constraint_level(self.delta, self.horizon, self.risk)
+
+    @property
+    def risk_budget(self) -> float | None:
+        """The bound on Σ_t (1 − p_t) (``episode``: δ), or None for the per-step risks."""
+        return self.delta if self.risk == "episode" else None
 
     def with_(self, **changes: Any) -> OCPProblem:
         """A copy with some fields replaced (validated again)."""
@@ -315,7 +330,10 @@ def validate_beta(beta: Any) -> float:
 
 
 def constraint_level(delta: float, horizon: int, risk: str) -> float:
-    """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step) or 1 − δ/T (joint)."""
+    """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step), 1 − δ/T (joint), or 0
+    (episode: no per-step bound, the summed-risk constraint carries δ)."""
+    if risk == "episode":
+        return 0.0
     return 1.0 - (delta / horizon if risk == "joint" else delta)
 
 

@@ -54,6 +54,8 @@ class OCPResult:
             ``fake_target`` (paper §5.1) or ``zeros``.
         stats: further solver statistics (a plain dict: ``t_wall_*`` timings, number of
             function evaluations, warm-start solves and their times).
+        risk_budget: ``risk="episode"``: the bound on Σ_t (1 − p_t) this solve used
+            (then ``max_violation`` counts Σ_t (1 − p_t) − budget); None otherwise.
     """
 
     actions: np.ndarray
@@ -74,6 +76,7 @@ class OCPResult:
     max_violation: float
     warm_start: str
     stats: dict[str, Any] = field(default_factory=dict)
+    risk_budget: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("actions", "means", "covariances", "mode_probs"):
@@ -85,6 +88,11 @@ class OCPResult:
     def horizon(self) -> int:
         """T."""
         return int(self.actions.shape[0])
+
+    @property
+    def summed_risk(self) -> float:
+        """Σ_{t=1..T} (1 − Pr(α_t = k*)): the union bound on leaving mode k* under the model."""
+        return float(np.sum(1.0 - self.mode_probs[1:]))
 
     @property
     def feasible(self) -> bool:
@@ -123,7 +131,9 @@ class OCPResult:
                 f"* entropy[{self.entropy_kind}] {self.entropy:.6g}",
                 f"final mean: {end}; min mode probability (t>=1): "
                 f"{self.mode_probs[1:].min():.4f} (level {self.probability_level:.4f}); "
-                f"max violation: {self.max_violation:.2e}",
+                f"summed risk {self.summed_risk:.4f}"
+                + (f" (budget {self.risk_budget:.4f}); " if self.risk_budget is not None else "; ")
+                + f"max violation: {self.max_violation:.2e}",
             ]
         )
 

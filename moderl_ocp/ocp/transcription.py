@@ -158,6 +158,7 @@ class TrajectoryOptimizer:
         self._p_target = opti.parameter(ds)
         self._p_beta = opti.parameter()
         self._p_level = opti.parameter(1, T)  # per-step bounds 1 − δ_t (MPC recovery)
+        self._p_budget = opti.parameter()  # risk="episode": bound on Σ_t (1 − p_t)
         self._A = opti.variable(du, T)
         self._cached = None
         if st.transcription == "single" and st.derivatives == "cached":
@@ -194,7 +195,11 @@ class TrajectoryOptimizer:
             else:
                 opti.subject_to(opti.bounded(slo, means_next, shi))
         self._constraint = None
-        if prob.constrained:
+        if prob.constrained and prob.risk == "episode":
+            # one union bound; the optimiser allocates the risk over the steps
+            self._constraint = self._p_budget - ca.sum2(1.0 - probs)
+            opti.subject_to(self._constraint >= 0)
+        elif prob.constrained:
             self._constraint = probs - self._p_level
             opti.subject_to(self._constraint >= 0)
 
@@ -210,6 +215,7 @@ class TrajectoryOptimizer:
             plugin.update(st.sqp_dict())
             opti.solver("sqpmethod", plugin)
         self.opti = opti
+        self._budget = float(prob.delta)
         self._set_parameters(np.array(prob.start), np.array(prob.target), prob.beta, 0.0)
 
     def _multiple_shooting(self, opti: ca.Opti, roll_step: ca.Function) -> tuple[ca.MX, ca.MX]:
@@ -251,6 +257,7 @@ class TrajectoryOptimizer:
         opti.set_value(self._p_target, target)
         opti.set_value(self._p_beta, beta)
         opti.set_value(self._p_level, level[None, :])
+        opti.set_value(self._p_budget, self._budget)
 
     def _set_initial(self, s0: np.ndarray, actions: np.ndarray) -> None:
         self.opti.set_initial(self._A, actions.T)
@@ -303,7 +310,9 @@ class TrajectoryOptimizer:
 
     def _violation(self, ev: dict, actions: np.ndarray, level: float | np.ndarray) -> float:
         viol = 0.0
-        if self.problem.constrained:
+        if self.problem.constrained and self.problem.risk == "episode":
+            viol = max(viol, float(np.sum(1.0 - ev["mode_probs"][1:])) - self._budget)
+        elif self.problem.constrained:
             viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
         lo, hi = np.array(self.problem.action_low), np.array(self.problem.action_high)
         viol = max(viol, float(np.max(lo - actions)), float(np.max(actions - hi)))
@@ -328,13 +337,14 @@ class TrajectoryOptimizer:
 
     def _constraint_blocks(self) -> list[int]:
         """Rows per step of each constraint block, in the order they were posed: the action
-        box (Du), the state bounds (Ds once, or twice with a back-off), the mode constraint."""
+        box (Du), the state bounds (Ds once, or twice with a back-off), the mode constraint
+        (one row per step; 0 marks the single summed-risk row of ``risk="episode"``)."""
         prob = self.problem
         blocks = [prob.action_dim]
         if prob.state_low is not None:
             blocks += [prob.state_dim] * (2 if prob.state_backoff > 0 else 1)
         if prob.constrained:
-            blocks.append(1)
+            blocks.append(0 if prob.risk == "episode" else 1)
         return blocks
 
     def shifted_multipliers(self, horizon: int) -> np.ndarray | None:
@@ -344,10 +354,15 @@ class TrajectoryOptimizer:
         lam = self._previous_lam_g
         T = self.problem.horizon
         blocks = self._constraint_blocks()
-        if lam is None or self._X is not None or lam.size != T * sum(blocks):
+        size = sum(T * rows if rows else 1 for rows in blocks)
+        if lam is None or self._X is not None or lam.size != size:
             return None
         out, offset = [], 0
         for rows in blocks:
+            if rows == 0:  # the one summed-risk row keeps its multiplier
+                out.append(lam[offset : offset + 1])
+                offset += 1
+                continue
             block = lam[offset : offset + rows * T].reshape(T, rows)[1:]  # column-major (rows, T)
             offset += rows * T
             if len(block) == 0:
@@ -452,6 +467,7 @@ class TrajectoryOptimizer:
         initial_guess: np.ndarray | OCPResult | None = None,
         lam_g: np.ndarray | None = None,
         probability_level: float | np.ndarray | None = None,
+        risk_budget: float | None = None,
         repair_guess: bool = True,
     ) -> OCPResult:
         """Solve the problem (from ``start``, towards ``target``, with ``beta``/``delta``
@@ -475,6 +491,9 @@ class TrajectoryOptimizer:
             probability_level: override of the per-step bound 1 − δ_t, a number or one
                 per step (T,) (advanced; MPC recovery when the measured state already
                 violates the constraint).
+            risk_budget: ``risk="episode"`` only: the bound on Σ_t (1 − p_t) for this
+                solve (default ``delta``); the MPC passes what is left of the episode's
+                budget, the agent a calibrated one.
             repair_guess: replace a given/previous guess that violates the constraint by
                 the §5.1 warm start (True, the paper's procedure); False hands it to IPOPT
                 as it is (MPC: a shifted plan is usually only slightly infeasible).
@@ -494,6 +513,12 @@ class TrajectoryOptimizer:
             constraint_level(d, T, prob.risk) if probability_level is None else probability_level,
             T,
         )
+        if risk_budget is not None and prob.risk != "episode":
+            raise ValueError(f"risk_budget applies to risk='episode' only; got risk={prob.risk!r}")
+        budget = d if risk_budget is None else float(risk_budget)
+        if not (np.isfinite(budget) and budget > 0):
+            raise ValueError(f"risk_budget must be a finite number > 0; got {risk_budget!r}")
+        self._budget = budget
         if prob.constrained:
             p0 = self.start_probability(s0)
             if p0 < level[0]:
@@ -553,6 +578,7 @@ class TrajectoryOptimizer:
             entropy_kind=prob.entropy_kind,
             beta=b,
             probability_level=float(level.min()),
+            risk_budget=budget if prob.risk == "episode" else None,
             status=str(stats.get("return_status", _FAILED)),
             success=bool(stats.get("success", False)),
             iterations=int(stats.get("iter_count", 0)),
