@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from moderl_ocp.agent.loop import read_metrics
-from moderl_ocp.agent.sweep import summarise
+from moderl_ocp.agent.sweep import summarise, wilson_interval
 from moderl_ocp.plotting import plot_training_curves, save_figure
 
 
@@ -22,10 +24,17 @@ def _runs(directory: Path) -> list[list[dict]]:
     return [read_metrics(d) for d in sorted(directory.iterdir()) if (d / "metrics.jsonl").exists()]
 
 
+def _fmt(value) -> str:
+    return "–" if value is None else str(value)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("groups", nargs="+", metavar="LABEL=DIR")
     parser.add_argument("--out", default="runs/compare")
+    parser.add_argument(
+        "--within", type=int, default=20, help="count seeds whose first success is earlier"
+    )
     args = parser.parse_args()
     groups = {}
     for item in args.groups:
@@ -38,16 +47,33 @@ def main() -> None:
     save_figure(fig_r, out / "fig5_returns")
     save_figure(fig_v, out / "fig8_violations")
     print(
-        "| group | seeds | reached target (≤ 0.25) | first reached (median) | violating episodes |"
+        "| group | seeds with a success (within "
+        f"{args.within}) | first success per seed | solved (3 in a row) by | violating "
+        "episodes [Wilson 95 %] | violations after the first success (episodes after) | "
+        "median wall time per episode |"
     )  # noqa: T201
-    print("|---|---|---|---|---|")  # noqa: T201
+    print("|---|---|---|---|---|---|---|")  # noqa: T201
     for label, runs in groups.items():
         sums = [summarise(r) for r in runs]
-        firsts = sorted(s["first_reached"] for s in sums if s["first_reached"] is not None)
-        med = firsts[len(firsts) // 2] if firsts else "–"
+        firsts = [s["first_success"] for s in sums]
+        within = sum(f is not None and f < args.within for f in firsts)
+        succeeded = sum(f is not None for f in firsts)
         viol = sum(s["violating_episodes"] for s in sums)
         total = sum(s["episodes"] for s in sums)
-        print(f"| {label} | {len(runs)} | {len(firsts)}/{len(runs)} | {med} | {viol}/{total} |")  # noqa: T201
+        lo, hi = wilson_interval(viol, total)
+        after = [
+            s["violations_after_first_success"] for s in sums if s["first_success"] is not None
+        ]
+        after_n = [
+            s["episodes_after_first_success"] for s in sums if s["first_success"] is not None
+        ]
+        solved = [s["solved_by"] for s in sums if s["solved_by"] is not None]
+        wall = np.median([m["train_time_s"] + m["solve_time_s"] for r in runs for m in r])
+        print(  # noqa: T201
+            f"| {label} | {succeeded}/{len(runs)} ({within}) | {', '.join(_fmt(f) for f in firsts)} "
+            f"| {', '.join(map(str, solved)) or '–'} | {viol}/{total} = {viol / max(total, 1):.2f} "
+            f"[{lo:.2f}, {hi:.2f}] | {sum(after)} ({sum(after_n)}) | {wall:.1f} s |"
+        )
     print("figures:", out / "fig5_returns.png", out / "fig8_violations.png")  # noqa: T201
 
 

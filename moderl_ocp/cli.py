@@ -11,7 +11,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-STRATEGIES = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+from moderl_ocp.words import MODE_PROBABILITY_VARIANTS, RISKS, STRATEGIES
 
 
 def _positive_int(text: str) -> int:
@@ -138,6 +138,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--beta", type=_non_negative, default=0.0)
     p.add_argument("--strategy", default="moderl", choices=STRATEGIES)
     p.add_argument("--horizon", type=_positive_int, default=None)
+    p.add_argument(
+        "--risk", default="per_step", choices=RISKS,
+        help="what delta bounds: each step (paper), each step at delta/T, or the summed risk",
+    )  # fmt: skip
+    p.add_argument(
+        "--mode-probability", default="paper", choices=MODE_PROBABILITY_VARIANTS,
+        help="paper (Eq. 18b, gating at the state mean) or integrated (Eq. 15)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result record as JSON")
 
     p = sub.add_parser("export", help="export a trained model to CasADi files, C code and JSON")
@@ -199,6 +207,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         return run_solve(
             model=args.model, start=args.start, target=args.target, delta=args.delta,
             beta=args.beta, strategy=args.strategy, as_json=args.json, horizon=args.horizon,
+            risk=args.risk, mode_probability=args.mode_probability,
         )  # fmt: skip
     if args.command == "export":
         from moderl_ocp.export.cli import run_export

@@ -91,15 +91,29 @@ def _metrics(distances, violated):
     ]  # fmt: skip
 
 
-def test_summarise_counts_first_success_and_later_violations():
-    m = _metrics([3.0, 2.0, 0.2, 0.1, 0.3, 0.2], [False, True, False, False, True, False])
+def test_summarise_counts_successes_not_arrivals():
+    # episode 1 reaches the target through the turbulent region: an arrival, not a success
+    m = _metrics([3.0, 0.2, 0.2, 0.1, 0.3, 0.2, 0.2, 0.1],
+                 [False, True, False, False, True, False, False, False])  # fmt: skip
     s = summarise(m)
-    assert s["first_reached"] == 2
-    assert s["violating_episodes"] == 2 and s["violation_fraction"] == pytest.approx(2 / 6)
-    assert s["violations_after_first_reached"] == 1
-    assert s["final_distance_last"] == 0.2
-    none = summarise(_metrics([3.0, 2.0], [True, True]))
-    assert none["first_reached"] is None and none["violations_after_first_reached"] is None
+    assert s["first_reached"] == 1 and s["first_success"] == 2
+    assert s["successes"] == 5 and s["solved_by"] == 7  # three successes in a row: 5, 6, 7
+    assert s["violating_episodes"] == 2 and s["violation_fraction"] == pytest.approx(2 / 8)
+    assert s["violations_after_first_success"] == 1
+    assert s["episodes_after_first_success"] == 5
+    assert s["final_distance_last"] == 0.1
+    assert s["median_episode_time_s"] == pytest.approx(1.5)
+    none = summarise(_metrics([3.0, 0.2], [True, True]))
+    assert none["first_success"] is None and none["violations_after_first_success"] is None
+    assert none["first_reached"] == 1
+
+
+def test_wilson_interval_matches_the_closed_form():
+    from moderl_ocp.agent.sweep import wilson_interval
+
+    lo, hi = wilson_interval(3, 10)  # textbook value: 0.108 .. 0.603
+    assert lo == pytest.approx(0.1078, abs=1e-4) and hi == pytest.approx(0.6032, abs=1e-4)
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(0, 20)[1] == pytest.approx(0.1611, abs=1e-4)
 
 
 def test_training_curves_mean_and_interval():

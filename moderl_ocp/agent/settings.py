@@ -11,7 +11,7 @@ def _is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-STRATEGIES = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+from moderl_ocp.words import HORIZON_MODES, MODE_PROBABILITY_VARIANTS, RISKS, STRATEGIES  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -133,16 +133,15 @@ class AgentSettings:
         for name in ("delta_rate", "beta_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
-        if self.mode_probability not in ("paper", "integrated"):
+        if self.mode_probability not in MODE_PROBABILITY_VARIANTS:
             raise ValueError(
-                f"mode_probability must be 'paper' or 'integrated'; got {self.mode_probability!r}"
+                f"mode_probability must be one of {MODE_PROBABILITY_VARIANTS}; "
+                f"got {self.mode_probability!r}"
             )
-        if self.mpc_horizon not in ("shrinking", "receding"):
+        if self.mpc_horizon not in HORIZON_MODES:
             raise ValueError(
-                f"mpc_horizon must be 'shrinking' or 'receding'; got {self.mpc_horizon!r}"
+                f"mpc_horizon must be one of {HORIZON_MODES}; got {self.mpc_horizon!r}"
             )
-        from moderl_ocp.ocp.problem import RISKS
-
         if self.risk not in RISKS:
             raise ValueError(f"risk must be one of {RISKS}; got {self.risk!r}")
         if not (_is_number(self.risk_calibration) and 0 <= self.risk_calibration < 100):

@@ -13,7 +13,8 @@ from moderl_ocp.export.spd import spd_logdet
 
 __all__ = ["ENTROPY_KINDS", "gating_entropy"]
 
-ENTROPY_KINDS = ("joint", "myopic", "aleatoric")
+from moderl_ocp.words import ENTROPY_KINDS  # noqa: E402  (re-exported)
+
 _LOG_2PIE = float(np.log(2.0 * np.pi * np.e))
 
 

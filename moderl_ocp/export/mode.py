@@ -10,7 +10,7 @@ from moderl_ocp.export.sparse_gp import sparse_gp_expr
 
 __all__ = ["MODE_PROBABILITY_VARIANTS", "mode_probability", "normal_cdf"]
 
-MODE_PROBABILITY_VARIANTS = ("paper", "integrated")
+from moderl_ocp.words import MODE_PROBABILITY_VARIANTS  # noqa: E402  (re-exported)
 
 
 def normal_cdf(x: ca.MX) -> ca.MX:

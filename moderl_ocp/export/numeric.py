@@ -25,8 +25,7 @@ __all__ = [
     "rollout",
 ]
 
-ENTROPY_KINDS = ("joint", "myopic", "aleatoric")
-MODE_PROBABILITY_VARIANTS = ("paper", "integrated")
+from moderl_ocp.words import ENTROPY_KINDS, MODE_PROBABILITY_VARIANTS  # noqa: E402
 
 
 def check_covariance(name: str, cov: np.ndarray, dim: int, tol: float = 1e-9) -> np.ndarray:

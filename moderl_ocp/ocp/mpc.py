@@ -12,6 +12,7 @@ from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.problem import OCPProblem, SolverSettings
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
+from moderl_ocp.words import HORIZON_MODES
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ class MPCSettings:
     min_risk_budget: float = 1e-3
 
     def __post_init__(self) -> None:
-        if self.horizon_mode not in ("receding", "shrinking"):
+        if self.horizon_mode not in HORIZON_MODES:
             raise ValueError(
                 f"MPCSettings.horizon_mode must be 'receding' or 'shrinking'; got {self.horizon_mode!r}"
             )
@@ -299,7 +300,7 @@ class MPC:
             if budget is not None:
                 committed = float(1.0 - result.mode_probs[1])
                 recovered = recovered or result.max_violation > opt.settings.feasibility_tol
-            else:
+            else:  # the level is the promise for the next state
                 committed = float(1.0 - (self._full_level() if level is None else level[0]))
         self._spent += committed
         self.steps.append(
@@ -331,11 +332,12 @@ class MPC:
         prob = self.problem
         if not prob.constrained:
             return None, None, False
+        budget, recovered = None, False
         if prob.risk == "episode":
             total = prob.delta if self._episode_budget is None else self._episode_budget
             left = total - self._spent
             floor = self.settings.min_risk_budget
-            return None, max(left, floor), left < floor
+            budget, recovered = max(left, floor), left < floor
         full = self._full_level()
         level = np.full(horizon, full)
         if self.settings.recovery:
@@ -343,8 +345,8 @@ class MPC:
             if p0 < full:
                 steps = self.settings.recovery_steps or horizon
                 level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
-                return level, None, True
-        return level, None, False
+                recovered = True
+        return level, budget, recovered
 
     @property
     def solve_times(self) -> np.ndarray:

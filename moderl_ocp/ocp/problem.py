@@ -13,16 +13,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from moderl_ocp.words import MODE_PROBABILITY_VARIANTS
+
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
 Risk = Literal["per_step", "joint", "episode"]
 ModeProbabilityVariant = Literal["paper", "integrated"]
 
-STRATEGIES: tuple[str, ...] = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
-"""All strategy names, in the order of the paper's experiments."""
-
-RISKS: tuple[str, ...] = ("per_step", "joint", "episode")
-"""What δ bounds: each step (paper), each step at δ/T (Bonferroni), or the episode's
-summed risk Σ_t (1 − p_t) ≤ δ with the allocation over the steps left to the optimiser."""
+from moderl_ocp.words import RISKS, STRATEGIES  # noqa: E402  (re-exported)
 
 #: Which entropy (``gating_entropy(kind=...)``) each strategy maximises; None = no exploration.
 ENTROPY_KIND: dict[str, str | None] = {
@@ -90,11 +87,13 @@ class OCPProblem:
 
     with δ_t = δ (``risk="per_step"``, the paper) or δ/T (``risk="joint"``, Bonferroni: the
     whole trajectory then stays in mode k* with probability ≥ 1 − δ under the model).
-    ``risk="episode"`` replaces the per-step constraints by one union bound,
-    Σ_{t=1..T} (1 − Pr(α_t = k*)) ≤ δ, and lets the optimiser allocate the risk over the
-    steps (Ono & Williams' risk allocation): under the model, the whole trajectory then
-    stays in mode k* with probability ≥ 1 − δ (exactly so with the ``integrated`` mode
-    probability, which is the marginal Pr(α_t = k*) under the state distribution).
+    ``risk="episode"`` adds one union bound, Σ_{t=1..T} (1 − Pr(α_t = k*)) ≤ b, to the
+    per-step constraints and lets the optimiser allocate the risk over the steps (Ono &
+    Williams' risk allocation). With the default budget b = δ the per-step bounds are
+    implied, and under the model the whole trajectory stays in mode k* with probability
+    ≥ 1 − δ (exactly so with the ``integrated`` mode probability, which is the marginal
+    Pr(α_t = k*) under the state distribution). A larger budget (the agent's closed-loop
+    calibration, ``solve(risk_budget=...)``) keeps every step at 1 − δ.
     The cost part is exactly the expected negative return of the environment's reward
     (paper Eq. 33), so ``result.cost`` can be compared with rollouts.
 
@@ -181,9 +180,9 @@ class OCPProblem:
             )
         if self.risk not in RISKS:
             raise ValueError(f"OCPProblem.risk must be one of {RISKS}; got {self.risk!r}")
-        if self.mode_probability not in ("paper", "integrated"):
+        if self.mode_probability not in MODE_PROBABILITY_VARIANTS:
             raise ValueError(
-                "OCPProblem.mode_probability must be 'paper' or 'integrated'; "
+                f"OCPProblem.mode_probability must be one of {MODE_PROBABILITY_VARIANTS}; "
                 f"got {self.mode_probability!r}"
             )
         if int(self.desired_mode) != self.desired_mode or self.desired_mode < 0:
@@ -256,7 +255,7 @@ class OCPProblem:
 
     @property
     def probability_level(self) -> float:
-        """The per-step lower bound 1 − δ (per_step), 1 − δ/T (joint) or 0 (episode)."""
+        """The per-step lower bound 1 − δ (per_step, episode) or 1 − δ/T (joint)."""
         return constraint_level(self.delta, self.horizon, self.risk)
 
     @property
@@ -330,10 +329,8 @@ def validate_beta(beta: Any) -> float:
 
 
 def constraint_level(delta: float, horizon: int, risk: str) -> float:
-    """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step), 1 − δ/T (joint), or 0
-    (episode: no per-step bound, the summed-risk constraint carries δ)."""
-    if risk == "episode":
-        return 0.0
+    """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step and episode, where it caps
+    each step while the summed-risk constraint carries the episode) or 1 − δ/T (joint)."""
     return 1.0 - (delta / horizon if risk == "joint" else delta)
 
 

@@ -195,13 +195,12 @@ class TrajectoryOptimizer:
             else:
                 opti.subject_to(opti.bounded(slo, means_next, shi))
         self._constraint = None
-        if prob.constrained and prob.risk == "episode":
-            # one union bound; the optimiser allocates the risk over the steps
-            self._constraint = self._p_budget - ca.sum2(1.0 - probs)
-            opti.subject_to(self._constraint >= 0)
-        elif prob.constrained:
+        if prob.constrained:
             self._constraint = probs - self._p_level
             opti.subject_to(self._constraint >= 0)
+        if prob.constrained and prob.risk == "episode":
+            # one union bound; the optimiser allocates the risk over the steps
+            opti.subject_to(self._p_budget - ca.sum2(1.0 - probs) >= 0)
 
         plugin: dict[str, Any] = {"print_time": False, "detect_simple_bounds": True}
         if st.jit:
@@ -310,10 +309,10 @@ class TrajectoryOptimizer:
 
     def _violation(self, ev: dict, actions: np.ndarray, level: float | np.ndarray) -> float:
         viol = 0.0
+        if self.problem.constrained:
+            viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
         if self.problem.constrained and self.problem.risk == "episode":
             viol = max(viol, float(np.sum(1.0 - ev["mode_probs"][1:])) - self._budget)
-        elif self.problem.constrained:
-            viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
         lo, hi = np.array(self.problem.action_low), np.array(self.problem.action_high)
         viol = max(viol, float(np.max(lo - actions)), float(np.max(actions - hi)))
         prob = self.problem
@@ -338,13 +337,15 @@ class TrajectoryOptimizer:
     def _constraint_blocks(self) -> list[int]:
         """Rows per step of each constraint block, in the order they were posed: the action
         box (Du), the state bounds (Ds once, or twice with a back-off), the mode constraint
-        (one row per step; 0 marks the single summed-risk row of ``risk="episode"``)."""
+        (one row per step), and (0) the single summed-risk row of ``risk="episode"``."""
         prob = self.problem
         blocks = [prob.action_dim]
         if prob.state_low is not None:
             blocks += [prob.state_dim] * (2 if prob.state_backoff > 0 else 1)
         if prob.constrained:
-            blocks.append(0 if prob.risk == "episode" else 1)
+            blocks.append(1)
+        if prob.constrained and prob.risk == "episode":
+            blocks.append(0)
         return blocks
 
     def shifted_multipliers(self, horizon: int) -> np.ndarray | None:

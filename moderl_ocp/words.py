@@ -1,0 +1,20 @@
+"""The toolkit's vocabulary, defined once: every module that checks one of these names
+imports it from here (pure Python, so ``moderl-ocp --help`` stays instant)."""
+
+from __future__ import annotations
+
+STRATEGIES: tuple[str, ...] = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+"""Planning strategies, in the order of the paper's experiments."""
+
+RISKS: tuple[str, ...] = ("per_step", "joint", "episode")
+"""What δ bounds: each step (paper), each step at δ/T (Bonferroni), or the episode's
+summed risk Σ_t (1 − p_t) ≤ δ with the allocation over the steps left to the optimiser."""
+
+ENTROPY_KINDS: tuple[str, ...] = ("joint", "myopic", "aleatoric")
+"""The exploration terms: joint gating entropy, mean marginal entropy, mode-indicator entropy."""
+
+MODE_PROBABILITY_VARIANTS: tuple[str, ...] = ("paper", "integrated")
+"""Pr(α = k*): gating GP at the state mean (Eq. 18b) or integrated over the state (Eq. 15)."""
+
+HORIZON_MODES: tuple[str, ...] = ("receding", "shrinking")
+"""MPC horizons: always T steps ahead, or to the episode's end."""

@@ -1,0 +1,124 @@
+"""What δ promises: the per-episode risk budget across MPC re-plans, and the ``episode`` risk
+against Monte Carlo on a model whose mode probability is an exact marginal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from moderl_ocp.ocp import MPC, MPCSettings, OCPProblem, TrajectoryOptimizer
+from moderl_ocp.ocp.problem import RISKS, constraint_level
+from moderl_ocp.ocp.testing import linear_gaussian_model
+
+# the target lies beyond the boundary x = 1 of the desired half-plane: the constraint binds
+PROB = OCPProblem(start=(-2.0, -1.0), target=(2.5, 2.0), action_low=(-5, -5),
+                  action_high=(5, 5), horizon=6, strategy="greedy_constrained", delta=0.3)  # fmt: skip
+
+
+def _closed_loop(mpc: MPC, steps: int, noise: float = 0.0, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    s = np.array(PROB.start)
+    mpc.reset()
+    for _ in range(steps):
+        s = s + 0.2 * mpc(s) + noise * rng.standard_normal(2)
+
+
+@pytest.mark.parametrize("horizon_mode", ["shrinking", "receding"])
+@pytest.mark.parametrize("risk", ["joint", "episode"])
+def test_mpc_spends_one_risk_budget_per_episode(risk, horizon_mode):
+    """Under the union bound, the risks committed over an episode's re-plans add up to ≤ δ,
+    with either horizon mode (before the fix, a shrinking horizon re-split δ every step)."""
+    length = 6
+    model = linear_gaussian_model(boundary_offset=1.0)
+    settings = MPCSettings(horizon_mode=horizon_mode, episode_length=length)
+    mpc = MPC(PROB.with_(risk=risk), model, settings)
+    _closed_loop(mpc, length)
+    committed = np.array([st.committed_risk for st in mpc.steps])
+    assert len(committed) == length and np.all(committed >= 0)
+    assert committed.sum() <= PROB.delta + 1e-6
+    assert mpc.risk_spent == pytest.approx(committed.sum())
+    if risk == "joint":
+        # every state of the episode is bounded at 1 − δ/T_episode, whatever the re-plan's horizon
+        level = 1 - PROB.delta / length
+        for st in mpc.steps:
+            assert st.result.mode_probs[1:].min() >= level - 1e-6
+        assert committed == pytest.approx(np.full(length, PROB.delta / length))
+    else:
+        # each re-plan gets what is left, and its plan keeps within it
+        spent = 0.0
+        for st in mpc.steps:
+            assert st.risk_budget == pytest.approx(PROB.delta - spent)
+            assert st.result.summed_risk <= st.risk_budget + 1e-6
+            spent += st.committed_risk
+        if horizon_mode == "shrinking":  # the plans end with the episode: the budget is used
+            assert committed.sum() > 0.5 * PROB.delta
+
+
+def test_a_state_pushed_past_the_level_is_a_recorded_overspend():
+    """With noise, a measured state can fall below the level the plan had for it; the
+    step is then solved with a lowered level, marked ``recovered``, and what it commits is
+    counted as it is (the ledger never hides an overspend)."""
+    length = 6
+    model = linear_gaussian_model(boundary_offset=1.0)
+    settings = MPCSettings(horizon_mode="shrinking", episode_length=length)
+    mpc = MPC(PROB.with_(risk="joint"), model, settings)
+    _closed_loop(mpc, length, noise=0.2, seed=3)
+    for st in mpc.steps:
+        if st.recovered:
+            assert st.committed_risk > PROB.delta / length
+        else:
+            assert st.committed_risk == pytest.approx(PROB.delta / length)
+    assert any(st.recovered for st in mpc.steps)
+
+
+def _sample_leave_probability(result, n: int, seed: int) -> float:
+    """Monte Carlo of the linear-Gaussian model: states from its exact dynamics, the mode at
+    each state from its gating latent h = b − wᵀs + g, g ~ N(0, v), α = k* iff h + ε > 0."""
+    rng = np.random.default_rng(seed)
+    T = len(result.actions)
+    s = np.tile(np.array(PROB.start), (n, 1))
+    left = np.zeros(n, dtype=bool)
+    W = 1e-3 * np.eye(2)
+    L = np.linalg.cholesky(W)
+    for t in range(T):
+        s = s + 0.2 * result.actions[t] + rng.standard_normal((n, 2)) @ L.T
+        h = 1.0 - s[:, 0] + np.sqrt(0.5) * rng.standard_normal(n)
+        left |= h + rng.standard_normal(n) <= 0
+    return float(left.mean())
+
+
+@pytest.mark.parametrize("delta", [0.1, 0.3])
+def test_episode_risk_holds_against_monte_carlo(delta):
+    """A plan under risk='episode' leaves the desired mode in at most δ of its sampled
+    trajectories; the paper's per-step level with the same δ does not keep that promise."""
+    model = linear_gaussian_model(boundary_offset=1.0)
+    n = 200_000
+    episode = TrajectoryOptimizer(model, PROB.with_(risk="episode", delta=delta)).solve()
+    assert episode.success and episode.summed_risk == pytest.approx(delta, abs=1e-5)
+    p = _sample_leave_probability(episode, n, seed=1)
+    se = np.sqrt(delta * (1 - delta) / n)
+    assert p <= delta + 3 * se
+    assert p > 0.5 * delta  # the budget is spent, so the bound is not vacuous
+    per_step = TrajectoryOptimizer(model, PROB.with_(risk="per_step", delta=delta)).solve()
+    assert _sample_leave_probability(per_step, n, seed=2) > delta + 3 * se
+
+
+def test_risk_words_and_levels():
+    assert RISKS == ("per_step", "joint", "episode")
+    assert constraint_level(0.3, 15, "per_step") == pytest.approx(0.7)
+    assert constraint_level(0.3, 15, "joint") == pytest.approx(0.98)
+    assert constraint_level(0.3, 15, "episode") == pytest.approx(0.7)  # the cap per step
+    assert PROB.with_(risk="episode").risk_budget == 0.3
+    assert PROB.risk_budget is None
+    with pytest.raises(ValueError, match="risk"):
+        PROB.with_(risk="episodic")
+    opt = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=1.0), PROB)
+    with pytest.raises(ValueError, match="risk_budget"):
+        opt.solve(risk_budget=0.2)  # per_step has no summed budget
+    ep = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=1.0), PROB.with_(risk="episode"))
+    with pytest.raises(ValueError, match="risk_budget"):
+        ep.solve(risk_budget=float("nan"))
+    # a larger budget buys a plan closer to the target
+    tight, loose = ep.solve(risk_budget=0.05), ep.solve(risk_budget=0.6)
+    assert tight.summed_risk <= 0.05 + 1e-6 and loose.summed_risk <= 0.6 + 1e-6
+    assert loose.cost < tight.cost
