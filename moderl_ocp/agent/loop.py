@@ -259,7 +259,9 @@ class ModeRLRun:
         if metrics["reached_target"] and not inferred:
             self.state.agent_succeeded = True  # what the agent itself can tell
         if self.settings.risk_calibration > 0:
-            self.state.risk_log_offset += self.settings.risk_calibration * (delta - float(inferred))
+            self.state.risk_log_offset += (
+                self.settings.risk_calibration * (delta - float(inferred)) / delta
+            )
         self.state.env_rng = to_jsonable(self.env.np_random.bit_generator.state)
         self._checkpoint()
         return metrics
@@ -267,12 +269,13 @@ class ModeRLRun:
     # --------------------------------------------------------------- pieces
     def _risk_budget(self, delta: float, exploit: bool) -> float | None:
         """``risk="episode"``: δ_i, times the closed-loop calibration factor unless exploiting
-        (capped at the horizon, where the union bound stops constraining anything)."""
+        (capped at T·δ_i, which the per-step cap 1 − δ_i already implies)."""
         if self.settings.risk != "episode":
             return None
         if exploit:
             return float(delta)
-        return float(min(delta * math.exp(self.state.risk_log_offset), self.scenario.horizon))
+        factor = min(math.exp(self.state.risk_log_offset), self.scenario.horizon)
+        return float(delta * factor)
 
     def _inferred_violation(self, transitions: Transitions) -> bool:
         """Whether the planning model attributes any of these transitions to a mode other

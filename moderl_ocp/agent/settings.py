@@ -57,9 +57,12 @@ class AgentSettings:
         risk: ``per_step`` (paper), ``joint`` (Bonferroni δ/T per step) or ``episode``
             (one summed-risk budget per episode, kept across MPC re-plans; docs/agent.md).
         risk_calibration: ``episode`` only: the rate η of the closed-loop calibration of
-            the budget: b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j)), where v̂_j ∈ {0, 1} is
-            whether the agent *inferred* from episode j's transitions (the model's
-            responsibilities) that it left the desired mode. 0 keeps b_i = δ_i.
+            the summed-risk budget, b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j) / δ_j), where
+            v̂_j ∈ {0, 1} says whether the agent *inferred* from episode j's transitions
+            (the model's responsibilities) that it left the desired mode. The budget grows
+            after safe episodes and shrinks after violating ones; over N episodes the
+            inferred violating fraction is δ − δ·log(b_N/b_0)/(ηN) (for constant δ), so
+            at most δ whenever the budget ends above where it started. 0 keeps b_i = δ_i.
         refresh_inducing: before each retraining, move the gating network's inducing
             inputs onto a space-filling subset of all visited states (carrying the
             posterior over); the paper keeps them where D0 put them.
