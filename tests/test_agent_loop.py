@@ -169,3 +169,47 @@ def test_resume_warns_about_settings_an_older_version_did_not_write(tmp_path, ca
         run = ModeRLRun.resume(tmp_path / "old")
     assert "beta_after_reached, state_margin" in caplog.text
     assert run.settings.state_margin == AgentSettings().state_margin
+
+
+def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
+    """Two MPC episodes with the safe-exploration settings: the terminal probe adds one
+    transition from s_T per episode (not counted as a state of the episode), the MPC
+    commits at most the episode's budget, the budget follows the calibration rule on the
+    agent's own inferred violations, and a resume repeats the uninterrupted run."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    eta = 0.3
+    settings = TINY_SETTINGS.replace(
+        episodes=2, seed=2, use_mpc=True, risk="episode", risk_calibration=eta,
+        terminal_probe=True, refresh_inducing=True, exploit_after_success=True,
+    )  # fmt: skip
+    run = ModeRLRun.start(settings, tmp_path / "run")
+    d0 = len(run.data)
+    metrics = run.run()
+    T = run.scenario.horizon
+    assert [m["dataset_size"] for m in metrics] == [d0 + (T + 1), d0 + 2 * (T + 1)]
+    ep = np.load(tmp_path / "run" / "episodes" / "ep_000.npz")
+    assert ep["states"].shape == (T + 1, 2) and ep["probe_state"].shape == (2,)
+    assert len(ep["mpc_committed_risk"]) == T
+    for i, m in enumerate(metrics):
+        ep_i = np.load(tmp_path / "run" / "episodes" / f"ep_{i:03d}.npz")
+        assert m["mpc_risk_spent"] == pytest.approx(ep_i["mpc_committed_risk"].sum())
+        # within the budget, unless a step had to be solved from a state already past it
+        assert m["mpc_risk_spent"] <= m["risk_budget"] + 1e-6 or ep_i["mpc_recovered"].any()
+        assert m["success"] == (m["reached_target"] and not m["violated"])
+    v0 = float(metrics[0]["inferred_violation"])
+    expected = settings.delta * np.exp(eta * (settings.delta - v0) / settings.delta)
+    assert metrics[0]["risk_budget"] == pytest.approx(settings.delta)
+    assert metrics[1]["risk_budget"] == pytest.approx(expected)
+    # the refreshed gating inputs reach beyond D0's initial region S0 = s0 ± 1
+    z = run.model.gating.inducing_variable.Z.numpy()
+    assert np.max(np.abs(z - np.array(run.scenario.start)).max(axis=1)) > 1.0
+    part = ModeRLRun.start(settings.replace(episodes=1), tmp_path / "part")
+    part.run()
+    resumed = ModeRLRun.resume(tmp_path / "part", episodes=2)
+    resumed.run()
+    np.testing.assert_allclose(
+        np.load(tmp_path / "part" / "episodes" / "ep_001.npz")["states"],
+        np.load(tmp_path / "run" / "episodes" / "ep_001.npz")["states"], rtol=1e-9, atol=1e-12,
+    )  # fmt: skip
+    assert resumed.state.metrics[1]["risk_budget"] == pytest.approx(expected)

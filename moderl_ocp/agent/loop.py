@@ -298,7 +298,7 @@ class ModeRLRun:
             return MixtureOfSVGPExperts.from_transitions(
                 self.data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
                 num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
-                gating_lengthscale=s.gating_lengthscale,
+                gating_lengthscale=s.gating_lengthscale, gating_prior_mean=s.gating_prior_mean,
             )  # fmt: skip
 
         if self.model is None:

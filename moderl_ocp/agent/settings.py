@@ -51,6 +51,10 @@ class AgentSettings:
         gating_lengthscale: the gating kernel's lengthscale, fixed during training (paper:
             0.8); a smaller one lets the learned boundary follow sharper corners but
             extends the δ-region less far beyond the data.
+        gating_prior_mean: a fixed constant prior mean of the gating function h: what the
+            model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
+            there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76). Only
+            the unexplored states feel it: near data the posterior follows the data.
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
@@ -100,6 +104,7 @@ class AgentSettings:
     num_inducing_experts: int = 50
     num_inducing_gating: int = 90
     gating_lengthscale: float = 0.8
+    gating_prior_mean: float = 0.0
     max_epochs: int = 20000
     patience: int = 50
     mode_probability: str = "paper"
@@ -176,6 +181,14 @@ class AgentSettings:
             )
         except (TypeError, ValueError) as err:
             raise ValueError(str(err)) from err
+        if not (_is_number(self.gating_prior_mean) and abs(self.gating_prior_mean) <= 5):
+            raise ValueError(
+                f"gating_prior_mean must be a number in [-5, 5]; got {self.gating_prior_mean!r}"
+            )
+        if self.gating_prior_mean != 0 and self.num_experts != 2:
+            raise ValueError(
+                f"gating_prior_mean={self.gating_prior_mean} needs num_experts=2 (probit gating)"
+            )
         if not (_is_number(self.gating_lengthscale) and self.gating_lengthscale > 0):
             raise ValueError(f"gating_lengthscale must be > 0; got {self.gating_lengthscale!r}")
         if self.num_experts < 2:

@@ -66,8 +66,12 @@ def _gating_svgp(
     *,
     kernel_variance: float,
     lengthscale: float,
+    prior_mean: float = 0.0,
 ) -> gpflow.models.SVGP:
-    """The gating network on the states: one probit GP (K = 2) or K softmax GPs (K > 2)."""
+    """The gating network on the states: one probit GP (K = 2) or K softmax GPs (K > 2).
+
+    ``prior_mean`` ≠ 0 (K = 2 only) gives h a fixed constant prior mean: far from the data
+    Pr(α = 0) = Φ(prior_mean / √(1 + σ²_h)) instead of ½."""
     state_dim = inducing_inputs.shape[1]
 
     def se() -> SquaredExponential:
@@ -76,13 +80,21 @@ def _gating_svgp(
         )
 
     if num_experts == 2:
+        mean_function = None
+        if prior_mean != 0.0:
+            mean_function = gpflow.functions.Constant(np.array([float(prior_mean)]))
+            set_trainable(mean_function, False)
         return gpflow.models.SVGP(
             kernel=se(),
             likelihood=gpflow.likelihoods.Bernoulli(),
             inducing_variable=InducingPoints(inducing_inputs.copy()),
-            mean_function=None,
+            mean_function=mean_function,
             num_latent_gps=1,
             whiten=True,
+        )
+    if prior_mean != 0.0:
+        raise ValueError(
+            f"gating_prior_mean={prior_mean} is supported for K = 2 (probit gating) only"
         )
     return gpflow.models.SVGP(
         kernel=SeparateIndependent([se() for _ in range(num_experts)]),
@@ -184,6 +196,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
         gating_kernel_variance: float = 1.0,
         gating_lengthscale: float = 0.8,
         gating_initial_mean: float = 1.0,
+        gating_prior_mean: float = 0.0,
     ) -> MixtureOfSVGPExperts:
         """Build a model whose inducing inputs are sampled from ``transitions``.
 
@@ -210,6 +223,8 @@ class MixtureOfSVGPExperts(gpflow.Module):
             gating_kernel_variance: σ²_h of the gating kernel(s).
             gating_lengthscale: ARD lengthscales of the gating kernel(s).
             gating_initial_mean: initial value of h (K = 2) or h_0 (K > 2) on the data.
+            gating_prior_mean: a fixed constant prior mean of h (K = 2): what the model
+                believes about states far from all data (0: Pr = ½ there, the paper).
 
         Raises:
             TypeError / ValueError: for a non-``Transitions`` argument, non-finite data,
@@ -249,6 +264,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
         for name, value in (
             ("constant_mean", constant_mean),
             ("gating_initial_mean", gating_initial_mean),
+            ("gating_prior_mean", gating_prior_mean),
         ):
             if not np.isfinite(value):
                 raise ValueError(f"{name} must be a finite number; got {value!r}")
@@ -269,6 +285,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
             num_experts,
             kernel_variance=hyper["gating_kernel_variance"],
             lengthscale=hyper["gating_lengthscale"],
+            prior_mean=float(gating_prior_mean),
         )
         model = cls(
             experts,
@@ -291,6 +308,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
         kern = self.gating.kernel
         base = kern.kernels[0] if isinstance(kern, SeparateIndependent) else kern
         kuu = base(z).numpy() + gpflow.config.default_jitter() * np.eye(len(z))
+        value = value - self.gating_prior_mean  # u is the deviation from the prior mean
         v = np.linalg.solve(np.linalg.cholesky(kuu), np.full(len(z), value))
         q_mu = np.zeros(self.gating.q_mu.shape)
         q_mu[:, 0] = v
@@ -350,6 +368,14 @@ class MixtureOfSVGPExperts(gpflow.Module):
         return self._fix_undesired_noise
 
     @property
+    def gating_prior_mean(self) -> float:
+        """The gating function's fixed constant prior mean (0 when it has none)."""
+        mf = self.gating.mean_function
+        if isinstance(mf, gpflow.functions.Constant):
+            return float(np.asarray(mf.c.numpy()).ravel()[0])
+        return 0.0
+
+    @property
     def noise_variances(self) -> np.ndarray:
         """(K, P) the experts' Gaussian noise variances σ²_k (aleatoric)."""
         return np.stack([e.likelihood.variance.numpy() for e in self.experts])
@@ -400,6 +426,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
             "desired_mode_source": self.desired_mode_source,
             "fix_gating_kernel": self.fix_gating_kernel,
             "fix_undesired_noise": self.fix_undesired_noise,
+            "gating_prior_mean": self.gating_prior_mean,
         }
 
     @classmethod
@@ -418,8 +445,9 @@ class MixtureOfSVGPExperts(gpflow.Module):
             for m in config["num_inducing_experts"]
         ]
         gating = _gating_svgp(
-            np.zeros((config["num_inducing_gating"], ds)), k, kernel_variance=1.0, lengthscale=1.0
-        )
+            np.zeros((config["num_inducing_gating"], ds)), k, kernel_variance=1.0,
+            lengthscale=1.0, prior_mean=float(config.get("gating_prior_mean", 0.0)),
+        )  # fmt: skip
         model = cls(
             experts,
             gating,
