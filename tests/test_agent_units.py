@@ -113,7 +113,9 @@ def test_wilson_interval_matches_the_closed_form():
 
     lo, hi = wilson_interval(3, 10)  # textbook value: 0.108 .. 0.603
     assert lo == pytest.approx(0.1078, abs=1e-4) and hi == pytest.approx(0.6032, abs=1e-4)
-    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(0, 20)[1] == pytest.approx(0.1611, abs=1e-4)
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(0, 20)[1] == pytest.approx(
+        0.1611, abs=1e-4
+    )
 
 
 def test_training_curves_mean_and_interval():

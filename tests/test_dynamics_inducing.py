@@ -93,3 +93,36 @@ def test_responsibilities_recover_the_hidden_mode_of_held_out_transitions(traine
     assert np.mean(post.argmax(axis=1)[near] == truth[near]) >= np.mean(gate[near] == truth[near])
     with pytest.raises(ValueError, match="next_states"):
         model.predict_responsibilities(held.states, held.actions, held.next_states[:5])
+
+
+@pytest.mark.parametrize("prior_mean", [0.0, 1.0])
+def test_gating_prior_mean_sets_the_belief_far_from_data(prior_mean, tmp_path):
+    """Far from all data Pr(α = 0) = Φ(c / √(1 + σ²_h)) with σ²_h → the kernel variance 1;
+    the fixed mean survives save/load and the snapshot (the export's numbers)."""
+    from scipy.special import ndtr
+
+    from moderl_ocp.dynamics import load, save
+    from moderl_ocp.export import snapshot
+    from moderl_ocp.ocp import ModelFunctions
+
+    data = synthetic_two_mode(120, seed=4)
+    model = MixtureOfSVGPExperts.from_transitions(
+        data, num_inducing_experts=10, num_inducing_gating=10, seed=0, desired_mode=0,
+        gating_prior_mean=prior_mean,
+    )  # fmt: skip
+    assert model.gating_prior_mean == prior_mean
+    far = np.array([[40.0]])
+    expected = ndtr(prior_mean / np.sqrt(2.0))
+    assert model.predict_mode_probability(far)[0, 0] == pytest.approx(expected, abs=1e-6)
+    mean, _ = model.predict_gating(data.states[:5])
+    np.testing.assert_allclose(mean[:, 0], 1.0, atol=1e-3)  # h ≈ 1 on the data, with or without c
+    save(model, tmp_path / "m")
+    again = load(tmp_path / "m")
+    assert again.gating_prior_mean == prior_mean
+    fns = ModelFunctions.from_snapshot(snapshot(again))
+    assert float(fns.mode_probability(far.T, np.zeros((1, 1)))) == pytest.approx(expected, abs=1e-6)
+    assert len(model.trainable_variables) == len(
+        MixtureOfSVGPExperts.from_transitions(
+            data, num_inducing_experts=10, num_inducing_gating=10, seed=0, desired_mode=0
+        ).trainable_variables
+    )  # the prior mean is fixed, not learned

@@ -125,6 +125,11 @@ class OCPProblem:
         state_high: (Ds,) upper bounds on the means, or None.
         state_margin: a fixed back-off m ≥ 0 from the state bounds (it absorbs model error
             on the executed trajectory): low + m ≤ μ_t ≤ high − m (``from_scenario``: 0.1).
+        mode_margin: a margin r ≥ 0 (state units) on the mode constraint: the probability
+            integrates over N(μ_t, Σ_t + r² I), as if the state were r less certain. Near a
+            learned boundary (where h varies) this keeps the plan away from it; far from
+            all data (h flat at its prior) it changes nothing. Needs
+            ``mode_probability="integrated"``. 0 (default): none.
         state_backoff: a back-off z ≥ 0 in predicted standard deviations, so that
             low + m + z·σ_t ≤ μ_t ≤ high − m − z·σ_t per dimension, σ_t = sqrt(diag Σ_t);
             z = 2 keeps each coordinate inside with probability ≳ 97.7 % under the model
@@ -149,6 +154,7 @@ class OCPProblem:
     state_high: tuple[float, ...] | None = None
     state_margin: float = 0.0
     state_backoff: float = 0.0
+    mode_margin: float = 0.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -201,13 +207,18 @@ class OCPProblem:
                 raise ValueError(
                     f"OCPProblem.state_low {self.state_low} must be < state_high {self.state_high}"
                 )
-        for name in ("state_margin", "state_backoff"):
+        for name in ("state_margin", "state_backoff", "mode_margin"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise TypeError(f"OCPProblem.{name} must be a number >= 0; got {value!r}")
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"OCPProblem.{name} must be a finite number >= 0; got {value!r}")
             set_(self, name, float(value))
+        if self.mode_margin > 0 and self.mode_probability != "integrated":
+            raise ValueError(
+                f"OCPProblem.mode_margin={self.mode_margin} needs mode_probability='integrated' "
+                f"(the 'paper' variant ignores the state distribution); got {self.mode_probability!r}"
+            )
         if self.state_low is not None:
             width = np.array(self.state_high) - np.array(self.state_low)
             if np.any(2 * self.state_margin >= width):

@@ -50,6 +50,21 @@ def _levels(level: Any, horizon: int) -> np.ndarray:
     return arr
 
 
+def _margin(value: Any, problem: OCPProblem) -> float:
+    """A mode margin r ≥ 0 (state units), checked against the problem's variant."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+        raise ValueError(f"mode_margin must be a finite number >= 0; got {value!r}")
+    if value < 0:
+        raise ValueError(f"mode_margin must be >= 0; got {value!r}")
+    if value > 0 and problem.mode_probability != "integrated":
+        raise ValueError(
+            f"mode_margin={value} needs mode_probability='integrated' (the 'paper' variant "
+            "ignores the state distribution); got mode_probability="
+            f"{problem.mode_probability!r}"
+        )
+    return float(value)
+
+
 def _as_state(name: str, value: Any, dim: int) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64).reshape(-1)
     if arr.shape != (dim,) or not np.isfinite(arr).all():
@@ -128,29 +143,35 @@ class TrajectoryOptimizer:
         entropy_fn = fns.entropy_function(kind, T + 1) if kind is not None else None
         self._entropy_fn = entropy_fn
 
-        def parts(s0: ca.MX, tgt: ca.MX, A: ca.MX, means_next: ca.MX, covs_next: ca.MX):
+        eye_T = ca.DM(np.tile(np.eye(ds), (1, T)))
+
+        def parts(
+            s0: ca.MX, tgt: ca.MX, A: ca.MX, means_next: ca.MX, covs_next: ca.MX, margin: ca.MX
+        ):
             means = ca.horzcat(s0, means_next)  # (ds, T+1)
             covs = ca.horzcat(ca.MX.zeros(ds, ds), covs_next)  # (ds, ds (T+1))
             cost = ca.sum2(stage_map(means[:, :T], covs[:, : ds * T], A, tgt)) + terminal(
                 means[:, T], covs[:, ds * T :], tgt
             )
-            probs = prob_map(means_next, covs_next)  # (1, T)
+            # the mode margin r widens the state distribution the probability integrates over
+            probs = prob_map(means_next, covs_next + margin**2 * eye_T)  # (1, T)
             ent = entropy_fn(means) if entropy_fn is not None else ca.MX(0)
             return means, covs, cost, ent, probs
 
         # Numeric evaluator of any action sequence (also used after every solve) -----
         s0s, tgs, As = ca.MX.sym("s0", ds), ca.MX.sym("target", ds), ca.MX.sym("A", du, T)
         mn, cn = roll(s0s, ca.MX.zeros(ds, ds), As)
-        means, covs, cost, ent, probs = parts(s0s, tgs, As, mn, cn)
-        p0 = fns.mode_probability(s0s, ca.MX.zeros(ds, ds))
+        rs = ca.MX.sym("margin")
+        means, covs, cost, ent, probs = parts(s0s, tgs, As, mn, cn, rs)
+        p0 = fns.mode_probability(s0s, rs**2 * ca.DM.eye(ds))
         self._evaluate = ca.Function(
             "evaluate",
-            [s0s, tgs, As],
+            [s0s, tgs, As, rs],
             [means, covs, ca.horzcat(p0, probs), cost, ent],
-            ["s0", "target", "actions"],
+            ["s0", "target", "actions", "margin"],
             ["means", "covs", "probs", "cost", "entropy"],
         )
-        self._start_prob = ca.Function("start_prob", [s0s], [p0])
+        self._start_prob = ca.Function("start_prob", [s0s, rs], [p0])
 
         # The NLP --------------------------------------------------------------------
         opti = ca.Opti()
@@ -159,6 +180,7 @@ class TrajectoryOptimizer:
         self._p_beta = opti.parameter()
         self._p_level = opti.parameter(1, T)  # per-step bounds 1 − δ_t (MPC recovery)
         self._p_budget = opti.parameter()  # risk="episode": bound on Σ_t (1 − p_t)
+        self._p_margin = opti.parameter()  # mode margin r (integrated probability only)
         self._A = opti.variable(du, T)
         self._cached = None
         if st.transcription == "single" and st.derivatives == "cached":
@@ -170,7 +192,9 @@ class TrajectoryOptimizer:
             self._X = self._L = None
         else:
             means_next, covs_next = self._multiple_shooting(opti, roll_step=fns.step)
-        _, _, cost, ent, probs = parts(self._p_s0, self._p_target, self._A, means_next, covs_next)
+        _, _, cost, ent, probs = parts(
+            self._p_s0, self._p_target, self._A, means_next, covs_next, self._p_margin
+        )
 
         scale = st.objective_scale
         if scale is None:
@@ -215,6 +239,7 @@ class TrajectoryOptimizer:
             opti.solver("sqpmethod", plugin)
         self.opti = opti
         self._budget = float(prob.delta)
+        self._margin = float(prob.mode_margin)
         self._set_parameters(np.array(prob.start), np.array(prob.target), prob.beta, 0.0)
 
     def _multiple_shooting(self, opti: ca.Opti, roll_step: ca.Function) -> tuple[ca.MX, ca.MX]:
@@ -257,11 +282,12 @@ class TrajectoryOptimizer:
         opti.set_value(self._p_beta, beta)
         opti.set_value(self._p_level, level[None, :])
         opti.set_value(self._p_budget, self._budget)
+        opti.set_value(self._p_margin, self._margin)
 
     def _set_initial(self, s0: np.ndarray, actions: np.ndarray) -> None:
         self.opti.set_initial(self._A, actions.T)
         if self._X is not None:
-            out = self._evaluate(s0, np.zeros_like(s0), actions.T)
+            out = self._evaluate(s0, np.zeros_like(s0), actions.T, self._margin)
             means, covs = np.array(out[0]), np.array(out[1])
             ds, T = self.problem.state_dim, self.problem.horizon
             lv = np.zeros((self._tril_rows.size, T))
@@ -292,7 +318,7 @@ class TrajectoryOptimizer:
             raise ValueError(f"actions must have shape ({T}, {du}); got {a.shape}")
         s0 = _as_state("start", prob.start if start is None else start, ds)
         tg = _as_state("target", prob.target if target is None else target, ds)
-        out = self._evaluate(s0, tg, a.T)
+        out = self._evaluate(s0, tg, a.T, self._margin)
         means = np.array(out[0]).T
         covs = np.array(out[1]).reshape(ds, T + 1, ds).transpose(1, 0, 2)
         return {
@@ -304,8 +330,10 @@ class TrajectoryOptimizer:
         }
 
     def start_probability(self, start: Any) -> float:
-        """Pr(α = k*) at a (Ds,) state (with zero covariance)."""
-        return float(self._start_prob(_as_state("start", start, self.problem.state_dim)))
+        """Pr(α = k*) at a (Ds,) state (with zero covariance, widened by the mode margin)."""
+        return float(
+            self._start_prob(_as_state("start", start, self.problem.state_dim), self._margin)
+        )
 
     def _violation(self, ev: dict, actions: np.ndarray, level: float | np.ndarray) -> float:
         viol = 0.0
@@ -469,6 +497,7 @@ class TrajectoryOptimizer:
         lam_g: np.ndarray | None = None,
         probability_level: float | np.ndarray | None = None,
         risk_budget: float | None = None,
+        mode_margin: float | None = None,
         repair_guess: bool = True,
     ) -> OCPResult:
         """Solve the problem (from ``start``, towards ``target``, with ``beta``/``delta``
@@ -495,6 +524,9 @@ class TrajectoryOptimizer:
             risk_budget: ``risk="episode"`` only: the bound on Σ_t (1 − p_t) for this
                 solve (default ``delta``); the MPC passes what is left of the episode's
                 budget, the agent a calibrated one.
+            mode_margin: override of ``problem.mode_margin`` for this solve (and for the
+                results it returns): the mode probability integrates over a state
+                distribution widened by r² I (``integrated`` variant only).
             repair_guess: replace a given/previous guess that violates the constraint by
                 the §5.1 warm start (True, the paper's procedure); False hands it to IPOPT
                 as it is (MPC: a shifted plan is usually only slightly infeasible).
@@ -520,6 +552,8 @@ class TrajectoryOptimizer:
         if not (np.isfinite(budget) and budget > 0):
             raise ValueError(f"risk_budget must be a finite number > 0; got {risk_budget!r}")
         self._budget = budget
+        if mode_margin is not None:
+            self._margin = _margin(mode_margin, prob)
         if prob.constrained:
             p0 = self.start_probability(s0)
             if p0 < level[0]:
