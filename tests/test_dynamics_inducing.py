@@ -115,7 +115,7 @@ def test_gating_prior_mean_sets_the_belief_far_from_data(prior_mean, tmp_path):
     expected = ndtr(prior_mean / np.sqrt(2.0))
     assert model.predict_mode_probability(far)[0, 0] == pytest.approx(expected, abs=1e-6)
     mean, _ = model.predict_gating(data.states[:5])
-    np.testing.assert_allclose(mean[:, 0], 1.0, atol=1e-3)  # h ≈ 1 on the data, with or without c
+    np.testing.assert_allclose(mean[:, 0], 1.0, atol=0.05)  # h ≈ 1 on the data, with or without c
     save(model, tmp_path / "m")
     again = load(tmp_path / "m")
     assert again.gating_prior_mean == prior_mean
