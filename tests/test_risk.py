@@ -122,3 +122,14 @@ def test_risk_words_and_levels():
     tight, loose = ep.solve(risk_budget=0.05), ep.solve(risk_budget=0.6)
     assert tight.summed_risk <= 0.05 + 1e-6 and loose.summed_risk <= 0.6 + 1e-6
     assert loose.cost < tight.cost
+
+
+def test_terminal_delta_holds_the_final_state_tighter():
+    model = linear_gaussian_model(boundary_offset=1.0)
+    loose = TrajectoryOptimizer(model, PROB).solve()
+    tight = TrajectoryOptimizer(model, PROB.with_(terminal_delta=0.01)).solve()
+    assert loose.mode_probs[-1] == pytest.approx(0.7, abs=1e-4)  # the target pulls s_T onto it
+    assert tight.mode_probs[-1] >= 0.99 - 1e-6
+    assert tight.mode_probs[1:-1].min() >= 0.7 - 1e-6 and tight.cost > loose.cost
+    with pytest.raises(ValueError, match="delta"):
+        PROB.with_(terminal_delta=1.5)

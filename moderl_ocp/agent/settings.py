@@ -76,6 +76,8 @@ class AgentSettings:
         exploit_after_success: once the agent infers a success of its own (target reached,
             no transition that it attributes to another mode), plan with β = 0 and the
             uncalibrated budget δ_i.
+        terminal_delta: if set, the plan's final state must have Pr(α_T = k*) ≥ 1 − this
+            (``OCPProblem.terminal_delta``); None: the level of every step.
         state_margin: the plan's predicted means keep this distance from the domain edge
             (the environment terminates an episode that leaves the domain).
         state_backoff: and, in addition, this many predicted standard deviations.
@@ -110,6 +112,7 @@ class AgentSettings:
     mode_probability: str = "paper"
     risk: str = "per_step"
     risk_calibration: float = 0.0
+    terminal_delta: float | None = None
     refresh_inducing: bool = False
     terminal_probe: bool = False
     exploit_after_success: bool = False
@@ -159,6 +162,12 @@ class AgentSettings:
         if self.risk_calibration > 0 and self.risk != "episode":
             raise ValueError(
                 f"risk_calibration={self.risk_calibration} needs risk='episode'; got risk={self.risk!r}"
+            )
+        if self.terminal_delta is not None and not (
+            _is_number(self.terminal_delta) and 0 < self.terminal_delta < 1
+        ):
+            raise ValueError(
+                f"terminal_delta must be None or a number in (0, 1); got {self.terminal_delta!r}"
             )
         if self.stop_after_success is not None and (
             not isinstance(self.stop_after_success, int)

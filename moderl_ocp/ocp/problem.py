@@ -130,6 +130,11 @@ class OCPProblem:
             learned boundary (where h varies) this keeps the plan away from it; far from
             all data (h flat at its prior) it changes nothing. Needs
             ``mode_probability="integrated"``. 0 (default): none.
+        terminal_delta: if set, the plan's final state is held to Pr(α_T = k*) ≥ 1 −
+            ``terminal_delta`` (when that is tighter than its per-step level). The terminal
+            cost pulls s_T towards the target, and so onto the learned boundary, episode
+            after episode; a tighter level there leaves the risk budget to the states
+            that explore. None (default): the final state has the level of every step.
         state_backoff: a back-off z ≥ 0 in predicted standard deviations, so that
             low + m + z·σ_t ≤ μ_t ≤ high − m − z·σ_t per dimension, σ_t = sqrt(diag Σ_t);
             z = 2 keeps each coordinate inside with probability ≳ 97.7 % under the model
@@ -155,6 +160,7 @@ class OCPProblem:
     state_margin: float = 0.0
     state_backoff: float = 0.0
     mode_margin: float = 0.0
+    terminal_delta: float | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -177,6 +183,8 @@ class OCPProblem:
         set_(self, "R", _matrix("R", 1.0 if self.R is None else self.R, du, definite=True))
         set_(self, "H", _matrix("H", 100.0 if self.H is None else self.H, ds, definite=False))
         validate_delta(self.delta)
+        if self.terminal_delta is not None:
+            set_(self, "terminal_delta", validate_delta(self.terminal_delta))
         validate_beta(self.beta)
         set_(self, "delta", float(self.delta))
         set_(self, "beta", float(self.beta))

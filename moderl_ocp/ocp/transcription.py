@@ -546,6 +546,9 @@ class TrajectoryOptimizer:
             constraint_level(d, T, prob.risk) if probability_level is None else probability_level,
             T,
         )
+        if prob.terminal_delta is not None and prob.constrained:
+            level = level.copy()
+            level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
         if risk_budget is not None and prob.risk != "episode":
             raise ValueError(f"risk_budget applies to risk='episode' only; got risk={prob.risk!r}")
         budget = d if risk_budget is None else float(risk_budget)
