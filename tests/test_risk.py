@@ -133,3 +133,14 @@ def test_terminal_delta_holds_the_final_state_tighter():
     assert tight.mode_probs[1:-1].min() >= 0.7 - 1e-6 and tight.cost > loose.cost
     with pytest.raises(ValueError, match="delta"):
         PROB.with_(terminal_delta=1.5)
+
+
+def test_terminal_delta_does_not_hold_the_start_state_to_it():
+    """A one-step MPC re-plan from a state between the two levels is solved, not refused."""
+    opt = TrajectoryOptimizer(
+        linear_gaussian_model(boundary_offset=1.0), PROB.with_(horizon=1, terminal_delta=0.01)
+    )
+    start = np.array([-0.9, 0.0])  # Pr ≈ 0.94: above 1 − δ = 0.7, below 1 − 0.01
+    assert 0.7 < opt.start_probability(start) < 0.99
+    res = opt.solve(start=start)
+    assert res.mode_probs[-1] >= 0.99 - 1e-6

@@ -546,9 +546,6 @@ class TrajectoryOptimizer:
             constraint_level(d, T, prob.risk) if probability_level is None else probability_level,
             T,
         )
-        if prob.terminal_delta is not None and prob.constrained:
-            level = level.copy()
-            level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
         if risk_budget is not None and prob.risk != "episode":
             raise ValueError(f"risk_budget applies to risk='episode' only; got risk={prob.risk!r}")
         budget = d if risk_budget is None else float(risk_budget)
@@ -565,6 +562,11 @@ class TrajectoryOptimizer:
                     f"Pr(alpha = {prob.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f} "
                     f"(delta={d}, risk={prob.risk!r})"
                 )
+
+        if prob.terminal_delta is not None and prob.constrained:
+            # after the start-state check: the start is held to the per-step level only
+            level = level.copy()
+            level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
 
         source = "given"
         if initial_guess is None and self._previous is not None:
