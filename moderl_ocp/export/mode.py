@@ -7,6 +7,7 @@ import casadi as ca
 from moderl_ocp.export.moments import _check_snapshot, moment_matching_expr
 from moderl_ocp.export.record import ModelSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_expr
+from moderl_ocp.export.spd import psd_guard
 
 __all__ = ["MODE_PROBABILITY_VARIANTS", "mode_probability", "normal_cdf"]
 
@@ -36,7 +37,8 @@ def mode_probability(
 
     * ``paper`` (Eq. 18b): Φ(sign · μ_h(mean) / √(1 + σ²_h(mean))); ``cov`` is unused.
     * ``integrated`` (Eq. 15): the gating GP h(s) for s ~ N(mean, cov) is moment matched
-      (exact mean and variance of h), then Φ(sign · E[h] / √(1 + Var[h])).
+      (exact mean and variance of h), then Φ(sign · E[h] / √(1 + Var[h])). ``cov`` must be
+      symmetric PSD; other inputs are guarded by :func:`~moderl_ocp.export.spd.psd_guard`.
 
     ``sign`` = ``snapshot.gating_sign`` (+1 when k* = 0, as Pr(α = 0 | h) = Φ(h)).
     """
@@ -50,7 +52,7 @@ def mode_probability(
     if variant == "paper":
         m, v = sparse_gp_expr(snapshot.gating, mu)
     else:
-        m, v, _ = moment_matching_expr(snapshot.gating, mu, 0.5 * (S_in + S_in.T))
+        m, v, _ = moment_matching_expr(snapshot.gating, mu, psd_guard(Ds)(S_in))
     prob = normal_cdf(snapshot.gating_sign * m / ca.sqrt(1.0 + v))
     return ca.Function(
         name or f"mode_probability_{variant}", [mu, S_in], [prob], ["mean", "cov"], ["prob"]

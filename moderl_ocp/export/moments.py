@@ -25,7 +25,7 @@ import numpy as np
 
 from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
 from moderl_ocp.export.sparse_gp import as_sparse_gp
-from moderl_ocp.export.spd import spd_inverse_logdet
+from moderl_ocp.export.spd import psd_guard, spd_inverse_logdet
 
 __all__ = ["moment_matching_expr", "moment_matching_function", "state_propagation_step"]
 
@@ -98,7 +98,10 @@ def moment_matching_expr(gp: SparseGPSnapshot, mu: ca.MX, S: ca.MX) -> tuple[ca.
 def moment_matching_function(gp: Any, name: str = "moment_matching") -> ca.Function:
     """Exact moments of f(x) for x ~ N(mean, cov), as a CasADi Function.
 
-    Inputs: ``mean`` (D, 1), ``cov`` (D, D) (symmetrised as ½(cov + covᵀ); may be singular).
+    Inputs: ``mean`` (D, 1), ``cov`` (D, D): a covariance, symmetric PSD (may be singular).
+    Other inputs are guarded (:func:`~moderl_ocp.export.spd.psd_guard`: symmetrised, and an
+    indefinite matrix is clipped to a PSD one), so the outputs stay finite; PD inputs pass
+    through unchanged, with unchanged derivatives.
     Outputs: ``mean`` (P, 1) = E[f] (with the mean constant), ``cov`` (P, P) = Cov[f] of
     the latent f (no noise), ``io_cov`` (D, P) = Cov(x, f).
 
@@ -110,7 +113,7 @@ def moment_matching_function(gp: Any, name: str = "moment_matching") -> ca.Funct
     D = gp.input_dim
     mu = ca.MX.sym("mean", D, 1)
     S = ca.MX.sym("cov", D, D)
-    m, C, io = moment_matching_expr(gp, mu, 0.5 * (S + S.T))
+    m, C, io = moment_matching_expr(gp, mu, psd_guard(D)(S))
     # the contract names inputs and outputs alike (mean, cov); CasADi needs an opt-in for that
     return ca.Function(
         name,
@@ -136,8 +139,9 @@ def state_propagation_step(
 ) -> ca.Function:
     """One moment-matched step of the delta dynamics s' = s + f_k(s, a) + ε (App. A.3).
 
-    Inputs: ``mean`` (Ds, 1), ``cov`` (Ds, Ds) of the state (symmetrised), ``action`` (Du, 1)
-    (deterministic: the GP input covariance is blkdiag(cov, 0)).
+    Inputs: ``mean`` (Ds, 1), ``cov`` (Ds, Ds) of the state (symmetric PSD; other inputs are
+    guarded by :func:`~moderl_ocp.export.spd.psd_guard`), ``action`` (Du, 1) (deterministic:
+    the GP input covariance is blkdiag(cov, 0)).
     Outputs: ``mean_next`` (Ds, 1) = mean + E[Δ]; ``cov_next`` (Ds, Ds) =
     cov + Cov[Δ] + C + Cᵀ + diag(noise_k), with C = Cov(s, Δ) (Eqs. 30–32).
 
@@ -152,7 +156,7 @@ def state_propagation_step(
     mu = ca.MX.sym("mean", Ds, 1)
     S_in = ca.MX.sym("cov", Ds, Ds)
     a = ca.MX.sym("action", Du, 1)
-    S = 0.5 * (S_in + S_in.T)
+    S = psd_guard(Ds)(S_in)  # exact for PD input; clipped to PSD otherwise
     # input (s, a) ~ N((mean, action), blkdiag(S, 0)): the action block is exploited
     m, C, Csd = moment_matching_expr(gp, ca.vertcat(mu, a), S)
     mean_next = mu + m
