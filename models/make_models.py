@@ -2,6 +2,7 @@
 
     .venv/bin/python models/make_models.py            # both (a few minutes)
     .venv/bin/python models/make_models.py --only d0  # just one
+    .venv/bin/python models/make_models.py --reexport # rewrite the exports, no retraining
 
 * ``paper_d0``: trained on D0 alone (50 random trajectories from s0 inside S0 = s0 ± 1,
   ``collect_initial_dataset(QuadcopterNavigation(), seed=0)``), as at episode 0 of the paper.
@@ -119,10 +120,10 @@ def make(name: str, data: Transitions, seed: int, max_epochs: int) -> None:
         "train_seconds": round(train_s, 1),
         "seed": seed,
     }
-    snap = snapshot(model, scenario=scenario, metadata=meta)
+    snap = snapshot(model, scenario=scenario, metadata=meta, data=data)
     agreement, grid, prob = mode_agreement(snap, scenario)
     meta["mode_agreement_grid61"] = agreement
-    snap = snapshot(model, scenario=scenario, metadata=meta)
+    snap = snapshot(model, scenario=scenario, metadata=meta, data=data)
     export_model(snap, out, c_code=False)  # C is generated on demand (compile_library)
     save(model, out / "dynamics")
     plot_mode(
@@ -140,19 +141,67 @@ def make(name: str, data: Transitions, seed: int, max_epochs: int) -> None:
     )
 
 
+def reexport(name: str, data: Transitions) -> None:
+    """Rewrite the export of ``models/<name>`` from its saved snapshot, without retraining.
+
+    The snapshot arrays are reused bit for bit; the GPflow save (``dynamics/``) supplies
+    which parameters were trained, and the regenerated training data (the same seeds as
+    :func:`make`) its size and bounding box. ``dynamics/`` and the picture are kept.
+    """
+    from dataclasses import replace
+
+    from moderl_ocp.dynamics import load
+    from moderl_ocp.export import load_snapshot
+    from moderl_ocp.export.from_gpflow import parameter_record, training_data_record
+
+    out = HERE / name
+    snap = load_snapshot(out)
+    if snap.metadata.get("num_transitions") != len(data):
+        raise ValueError(
+            f"{name}: the regenerated data has {len(data)} transitions but the model was "
+            f"trained on {snap.metadata.get('num_transitions')}"
+        )
+    meta = {
+        **snap.metadata,
+        "parameters": parameter_record(load(out / "dynamics")),
+        "training_data": training_data_record(data),
+    }
+    keep = {p.name: p for p in (out / "dynamics", out / "pr_desired_mode.png")}
+    stash = HERE / f".{name}.keep"
+    stash.mkdir()
+    for p in keep.values():
+        p.rename(stash / p.name)
+    try:
+        export_model(replace(snap, metadata=meta), out, c_code=False, overwrite=True)
+    finally:
+        for n in keep:
+            (stash / n).rename(out / n)
+        stash.rmdir()
+    print(f"{name}: re-exported ({len(data)} transitions)")  # noqa: T201
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", choices=("d0", "full"), default=None)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-full", type=int, default=800, help="domain-wide transitions")
     parser.add_argument("--max-epochs", type=int, default=5000)
+    parser.add_argument(
+        "--reexport", action="store_true", help="rewrite the exports from the saved models"
+    )
     args = parser.parse_args(argv)
     d0 = collect_initial_dataset(QuadcopterNavigation(), seed=args.seed)
     if args.only in (None, "d0"):
-        make("paper_d0", d0, args.seed, args.max_epochs)
+        if args.reexport:
+            reexport("paper_d0", d0)
+        else:
+            make("paper_d0", d0, args.seed, args.max_epochs)
     if args.only in (None, "full"):
         data = d0 + full_domain_transitions(args.num_full, args.seed + 1)
-        make("paper_full", data, args.seed, args.max_epochs)
+        if args.reexport:
+            reexport("paper_full", data)
+        else:
+            make("paper_full", data, args.seed, args.max_epochs)
     return 0
 
 

@@ -142,7 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("export", help="export a trained model to CasADi files, C code and JSON")
     p.add_argument("model_dir", help="a dynamics save directory or a snapshot/export directory")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, help="output directory (must not exist, or be empty)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out directory")
 
     p = sub.add_parser("rollout", help="collect D0 and draw a naive rollout (no learning)")
     p.add_argument("--scenario", default="paper")
@@ -203,7 +204,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "export":
         from moderl_ocp.export.cli import run_export
 
-        return run_export(args.model_dir, args.out)
+        return run_export(args.model_dir, args.out, force=args.force)
     raise AssertionError(f"unhandled command {args.command}")
 
 

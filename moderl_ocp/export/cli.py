@@ -13,16 +13,24 @@ __all__ = ["run_export"]
 logger = logging.getLogger(__name__)
 
 
-def run_export(model_dir: str, out_dir: str) -> int:
+def run_export(model_dir: str, out_dir: str, force: bool = False) -> int:
     """Export ``model_dir`` into ``out_dir``; returns a process exit code (0 on success).
 
     ``model_dir`` is either a snapshot/export directory (``snapshot.json`` present; no
     TensorFlow is loaded) or a dynamics save directory (``moderl_ocp.dynamics.save``; the
-    model is loaded with GPflow and snapshotted).
+    model is loaded with GPflow and snapshotted). An existing, non-empty ``out_dir`` is
+    refused (exit code 2) unless ``force``, which replaces it wholly. The export is written
+    into a new directory and swapped in, so a failure leaves ``out_dir`` as it was.
     """
-    src = Path(model_dir)
+    src, out = Path(model_dir), Path(out_dir)
     if not src.is_dir():
         logger.error("model directory %s does not exist", src)
+        return 2
+    if out.exists() and not out.is_dir():
+        logger.error("--out %s exists and is not a directory", out)
+        return 2
+    if out.is_dir() and any(out.iterdir()) and not force:
+        logger.error("--out %s already exists; pass --force to replace it", out)
         return 2
     try:
         if (src / SNAPSHOT_META).is_file():
@@ -32,7 +40,7 @@ def run_export(model_dir: str, out_dir: str) -> int:
             from moderl_ocp.export.from_gpflow import snapshot
 
             snap = snapshot(load(src))
-        out = export_model(snap, out_dir)
+        out = export_model(snap, out, overwrite=force)
     except (OSError, ValueError, TypeError) as exc:
         logger.error("export of %s failed: %s", src, exc)
         return 1

@@ -1,6 +1,6 @@
 """Write a model's CasADi Functions to disk: ``.casadi`` files, C sources, ``model.json``.
 
-Layout of an export directory::
+Layout of an export directory (the contract is model.json, see contract.py)::
 
     model.json            function names, input/output names and shapes, model constants
     snapshot.npz/.json    the ModelSnapshot (so load_snapshot works on the directory)
@@ -13,15 +13,19 @@ Layout of an export directory::
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 
+from moderl_ocp.export.contract import EXPORT_FORMAT, model_contract
 from moderl_ocp.export.entropy import ENTROPY_KINDS, gating_entropy
 from moderl_ocp.export.io import ExportFormatError, save_snapshot
 from moderl_ocp.export.mode import MODE_PROBABILITY_VARIANTS, mode_probability
@@ -45,8 +49,6 @@ __all__ = [
 ]
 
 MODEL_JSON = "model.json"
-EXPORT_FORMAT = "moderl_ocp.export"
-EXPORT_VERSION = 1
 C_BASENAME = "moderl_model"
 DEFAULT_HORIZON = 15
 
@@ -91,15 +93,6 @@ def model_functions(
     return fns
 
 
-def _io(f: ca.Function) -> dict[str, Any]:
-    return {
-        "inputs": [{"name": f.name_in(i), "shape": list(f.size_in(i))} for i in range(f.n_in())],
-        "outputs": [
-            {"name": f.name_out(i), "shape": list(f.size_out(i))} for i in range(f.n_out())
-        ],
-    }
-
-
 def _with_jacobian(name: str) -> bool:
     return name.startswith(("state_step_", "mode_probability_", "gating_entropy_"))
 
@@ -123,10 +116,44 @@ def _write_c(out: Path, fns: dict[str, ca.Function]) -> Path:
     return out / f"{C_BASENAME}.c"
 
 
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def generate_c(directory: str | os.PathLike) -> Path:
     """(Re)generate ``moderl_model.c/.h`` of an export directory from its ``.casadi`` files."""
     path, _ = _read_model_json(directory)
     return _write_c(path, load_functions(path))
+
+
+def _check_out_dir(out_dir: Any, overwrite: bool) -> Path:
+    if not isinstance(out_dir, str | os.PathLike):
+        raise TypeError(f"out_dir must be a str or os.PathLike; got {type(out_dir).__name__}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir {str(out)!r} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise ValueError(
+            f"out_dir {str(out)!r} already exists and is not empty; pass overwrite=True "
+            "(CLI: --force) to replace it"
+        )
+    return out
+
+
+def _swap_in(tmp: Path, out: Path) -> None:
+    """Replace ``out`` by ``tmp`` (both in the same parent directory) with two renames."""
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}-{tmp.name[-8:]}")
+        os.replace(out, old)
+    try:
+        os.replace(tmp, out)
+    except OSError:
+        if old is not None:
+            os.replace(old, out)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def export_model(
@@ -134,56 +161,71 @@ def export_model(
     out_dir: str | os.PathLike,
     num_points: int | None = None,
     c_code: bool = True,
+    overwrite: bool = False,
+    state: list[dict[str, Any]] | None = None,
+    action: list[dict[str, Any]] | None = None,
+    dt: float | None = None,
 ) -> Path:
-    """Write every Function of :func:`model_functions` into ``out_dir``.
+    """Write every Function of :func:`model_functions` into ``out_dir``; returns the directory.
 
-    Writes ``<name>.casadi`` files, the snapshot, ``model.json`` and (``c_code=True``) the C
-    sources ``moderl_model.c`` / ``moderl_model.h`` with each Function and the Jacobian
-    ``jac_<name>`` of the step, mode-probability and entropy Functions. With
-    ``c_code=False`` the sources are generated later, from the ``.casadi`` files, by
-    :func:`generate_c` or :func:`compile_library`. Returns the directory.
+    Writes ``<name>.casadi`` files, the snapshot, ``model.json`` (the contract, see
+    docs/export.md) and (``c_code=True``) the C sources ``moderl_model.c`` /
+    ``moderl_model.h`` with each Function and the Jacobian ``jac_<name>`` of the step,
+    mode-probability and entropy Functions. With ``c_code=False`` the sources are generated
+    later, from the ``.casadi`` files, by :func:`generate_c` or :func:`compile_library`.
+
+    The export is written into a new temporary directory next to ``out_dir`` and swapped in
+    when complete, so a failure leaves nothing behind and never a half-written ``out_dir``.
+
+    Args:
+        snapshot: the model.
+        out_dir: the export directory. An existing non-empty directory is refused
+            (``ValueError``) unless ``overwrite=True``, which replaces it *wholly*.
+        num_points: N = T + 1 of the joint gating Functions (default scenario horizon + 1).
+        c_code: write the C sources now.
+        state, action: names and units, ``[{"name": "x", "unit": "m"}, ...]`` in order
+            (default: ``snapshot.metadata``, the quadcopter names, or ``s0, ...``).
+        dt: the time step (default: the snapshot's scenario ``dt``).
     """
     snapshot = _check_snapshot(snapshot)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _check_out_dir(out_dir, bool(overwrite))
     N = _horizon(snapshot, num_points)
     fns = model_functions(snapshot, N)
-    save_snapshot(snapshot, out)
-    entries: dict[str, Any] = {}
-    for name, f in fns.items():
-        f.save(str(out / f"{name}.casadi"))
-        entries[name] = {"file": f"{name}.casadi", **_io(f)}
-    c_info = {
-        "source": f"{C_BASENAME}.c",
-        "header": f"{C_BASENAME}.h",
-        "library": f"lib{C_BASENAME}.so",
-        "functions": _c_function_names(fns),
-        "build": f"gcc -O2 -shared -fPIC {C_BASENAME}.c -o lib{C_BASENAME}.so -lm",
-    }
-    if c_code:
-        _write_c(out, fns)
-    model = {
-        "format": EXPORT_FORMAT,
-        "version": EXPORT_VERSION,
-        "state_dim": snapshot.state_dim,
-        "action_dim": snapshot.action_dim,
-        "num_experts": snapshot.num_experts,
-        "desired_mode": snapshot.desired_mode,
-        "gating_sign": snapshot.gating_sign,
-        "mode_probability": "Pr(alpha = k*) = Phi(gating_sign * mu_h / sqrt(1 + var_h))",
-        "noise_variance": [e.likelihood_variance.tolist() for e in snapshot.experts],
-        "num_inducing": {
-            **{f"expert{k}": e.num_inducing for k, e in enumerate(snapshot.experts)},
-            "gating": snapshot.gating.num_inducing,
-        },
-        "num_points": N,
-        "horizon": N - 1,
-        "functions": entries,
-        "c_code": c_info,
-        "scenario": snapshot.scenario,
-        "metadata": snapshot.metadata,
-    }
-    (out / MODEL_JSON).write_text(json.dumps(model, indent=2))
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        tmp.chmod(0o755)
+        save_snapshot(snapshot, tmp)
+        for name, f in fns.items():
+            f.save(str(tmp / f"{name}.casadi"))
+        c_info: dict[str, Any] = {
+            "source": f"{C_BASENAME}.c",
+            "header": f"{C_BASENAME}.h",
+            "library": f"lib{C_BASENAME}.so",
+            "functions": _c_function_names(fns),
+            "build": f"gcc -O2 -shared -fPIC {C_BASENAME}.c -o lib{C_BASENAME}.so -lm",
+            "source_sha256": None,
+        }
+        if c_code:
+            c_info["source_sha256"] = _sha256(_write_c(tmp, fns))
+            c_info["generated_on_demand"] = [c_info["library"]]
+        else:
+            c_info["generated_on_demand"] = [
+                c_info["source"],
+                c_info["header"],
+                c_info["library"],
+            ]
+        files = [p.name for p in tmp.iterdir()] + [MODEL_JSON]
+        model = model_contract(snapshot, fns, N, c_info, files, state=state, action=action, dt=dt)
+        (tmp / MODEL_JSON).write_text(json.dumps(model, indent=2))
+        _swap_in(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for p in created:  # parents this call created, innermost first
+            with contextlib.suppress(OSError):
+                p.rmdir()
+        raise
     return out
 
 
@@ -205,8 +247,24 @@ def _read_model_json(directory: str | os.PathLike) -> tuple[Path, dict]:
     return path, model
 
 
+def _casadi_hint(model: dict) -> str:
+    written = model.get("casadi_version")
+    if written is None:
+        return f"(installed casadi {ca.__version__}; model.json does not record the version)"
+    return (
+        f"(written by casadi {written}, installed casadi {ca.__version__}; the files need a "
+        f"casadi that reads what {written} writes, e.g. casadi=={written})"
+    )
+
+
 def load_functions(directory: str | os.PathLike) -> dict[str, ca.Function]:
-    """Load every ``.casadi`` Function listed in ``model.json`` (no TensorFlow, no C)."""
+    """Load every ``.casadi`` Function listed in ``model.json`` (no TensorFlow, no C).
+
+    Raises:
+        ExportFormatError: a file is missing or cannot be read; when the installed casadi
+            cannot read it, the message names the casadi version that wrote the files and
+            the installed one.
+    """
     path, model = _read_model_json(directory)
     fns = {}
     for name, entry in model["functions"].items():
@@ -218,42 +276,84 @@ def load_functions(directory: str | os.PathLike) -> dict[str, ca.Function]:
         try:
             fns[name] = ca.Function.load(str(file))
         except RuntimeError as exc:
-            raise ExportFormatError(f"{file} is not a loadable CasADi Function: {exc}") from exc
+            first = str(exc).strip().splitlines()[-1] if str(exc).strip() else ""
+            raise ExportFormatError(
+                f"{file} is not a loadable CasADi Function {_casadi_hint(model)}: {first}"
+            ) from exc
     return fns
+
+
+def _c_table(path: Path, model: dict) -> dict:
+    info = model.get("c_code")
+    if not isinstance(info, dict) or not {"source", "library", "functions"} <= info.keys():
+        raise ExportFormatError(f"{path / MODEL_JSON} lacks the 'c_code' table")
+    return info
+
+
+def _current_source(path: Path, info: dict) -> Path:
+    """The C source of the directory's ``.casadi`` files (regenerated when missing or stale)."""
+    source = path / info["source"]
+    expected = info.get("source_sha256")
+    if not source.is_file() or (expected is not None and _sha256(source) != expected):
+        source = generate_c(path)
+    return source
+
+
+def _hash_file(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".source-sha256")
 
 
 def compile_library(
     directory: str | os.PathLike, compiler: str = "gcc", flags: tuple[str, ...] = ("-O2",)
 ) -> Path:
-    """Compile the directory's generated C code into ``libmoderl_model.so``; returns its path."""
+    """Compile the directory's generated C code into ``libmoderl_model.so``; returns its path.
+
+    The source is (re)generated from the ``.casadi`` files when it is missing or its hash
+    differs from ``model.json``'s ``c_code.source_sha256``. The SHA-256 of the source the
+    library was built from is stored next to it (``libmoderl_model.so.source-sha256``), so
+    :func:`load_external` never loads a library built from other code.
+    """
     path, model = _read_model_json(directory)
-    info = model.get("c_code")
-    if not info or "source" not in info or "functions" not in info:
-        raise ExportFormatError(f"{path / MODEL_JSON} lacks the 'c_code' table")
-    source = path / info["source"]
-    if not source.is_file():
-        source = generate_c(path)
+    info = _c_table(path, model)
     if shutil.which(compiler) is None:
         raise FileNotFoundError(f"C compiler {compiler!r} not found on PATH")
+    source = _current_source(path, info)
+    digest = _sha256(source)
     lib = path / info["library"]
-    cmd = [compiler, *flags, "-shared", "-fPIC", str(source), "-o", str(lib), "-lm"]
+    tmp = lib.with_name(f".{lib.name}.tmp-{os.getpid()}")
+    cmd = [compiler, *flags, "-shared", "-fPIC", str(source), "-o", str(tmp), "-lm"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
+        tmp.unlink(missing_ok=True)
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{result.stderr[-2000:]}")
+    os.replace(tmp, lib)
+    _hash_file(lib).write_text(digest + "\n")
     return lib
 
 
 def load_external(directory: str | os.PathLike, name: str) -> ca.Function:
-    """Function ``name`` from the compiled library (compiling it first if needed)."""
+    """Function ``name`` from the compiled library (compiled first if needed).
+
+    A library whose recorded source hash differs from the current source (or that has no
+    recorded hash) is recompiled, never loaded. The library is loaded through a copy named
+    after the source hash, so a process that loaded an older library at the same path
+    (``dlopen`` caches by name) cannot get the old code back.
+    """
     path, model = _read_model_json(directory)
-    info = model.get("c_code")
-    if not info or "functions" not in info:
-        raise ExportFormatError(f"{path / MODEL_JSON} lacks the 'c_code' table")
+    info = _c_table(path, model)
     if name not in info["functions"]:
         raise ValueError(
             f"name must be one of the compiled functions {info['functions']}; got {name!r}"
         )
     lib = path / info["library"]
-    if not lib.is_file():
+    source = _current_source(path, info)
+    digest = _sha256(source)
+    stamp = _hash_file(lib)
+    if not (lib.is_file() and stamp.is_file() and stamp.read_text().strip() == digest):
         lib = compile_library(path)
-    return ca.external(name, str(lib))
+    pinned = path / f".{lib.stem}-{digest[:16]}.so"
+    if not pinned.is_file():
+        tmp = pinned.with_name(f"{pinned.name}.tmp-{os.getpid()}")
+        shutil.copyfile(lib, tmp)
+        os.replace(tmp, pinned)
+    return ca.external(name, str(pinned))

@@ -9,7 +9,13 @@ import numpy as np
 from moderl_ocp.export.kernels import se_kernel
 from moderl_ocp.export.record import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
 
-__all__ = ["from_gpflow_svgp", "precompute_posterior", "snapshot"]
+__all__ = [
+    "from_gpflow_svgp",
+    "parameter_record",
+    "precompute_posterior",
+    "snapshot",
+    "training_data_record",
+]
 
 
 def precompute_posterior(
@@ -164,7 +170,64 @@ def from_gpflow_svgp(svgp: Any) -> SparseGPSnapshot:
     )
 
 
-def snapshot(model: Any, scenario: Any = None, metadata: dict | None = None) -> ModelSnapshot:
+def parameter_record(model: Any) -> dict[str, Any]:
+    """Which GPflow parameters of ``model`` were learned (trainable) and which were fixed.
+
+    Returns ``{"learned": [name, ...], "fixed": [{"name": ..., "value": ...}, ...]}`` with
+    names such as ``expert1.likelihood.variance`` or ``gating.kernel.lengthscales``; values of
+    fixed parameters are listed when they have at most 16 entries.
+    """
+    import gpflow
+
+    gps = {f"expert{k}": e for k, e in enumerate(model.experts)}
+    gps["gating"] = model.gating
+    learned: list[str] = []
+    fixed: list[dict[str, Any]] = []
+    for prefix, gp in gps.items():
+        for path, param in gpflow.utilities.parameter_dict(gp).items():
+            name = f"{prefix}{path}"
+            if param.trainable:
+                learned.append(name)
+            else:
+                value = np.asarray(param.numpy(), dtype=np.float64)
+                entry: dict[str, Any] = {"name": name, "shape": list(value.shape)}
+                if value.size <= 16:
+                    entry["value"] = value.tolist()
+                fixed.append(entry)
+    return {"learned": learned, "fixed": fixed}
+
+
+def training_data_record(data: Any) -> dict[str, Any]:
+    """Size and bounding box of a training set with ``states`` (N, Ds), ``actions`` (N, Du)
+    and ``next_states`` (N, Ds) (e.g. a ``Transitions``): where the model is backed by data."""
+    for attr in ("states", "actions", "next_states"):
+        if not hasattr(data, attr):
+            raise TypeError(
+                f"data must have .states, .actions and .next_states (a Transitions); "
+                f"got {type(data).__name__}"
+            )
+    s, a, n = (
+        np.asarray(getattr(data, k), dtype=np.float64) for k in ("states", "actions", "next_states")
+    )
+    if s.ndim != 2 or len(s) == 0 or a.shape[0] != len(s) or n.shape != s.shape:
+        raise ValueError(
+            f"data must hold N >= 1 transitions of consistent shapes; got states {s.shape}, "
+            f"actions {a.shape}, next_states {n.shape}"
+        )
+    return {
+        "num_transitions": int(len(s)),
+        "state_low": s.min(0).tolist(),
+        "state_high": s.max(0).tolist(),
+        "action_low": a.min(0).tolist(),
+        "action_high": a.max(0).tolist(),
+        "next_state_low": n.min(0).tolist(),
+        "next_state_high": n.max(0).tolist(),
+    }
+
+
+def snapshot(
+    model: Any, scenario: Any = None, metadata: dict | None = None, data: Any = None
+) -> ModelSnapshot:
     """A :class:`ModelSnapshot` of a trained ``MixtureOfSVGPExperts``.
 
     Args:
@@ -174,6 +237,11 @@ def snapshot(model: Any, scenario: Any = None, metadata: dict | None = None) -> 
         scenario: optional ``Scenario`` or its ``to_dict()``; defaults to ``model.scenario``
             when the model has one.
         metadata: optional JSON-serialisable information stored with the snapshot.
+        data: optional training set (a ``Transitions``); its size and bounding box are
+            stored as ``metadata["training_data"]`` (see :func:`training_data_record`).
+
+    ``metadata["parameters"]`` records which parameters were learned and which were fixed
+    (:func:`parameter_record`). Both end up in ``model.json`` on export.
     """
     for attr in ("experts", "gating", "desired_mode", "state_dim", "action_dim"):
         if not hasattr(model, attr):
@@ -195,6 +263,10 @@ def snapshot(model: Any, scenario: Any = None, metadata: dict | None = None) -> 
         scenario = getattr(model, "scenario", None)
     if scenario is not None and hasattr(scenario, "to_dict"):
         scenario = scenario.to_dict()
+    meta = dict(metadata or {})
+    meta["parameters"] = parameter_record(model)
+    if data is not None:
+        meta["training_data"] = training_data_record(data)
     return ModelSnapshot(
         experts=experts,
         gating=gating,
@@ -203,5 +275,5 @@ def snapshot(model: Any, scenario: Any = None, metadata: dict | None = None) -> 
         action_dim=int(model.action_dim),
         gating_sign=sign,
         scenario=scenario,
-        metadata=dict(metadata or {}),
+        metadata=meta,
     )

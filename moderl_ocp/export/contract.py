@@ -1,0 +1,273 @@
+"""The ``model.json`` contract: what another tool needs to use an export without moderl_ocp.
+
+:func:`model_contract` builds the dictionary written as ``model.json`` (format version 2);
+``model_schema.json`` next to this module is its JSON Schema, and docs/export.md explains
+every field. The descriptions of the Functions live here, once.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import casadi as ca
+
+from moderl_ocp.export.record import ModelSnapshot
+
+__all__ = [
+    "EXPORT_FORMAT",
+    "EXPORT_VERSION",
+    "function_description",
+    "model_contract",
+    "model_schema",
+    "signal_names",
+]
+
+EXPORT_FORMAT = "moderl_ocp.export"
+EXPORT_VERSION = 2
+SCHEMA_FILE = "model_schema.json"
+
+#: names and units of the quadcopter scenarios' signals (paper App. C: s = (x, y), a = (v_x, v_y))
+_QUADCOPTER = {
+    "state": [{"name": "x", "unit": "m"}, {"name": "y", "unit": "m"}],
+    "action": [{"name": "vx", "unit": "m/s"}, {"name": "vy", "unit": "m/s"}],
+    "time_unit": "s",
+}
+
+_COV_IN = (
+    "state covariance; must be symmetric positive semi-definite. Guarded: the Function "
+    "uses psd_guard(cov) (symmetrised; a non-PD matrix is replaced by a clipped L D+ L' "
+    "factorisation), so any finite input gives finite outputs, and PD inputs pass through "
+    "exactly (values and derivatives)"
+)
+
+MODE_PROBABILITY_MEANINGS = {
+    "paper": (
+        "Eq. 18b of the paper: Pr(alpha = k*) = Phi(gating_sign * mu_h(mean) / "
+        "sqrt(1 + var_h(mean))), the gating GP evaluated at the state mean only; cov is unused"
+    ),
+    "integrated": (
+        "Eq. 15 of the paper: h(s) for s ~ N(mean, cov) is moment matched (exact E[h] and "
+        "Var[h] = E[var_h] + Var[mu_h]); Pr(alpha = k*) = Phi(gating_sign * E[h] / "
+        "sqrt(1 + Var[h])). Accounts for the state uncertainty; slower"
+    ),
+}
+
+
+def signal_names(
+    snapshot: ModelSnapshot,
+    state: list[dict[str, Any]] | None = None,
+    action: list[dict[str, Any]] | None = None,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], str | None]:
+    """Names and units of the state and action entries, in order, and the time unit.
+
+    Precedence: the arguments, then ``snapshot.metadata["state"]``/``["action"]``, then the
+    quadcopter names when the snapshot's scenario is a 2-D quadcopter scenario, then
+    ``s0, s1, ...`` / ``a0, ...`` with unit ``None`` (unspecified).
+    """
+    scenario = snapshot.scenario or {}
+    quad = (
+        snapshot.state_dim == 2
+        and snapshot.action_dim == 2
+        and "regions" in scenario
+        and "dt" in scenario
+    )
+    out = []
+    for kind, given, dim, prefix in (
+        ("state", state, snapshot.state_dim, "s"),
+        ("action", action, snapshot.action_dim, "a"),
+    ):
+        entries = given if given is not None else snapshot.metadata.get(kind)
+        if entries is None:
+            entries = _QUADCOPTER[kind] if quad else [
+                {"name": f"{prefix}{i}", "unit": None} for i in range(dim)
+            ]  # fmt: skip
+        if (
+            not isinstance(entries, list | tuple)
+            or len(entries) != dim
+            or not all(isinstance(e, dict) and isinstance(e.get("name"), str) for e in entries)
+        ):
+            raise ValueError(
+                f"{kind} must be a list of {dim} dicts with a 'name' (str) and a 'unit' "
+                f"(str or None); got {entries!r}"
+            )
+        out.append([{"name": e["name"], "unit": e.get("unit")} for e in entries])
+    time_unit = snapshot.metadata.get("time_unit", _QUADCOPTER["time_unit"] if quad else None)
+    return out[0], out[1], time_unit
+
+
+def function_description(name: str, f: ca.Function) -> dict[str, Any]:
+    """``meaning``, ``inputs`` and ``outputs`` (name, shape, meaning, psd) of one exported Function."""
+    rest = name.rpartition("_")[2]
+    ins: dict[str, str] = {}
+    outs: dict[str, str] = {}
+    psd: set[str] = set()
+    if name.startswith("state_step_mode"):
+        k = rest.removeprefix("mode")
+        meaning = (
+            f"one moment-matched step of the discrete-time dynamics of mode {k}: "
+            f"s_next = s + f_{k}(s, a) + eps_{k} with s ~ N(mean, cov), a deterministic, and "
+            f"eps_{k} ~ N(0, diag(noise_variance[{k}])) (App. A.3, Eqs. 30-32). Maps to the "
+            "ABSOLUTE next state (not the change); noise is included in cov_next"
+        )
+        ins = {"mean": "state mean", "cov": _COV_IN, "action": "action (deterministic)"}
+        outs = {
+            "mean_next": "mean of the next state (absolute; the noise has zero mean)",
+            "cov_next": (
+                "covariance of the next state: cov + Cov[delta] + C + C' + diag(noise), with "
+                "C = Cov(s, delta); includes the process noise"
+            ),
+        }
+        psd = {"cov"}
+    elif name.startswith("moment_matching_expert"):
+        k = rest.removeprefix("expert")
+        meaning = (
+            f"exact moments of the latent change f_{k}(x) of expert {k} for a Gaussian input "
+            "x = (s, a) ~ N(mean, cov) (SE kernels; PILCO / Girard). No noise"
+        )
+        ins = {"mean": "input mean (state then action)", "cov": _COV_IN.replace("state", "input")}
+        outs = {
+            "mean": "E[f] (mean constant included)",
+            "cov": "Cov[f] of the latent f (no likelihood noise)",
+            "io_cov": "Cov(x, f), input-output cross-covariance",
+        }
+        psd = {"cov"}
+    elif name.startswith("sparse_gp_expert"):
+        k = rest.removeprefix("expert")
+        meaning = f"posterior of the latent change f_{k}(s, a) of expert {k} at one input"
+        ins = {"x": "input (state then action)"}
+        outs = {"mean": "posterior mean of the change", "var": "latent variance (no noise)"}
+    elif name == "sparse_gp_gating":
+        meaning = "posterior of the gating function h(s) at one state"
+        ins = {"x": "state"}
+        outs = {"mean": "mu_h(s)", "var": "var_h(s)"}
+    elif name == "sparse_gp_joint_gating":
+        meaning = "joint posterior of the gating function over N states (one per column)"
+        ins = {"X": "states, one per column"}
+        outs = {"mean": "mu_h at each state", "cov": "joint covariance Sigma_h(X, X)"}
+    elif name.startswith("mode_probability_"):
+        meaning = (
+            "Pr(alpha = k* | state distribution), the mode chance constraint: "
+            + MODE_PROBABILITY_MEANINGS[rest]
+        )
+        ins = {"mean": "state mean", "cov": _COV_IN}
+        outs = {"prob": "probability of being in the desired mode k*, in [0, 1]"}
+        psd = {"cov"}
+    elif name.startswith("gating_entropy_"):
+        meaning = {
+            "joint": (
+                "joint entropy term log det(2 pi e (Sigma_h(S, S) + jitter I)) of the gating "
+                "function over the trajectory of state means (Eq. 16/25; no factor 1/2)"
+            ),
+            "myopic": "mean over t of the marginal entropy 0.5 log(2 pi e var_h(s_t))",
+            "aleatoric": (
+                "mean over t of the Bernoulli entropy of Pr(alpha_t = k* | s_t) (paper variant)"
+            ),
+        }[rest]
+        ins = {"means": "state means s_0..s_T, one per column"}
+        outs = {"entropy": "the exploration term (to be maximised)"}
+    else:  # pragma: no cover - every exported name is listed above
+        raise ValueError(f"name must be an exported Function name; got {name!r}")
+
+    def rows(n: int, name_of, size_of, meanings: dict[str, str], inputs: bool) -> list[dict]:
+        return [
+            {
+                "name": name_of(i),
+                "shape": list(size_of(i)),
+                "meaning": meanings[name_of(i)],
+                "psd": inputs and name_of(i) in psd,
+            }
+            for i in range(n)
+        ]
+
+    return {
+        "meaning": meaning,
+        "inputs": rows(f.n_in(), f.name_in, f.size_in, ins, True),
+        "outputs": rows(f.n_out(), f.name_out, f.size_out, outs, False),
+    }
+
+
+def model_contract(
+    snapshot: ModelSnapshot,
+    fns: dict[str, ca.Function],
+    num_points: int,
+    c_info: dict[str, Any],
+    files: list[str],
+    state: list[dict[str, Any]] | None = None,
+    action: list[dict[str, Any]] | None = None,
+    dt: float | None = None,
+) -> dict[str, Any]:
+    """The ``model.json`` dictionary (format version :data:`EXPORT_VERSION`)."""
+    from moderl_ocp import __version__
+
+    scenario = snapshot.scenario or {}
+    if dt is None:
+        dt = scenario.get("dt", snapshot.metadata.get("dt"))
+    if dt is not None and not (isinstance(dt, int | float) and dt > 0):
+        raise ValueError(f"dt must be a positive number (the time step) or None; got {dt!r}")
+    states, actions, time_unit = signal_names(snapshot, state, action)
+    meta = dict(snapshot.metadata)
+    parameters = meta.pop("parameters", None)
+    training = meta.pop("training_data", None)
+    for key in ("state", "action", "time_unit", "dt"):
+        meta.pop(key, None)
+    K = snapshot.num_experts
+    functions = {}
+    for name, f in fns.items():
+        functions[name] = {"file": f"{name}.casadi", **function_description(name, f)}
+    return {
+        "format": EXPORT_FORMAT,
+        "version": EXPORT_VERSION,
+        "casadi_version": ca.__version__,
+        "moderl_ocp_version": __version__,
+        "state": states,
+        "action": actions,
+        "state_dim": snapshot.state_dim,
+        "action_dim": snapshot.action_dim,
+        "dt": None if dt is None else float(dt),
+        "time_unit": time_unit,
+        "dynamics": {
+            "time": "discrete",
+            "step": (
+                "s_{t+1} = s_t + f_k(s_t, a_t) + eps_k, eps_k ~ N(0, diag(noise_variance[k])), "
+                "k = alpha(s_t) the hidden mode; each expert GP predicts the change f_k"
+            ),
+            "next_state": "absolute",
+            "noise_in_mean_next": False,
+            "noise_in_cov_next": True,
+            "action_held_for": "one step of length dt (zero-order hold)",
+        },
+        "num_experts": K,
+        "desired_mode": snapshot.desired_mode,
+        "gating_sign": snapshot.gating_sign,
+        "mode_probability": {
+            "formula": "Pr(alpha = k* | h) = Phi(gating_sign * h), Phi the standard normal CDF",
+            "variants": dict(MODE_PROBABILITY_MEANINGS) if K == 2 else {},
+        },
+        "noise_variance": [e.likelihood_variance.tolist() for e in snapshot.experts],
+        "parameters": parameters,
+        "training_data": training,
+        "num_inducing": {
+            **{f"expert{k}": e.num_inducing for k, e in enumerate(snapshot.experts)},
+            "gating": snapshot.gating.num_inducing,
+        },
+        "num_points": num_points,
+        "horizon": num_points - 1,
+        "functions": functions,
+        "files": sorted(files),
+        "c_code": c_info,
+        "scenario": snapshot.scenario,
+        "metadata": meta,
+    }
+
+
+@cache
+def _schema_text() -> str:
+    return resources.files("moderl_ocp.export").joinpath(SCHEMA_FILE).read_text()
+
+
+def model_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of ``model.json``, from ``model_schema.json``."""
+    return json.loads(_schema_text())
