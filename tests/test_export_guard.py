@@ -107,6 +107,12 @@ def test_guard_is_psd_and_identity_on_psd():
             assert np.linalg.eigvalsh(out).min() >= -1e-12 * np.abs(out).max()
             B = A @ A.T  # PD: bitwise identical
             np.testing.assert_array_equal(np.array(g(B)), B)
-            v = rng.normal(size=(n, 1))  # rank one PSD: equal to rounding
-            np.testing.assert_allclose(np.array(g(v @ v.T)), v @ v.T, atol=1e-12)
+            D = np.diag(rng.uniform(0, 1, n) * (rng.uniform(size=n) > 0.5))  # diagonal PSD
+            np.testing.assert_array_equal(np.array(g(D)), D)
         np.testing.assert_array_equal(np.array(g(np.zeros((n, n)))), np.zeros((n, n)))
+        # finite first and second derivatives everywhere, including zero and indefinite input
+        X = ca.SX.sym("X", n, n)
+        y = ca.sum1(ca.sum2(g(X) ** 2))
+        H = ca.Function("H", [X], [ca.hessian(y, X)[0], ca.gradient(y, X)])
+        for A in (np.zeros((n, n)), rng.normal(size=(n, n)), -np.eye(n)):
+            assert all(np.isfinite(np.array(o)).all() for o in H(A))

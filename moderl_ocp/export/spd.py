@@ -39,42 +39,36 @@ def _cholesky(A: ca.SX) -> ca.SX:
 def psd_guard(n: int) -> ca.Function:
     """Function ``psd_guard_n``: any (n, n) matrix → a symmetric PSD matrix.
 
-    S = ½(A + Aᵀ) is factorised as L D Lᵀ (unit lower-triangular L, pivots d_j). When every
-    pivot is > 0 (S is positive definite) the output is S itself: exactly, in value and in
-    first and second derivatives (the other branch is finite and multiplied by zero).
-    Otherwise the output is L D₊ Lᵀ, with negative pivots clipped to 0 and the columns of
-    zero (or tiny) pivots dropped: PSD, finite for finite input, and equal to S (to
-    rounding) whenever S is PSD but singular. An indefinite S is *not* projected onto the
-    nearest PSD matrix in the Frobenius norm; the map only guarantees a valid covariance.
+    S = ½(A + Aᵀ). When S is positive definite (every pivot of its L D Lᵀ factorisation is
+    > 0) the output is S itself, exactly, with exact first and second derivatives (the
+    other branch is finite and piecewise linear, and is multiplied by zero). Otherwise the
+    output is S + c·I with c = max(0, −min_i (S_ii − Σ_{j≠i} |S_ij|)), the Gershgorin
+    bound, so the output is PSD and finite, and so are its derivatives everywhere. A
+    diagonal (e.g. zero) PSD input passes unchanged; an indefinite or a singular,
+    non-diagonally-dominant one is shifted. This is not the nearest PSD matrix: it only
+    guarantees a valid covariance while an optimiser explores infeasible iterates.
     """
     A = ca.SX.sym("A", n, n)
     S = 0.5 * (A + A.T)
-    scale = ca.sum1(ca.fabs(ca.diag(S)))  # trace of |diag|, the threshold's scale
-    tiny = 1e-14 * scale + 1e-300
+    # definiteness test: L D L' pivots, divisions kept finite; only compared, never differentiated
+    tiny = 1e-300
     L = [[None] * n for _ in range(n)]
     d = [None] * n
-    dplus = [None] * n
     definite = ca.SX(1)
     for j in range(n):
         s = S[j, j]
         for k in range(j):
-            s = s - L[j][k] * L[j][k] * dplus[k]
+            s = s - L[j][k] * L[j][k] * d[k]
         d[j] = s
-        dplus[j] = ca.if_else(s >= 0, s, 0)
         definite = ca.logic_and(definite, s > 0)
-        keep = s > tiny
         for i in range(j + 1, n):
             t = S[i, j]
             for k in range(j):
-                t = t - L[i][k] * L[j][k] * dplus[k]
-            L[i][j] = ca.if_else(keep, t / ca.fmax(s, tiny), 0)
-        L[j][j] = ca.SX(1)
-    Lm = ca.SX.zeros(n, n)
-    for i in range(n):
-        for j in range(i + 1):
-            Lm[i, j] = L[i][j]
-    clipped = ca.mtimes(ca.mtimes(Lm, ca.diag(ca.vertcat(*dplus))), Lm.T)
-    out = ca.if_else(definite, S, clipped)
+                t = t - L[i][k] * L[j][k] * d[k]
+            L[i][j] = t / ca.fmax(s, tiny)
+    lower = ca.mmin(ca.diag(S) - (ca.sum2(ca.fabs(S)) - ca.fabs(ca.diag(S))))
+    shifted = S + ca.fmax(0, -lower) * ca.SX.eye(n)
+    out = ca.if_else(definite, S, shifted)
     return ca.Function(f"psd_guard_{n}", [A], [out], ["A"], ["S"])
 
 
