@@ -16,6 +16,10 @@ import os as _os
 _os.environ.setdefault("TF_USE_LEGACY_KERAS", "1")
 _os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")  # TF C++ start-up chatter (CUDA probing)
 
+from moderl_ocp import _quiet  # noqa: E402
+
+_quiet.install()  # drops TF's "Unable to register cuDNN/cuBLAS factory" lines on import
+
 from moderl_ocp.envs.registration import register_environments as _register  # noqa: E402
 
 __version__ = "0.1.0"

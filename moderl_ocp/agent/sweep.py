@@ -113,7 +113,10 @@ def run_sweep(
         futures = {remote.remote(c.to_dict(), str(out / cell_name(c))): c for c in cells}
         results: dict[str, list[dict]] = {}
         pending = list(futures)
-        with tqdm(total=len(pending), desc="sweep cells", disable=not progress) as bar:
+        # disable=None: no bar when stderr is not a terminal (files, CI)
+        with tqdm(
+            total=len(pending), desc="sweep cells", disable=None if progress else True
+        ) as bar:
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
                 for ref in done:

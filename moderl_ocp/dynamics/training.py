@@ -45,7 +45,7 @@ class TrainingSettings:
     num_expert_samples: int = 1
     """Monte Carlo samples of every expert f_k per point (paper: 1)."""
     progress_bar: bool = True
-    """Show a tqdm progress bar with the epoch ELBO."""
+    """Show a tqdm progress bar with the epoch ELBO (only when stderr is a terminal)."""
     seed: int = 0
     """Seed of the minibatch shuffling and the Monte Carlo samples; each ``train`` call
     restarts the stream from it (changing it does not recompile)."""
@@ -293,7 +293,9 @@ def train(
     x, y = tf.constant(inputs), tf.constant(targets)
     history: list[float] = []
     best, since_best = math.inf, 0
-    with tqdm(total=settings.max_epochs, disable=not settings.progress_bar, desc="train") as bar:
+    # disable=None: no bar when stderr is not a terminal (files, CI), so no \r updates there
+    disable = None if settings.progress_bar else True
+    with tqdm(total=settings.max_epochs, disable=disable, desc="train") as bar:
         for _ in range(settings.max_epochs):
             loss = float(trainer.run_epoch(x, y).numpy())
             if not math.isfinite(loss):
