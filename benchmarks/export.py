@@ -80,10 +80,44 @@ def bench(f: ca.Function, args, repeats: int, workdir: Path) -> dict:
     return row
 
 
+def unguarded_step(snap) -> ca.Function:
+    """The step without psd_guard (only ½(S + Sᵀ)), as before the guard, for its cost."""
+    from moderl_ocp.export.moments import moment_matching_expr
+
+    gp = snap.expert()
+    Ds, Du = snap.state_dim, snap.action_dim
+    mu, S_in, a = ca.MX.sym("mean", Ds, 1), ca.MX.sym("cov", Ds, Ds), ca.MX.sym("action", Du, 1)
+    S = 0.5 * (S_in + S_in.T)
+    m, C, Csd = moment_matching_expr(gp, ca.vertcat(mu, a), S)
+    cov = S + C + Csd + Csd.T + ca.DM(np.diag(gp.likelihood_variance))
+    return ca.Function("unguarded", [mu, S_in, a], [mu + m, cov], {"ad_weight": 1.0})
+
+
+def guard_cost(snap, args, repeats: int, rounds: int = 7) -> None:
+    """Interleaved medians (inside CasADi, map over 100) of the guarded and unguarded step."""
+    fns = {"guarded": state_propagation_step(snap), "unguarded": unguarded_step(snap)}
+    times = {(k, w): [] for k in fns for w in ("eval", "jac")}
+    for _ in range(rounds):
+        for k, f in fns.items():
+            J = f.jacobian()
+            times[(k, "eval")].append(in_casadi_us(f, args, repeats))
+            times[(k, "jac")].append(in_casadi_us(J, (*args, *f(*args)), repeats))
+    med = {key: float(np.median(v)) for key, v in times.items()}
+    print(  # noqa: T201
+        "psd_guard cost, state step inside CasADi (median of "
+        f"{rounds} interleaved rounds): eval {med[('unguarded', 'eval')]:.1f} → "
+        f"{med[('guarded', 'eval')]:.1f} µs, Jacobian {med[('unguarded', 'jac')]:.1f} → "
+        f"{med[('guarded', 'jac')]:.1f} µs"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(ROOT / "models" / "paper_full"))
     parser.add_argument("--repeats", type=int, default=300)
+    parser.add_argument(
+        "--guard-only", action="store_true", help="only the cost of the covariance guard"
+    )
     args = parser.parse_args()
     path = Path(args.model)
     if (path / "snapshot.json").is_file():
@@ -105,6 +139,9 @@ def main() -> None:
         np.array([0.5, 1.0]),
     )
     X = np.column_stack([np.linspace(-1, 1.2, N), np.linspace(-2.5, 3.0, N)]).T
+    guard_cost(snap, (mu, S, a), args.repeats)
+    if args.guard_only:
+        return
     cases = [
         (state_propagation_step(snap), (mu, S, a)),
         (mode_probability(snap, "paper"), (mu, S)),
