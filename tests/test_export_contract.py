@@ -169,13 +169,13 @@ def test_failed_export_leaves_nothing_behind(tmp_path, small, monkeypatch):
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs a C compiler (gcc)")
-def test_stale_library_is_never_loaded(tmp_path):
+def test_stale_library_is_never_loaded(tmp_path, monkeypatch):
     a = random_model_snapshot(num_inducing=5, num_inducing_gating=4, seed=11)
     b = random_model_snapshot(num_inducing=5, num_inducing_gating=4, seed=12)
     x = (np.array([0.1, 0.2]), np.eye(2) * 0.01, np.array([0.3, -0.1]))
     out = export_model(a, tmp_path / "e", num_points=2)
-    old_lib = compile_library(out)
-    va = np.array(load_external(out, "state_step_mode0")(*x)[0])
+    old_lib = compile_library(out, flags=("-O0",))  # -O0: the test is about which code runs
+    va = np.array(load_external(out, "state_step_mode0", flags=("-O0",))(*x)[0])
     saved = tmp_path / "old.so"
     shutil.copyfile(old_lib, saved)
     shutil.copyfile(old_lib.with_name(old_lib.name + ".source-sha256"), tmp_path / "old.sha")
@@ -185,10 +185,18 @@ def test_stale_library_is_never_loaded(tmp_path):
     # an earlier export's library (and its stamp) left in the new directory is not loaded
     shutil.copyfile(saved, out / "libmoderl_model.so")
     shutil.copyfile(tmp_path / "old.sha", out / "libmoderl_model.so.source-sha256")
-    vb = np.array(load_external(out, "state_step_mode0")(*x)[0])
+    vb = np.array(load_external(out, "state_step_mode0", flags=("-O0",))(*x)[0])
     np.testing.assert_allclose(vb, vb_ref, rtol=1e-12, atol=1e-14)
-    # a library without a stamp is rebuilt as well
+    # a library without a stamp is rebuilt as well (the rebuild itself is checked above)
     shutil.copyfile(saved, out / "libmoderl_model.so")
     (out / "libmoderl_model.so.source-sha256").unlink()
-    vb = np.array(load_external(out, "state_step_mode0")(*x)[0])
-    np.testing.assert_allclose(vb, vb_ref, rtol=1e-12, atol=1e-14)
+
+    class Rebuilt(Exception):
+        pass
+
+    def rebuild(_path, **_):
+        raise Rebuilt
+
+    monkeypatch.setattr(codegen_module, "compile_library", rebuild)
+    with pytest.raises(Rebuilt):
+        load_external(out, "state_step_mode0", flags=("-O0",))

@@ -331,8 +331,10 @@ def compile_library(
     return lib
 
 
-def load_external(directory: str | os.PathLike, name: str) -> ca.Function:
-    """Function ``name`` from the compiled library (compiled first if needed).
+def load_external(
+    directory: str | os.PathLike, name: str, flags: tuple[str, ...] = ("-O2",)
+) -> ca.Function:
+    """Function ``name`` from the compiled library (compiled with ``flags`` first if needed).
 
     A library whose recorded source hash differs from the current source (or that has no
     recorded hash) is recompiled, never loaded. The library is loaded through a copy named
@@ -350,7 +352,7 @@ def load_external(directory: str | os.PathLike, name: str) -> ca.Function:
     digest = _sha256(source)
     stamp = _hash_file(lib)
     if not (lib.is_file() and stamp.is_file() and stamp.read_text().strip() == digest):
-        lib = compile_library(path)
+        lib = compile_library(path, flags=flags)
     pinned = path / f".{lib.stem}-{digest[:16]}.so"
     if not pinned.is_file():
         tmp = pinned.with_name(f"{pinned.name}.tmp-{os.getpid()}")
