@@ -359,7 +359,7 @@ class ModeRLRun:
     def _snapshot(self, episode: int):
         from moderl_ocp.export import save_snapshot, snapshot
 
-        snap = snapshot(self.model, scenario=self.scenario)
+        snap = snapshot(self.model, scenario=self.scenario, data=self.data)
         save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
         return snap
 
