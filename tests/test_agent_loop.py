@@ -181,7 +181,7 @@ def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
     eta = 0.3
     settings = TINY_SETTINGS.replace(
         episodes=2, seed=2, use_mpc=True, risk="episode", risk_calibration=eta,
-        terminal_probe=True, refresh_inducing=True, exploit_after_success=True,
+        terminal_probe=True, refresh_inducing=True, exploit_after="success",
     )  # fmt: skip
     run = ModeRLRun.start(settings, tmp_path / "run")
     d0 = len(run.data)

@@ -218,9 +218,14 @@ class ModeRLRun:
         """Train, plan, execute, record and checkpoint one episode."""
         i = self.state.completed_episodes
         reached_before = any(m["reached_target"] for m in self.state.metrics)
-        exploit = self.settings.exploit_after_success and self.state.agent_succeeded
+        after = self.settings.exploit_after
+        exploit = (after == "success" and self.state.agent_succeeded) or (
+            after == "reached" and reached_before
+        )
         beta = 0.0 if exploit else self.settings.beta_for(i, reached_before)
         delta = self.settings.delta_schedule(i)
+        if exploit and self.settings.exploit_delta is not None:
+            delta = float(self.settings.exploit_delta)
         budget = self._risk_budget(delta, exploit)
         train_time, train_status = self._train(i)
         snap = self._snapshot(i)

@@ -73,9 +73,13 @@ class AgentSettings:
         terminal_probe: after the T planned steps take one more (zero) action and keep the
             transition, so the mode at the final state s_T is observed like every other
             (the probe's own next state counts for neither return nor violation).
-        exploit_after_success: once the agent infers a success of its own (target reached,
-            no transition that it attributes to another mode), plan with β = 0 and the
-            uncalibrated budget δ_i.
+        exploit_after: when the agent stops exploring: ``"success"`` (once it infers a
+            success of its own: target reached and no transition it attributes to another
+            mode), ``"reached"`` (once it has reached the target at all: it has found a
+            way, which may need tightening) or None (never; the paper). From then on it
+            plans with β = 0, δ = ``exploit_delta`` and (``episode``) the uncalibrated
+            budget.
+        exploit_delta: δ of the exploit phase (None: the schedule's δ_i).
         terminal_delta: if set, the plan's final state must have Pr(α_T = k*) ≥ 1 − this
             (``OCPProblem.terminal_delta``); None: the level of every step.
         state_margin: the plan's predicted means keep this distance from the domain edge
@@ -115,7 +119,8 @@ class AgentSettings:
     terminal_delta: float | None = None
     refresh_inducing: bool = False
     terminal_probe: bool = False
-    exploit_after_success: bool = False
+    exploit_after: str | None = None
+    exploit_delta: float | None = None
     state_margin: float = 0.1
     state_backoff: float = 2.0
     progress: bool = True
@@ -162,6 +167,16 @@ class AgentSettings:
         if self.risk_calibration > 0 and self.risk != "episode":
             raise ValueError(
                 f"risk_calibration={self.risk_calibration} needs risk='episode'; got risk={self.risk!r}"
+            )
+        if self.exploit_after not in (None, "success", "reached"):
+            raise ValueError(
+                f"exploit_after must be None, 'success' or 'reached'; got {self.exploit_after!r}"
+            )
+        if self.exploit_delta is not None and not (
+            _is_number(self.exploit_delta) and 0 < self.exploit_delta < 1
+        ):
+            raise ValueError(
+                f"exploit_delta must be None or a number in (0, 1); got {self.exploit_delta!r}"
             )
         if self.terminal_delta is not None and not (
             _is_number(self.terminal_delta) and 0 < self.terminal_delta < 1
@@ -260,6 +275,8 @@ class AgentSettings:
                     value = float(text)
                 elif kind == "float | None":
                     value = None if text.lower() in ("none", "") else float(text)
+                elif kind == "str | None":
+                    value = None if text.lower() in ("none", "") else text
                 elif kind == "int | None":
                     value = None if text.lower() in ("none", "") else int(text)
                 else:
