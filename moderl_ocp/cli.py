@@ -94,7 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run the ModeRL loop (Algorithm 1): the main job")
     _add_run_options(p, episodes_default=None)
 
-    p = sub.add_parser("demo", help="the `make demo` job: a short ModeRL run on the paper scenario")
+    p = sub.add_parser(
+        "demo",
+        help="the `make demo` job: a short ModeRL run (obstacle scenario, MPC) that stops at "
+        "its first success",
+    )
     _add_run_options(p, episodes_default=None)
 
     p = sub.add_parser("plot", help="draw a run's figures (PNG and PDF) into its directory")

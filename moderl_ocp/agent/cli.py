@@ -12,15 +12,23 @@ from moderl_ocp.agent.settings import AgentSettings
 log = logging.getLogger(__name__)
 
 #: `make demo`: a short run that finishes in minutes on a 2-core machine.
-DEMO_EPISODES = 12
+DEMO_EPISODES = 16
+
+#: What `moderl-ocp demo` changes from the AgentSettings defaults (any flag or --set wins):
+#: the obstacle scenario with MPC, exploring until the target is first reached and then
+#: exploiting with β = 0 and δ = 0.1, stopping at the first success.
+DEMO_SETTINGS = {
+    "scenario": "obstacle", "use_mpc": True, "exploit_after": "reached", "exploit_delta": 0.1,
+    "terminal_probe": True, "refresh_inducing": True, "solved_consecutive": 1,
+}  # fmt: skip
 
 
 def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
-    s = AgentSettings()
+    s = AgentSettings().replace(**DEMO_SETTINGS) if demo else AgentSettings()
     changes = {
         "scenario": args.scenario or s.scenario,
         "strategy": args.strategy or s.strategy,
-        "use_mpc": bool(args.mpc),
+        "use_mpc": bool(args.mpc) or s.use_mpc,
         "progress": not args.quiet,
     }
     if args.delta is not None:
@@ -42,6 +50,7 @@ def _episode_line(m: dict) -> str:
     return (
         f"episode {m['episode']:3d} | return {m['return']:10.1f} | "
         f"violated {'yes' if m['violated'] else 'no ':3s} | distance {m['final_distance']:5.2f} | "
+        f"{'SUCCESS' if m.get('success') else ('exploit' if m.get('exploit') else 'explore')} | "
         f"min Pr(k*) {m['min_pred_mode_prob']:.3f} | train {m['train_time_s']:5.1f}s | "
         f"solve {m['solve_time_s']:5.2f}s ({m['solver_status']}) | data {m['dataset_size']}"
     )
@@ -79,14 +88,32 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
 
     figures = plot_run(run.run_dir)
     summary = summarise(run.state.metrics, run.settings.solved_distance)
+    first = summary["first_success"]
     print(  # noqa: T201
-        f"\nsummary: {summary['episodes']} episodes in {time.perf_counter() - t0:.0f}s, "
-        f"first reached target: {summary['first_reached']}, violating episodes: "
-        f"{summary['violating_episodes']} ({100 * summary['violation_fraction']:.0f}%), "
-        f"final distance {summary['final_distance_last']:.2f}\nfigures: "
-        + ", ".join(str(p) for p in figures if p.suffix == ".png")
+        f"\nsummary: {summary['episodes']} episodes in {time.perf_counter() - t0:.0f}s; "
+        + (
+            f"first success (target reached without leaving the desired mode) in episode {first}"
+            if first is not None
+            else "no success yet (no episode reached the target without leaving the desired mode)"
+        )
+        + f"; successes: {summary['successes']}; first reached the target: "
+        f"{summary['first_reached']}; violating episodes: {summary['violating_episodes']} "
+        f"({100 * summary['violation_fraction']:.0f}%); final distance "
+        f"{summary['final_distance_last']:.2f}"
     )
+    print(f"figures in {run.run_dir / 'figures'}:")  # noqa: T201
+    for p in figures:
+        if p.suffix == ".png":
+            print(f"  {p.name}: {_FIGURES.get(p.stem, '')}")  # noqa: T201
     return 0
+
+
+_FIGURES = {
+    "fig2_episodes": "executed and planned trajectories over Pr(α = k* | s) of a few episodes",
+    "fig5_returns": "return per episode (Fig. 5 style)",
+    "fig8_violations": "accumulated episodes that left the desired mode (Fig. 8 style)",
+    "fig4_entropies": "maps of the exploration terms (gating entropies) of the last model",
+}
 
 
 def plot_command(args: argparse.Namespace) -> int:
