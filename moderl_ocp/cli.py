@@ -8,30 +8,75 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections.abc import Sequence
 
 STRATEGIES = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
 
 
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number; got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number; got {text}")
+    return value
+
+
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1; got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1; got {text}")
     return value
 
 
+def _horizon(text: str) -> int:
+    from moderl_ocp.checks import MAX_HORIZON
+
+    value = _positive_int(text)
+    if value > MAX_HORIZON:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in [1, {MAX_HORIZON}] (the NLP's memory and derivative cost "
+            f"grow with the horizon; the paper uses 15); got {text}"
+        )
+    return value
+
+
+def _seed(text: str) -> int:
+    from moderl_ocp.checks import MAX_SEED
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer seed; got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}]; got {text}")
+    return value
+
+
 def _unit_interval(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not 0.0 < value < 1.0:
         raise argparse.ArgumentTypeError(f"must be in the open interval (0, 1); got {text}")
     return value
 
 
 def _non_negative(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0; got {text}")
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0; got {text}")
+    return value
+
+
+def _positive(text: str) -> float:
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0; got {text}")
     return value
 
 
@@ -48,7 +93,7 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
         "--delta", type=_unit_interval, default=None, help="constraint level δ (default 0.3)"
     )
     p.add_argument(
-        "--delta-schedule", type=float, default=None, metavar="RATE",
+        "--delta-schedule", type=_positive, default=None, metavar="RATE",
         help="tighten δ exponentially: δ_i = δ0 · RATE^(i/10) (default: constant δ)",
     )  # fmt: skip
     p.add_argument(
@@ -61,7 +106,7 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
         "--episodes", type=_positive_int, default=episodes_default,
         help="total number of episodes of the run (with --resume: continue until this count)",
     )  # fmt: skip
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=None, help="random seed (default 0)")
     p.add_argument(
         "--mpc",
         action="store_true",
@@ -106,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sweep", help="run a grid of seeds × δ as Ray tasks, then aggregate and plot"
     )
-    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    p.add_argument("--seeds", type=_seed, nargs="+", default=[1, 2, 3, 4, 5])
     p.add_argument("--delta", type=_unit_interval, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5])
     p.add_argument("--strategy", nargs="+", default=["moderl"], choices=STRATEGIES)
     p.add_argument("--scenario", default="paper")
@@ -132,12 +177,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--model", required=True, help="an exported model directory, e.g. models/paper_d0"
     )
-    p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"), default=None)
-    p.add_argument("--target", type=float, nargs=2, metavar=("X", "Y"), default=None)
+    p.add_argument("--start", type=_number, nargs=2, metavar=("X", "Y"), default=None)
+    p.add_argument("--target", type=_number, nargs=2, metavar=("X", "Y"), default=None)
     p.add_argument("--delta", type=_unit_interval, default=0.3)
     p.add_argument("--beta", type=_non_negative, default=0.0)
     p.add_argument("--strategy", default="moderl", choices=STRATEGIES)
-    p.add_argument("--horizon", type=_positive_int, default=None)
+    p.add_argument("--horizon", type=_horizon, default=None)
     p.add_argument("--json", action="store_true", help="print the result record as JSON")
 
     p = sub.add_parser("export", help="export a trained model to CasADi files, C code and JSON")
@@ -147,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("rollout", help="collect D0 and draw a naive rollout (no learning)")
     p.add_argument("--scenario", default="paper")
     p.add_argument("--out", default="runs/rollout")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     return parser
 
 

@@ -139,8 +139,10 @@ def test_seeding_reproducible():
         env.action_space.seed(seed)
         out = [obs]
         for _ in range(10):
-            obs, *_ = env.step(env.action_space.sample())
+            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
             out.append(obs)
+            if terminated or truncated:  # stepping on would raise ResetNeeded
+                break
         return np.array(out)
 
     np.testing.assert_array_equal(run(7), run(7))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 from moderl_ocp.agent.schedules import ExponentialSchedule
+from moderl_ocp.agent.validation import check_agent_settings, check_field_types
 
 
 def _is_number(value: object) -> bool:
@@ -90,6 +91,7 @@ class AgentSettings:
     def __post_init__(self) -> None:
         from moderl_ocp.envs.scenario import SCENARIOS
 
+        check_field_types(self)  # a value of the wrong type or NaN/inf, named by its field
         if self.scenario not in SCENARIOS:
             raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}; got {self.scenario!r}")
         if self.strategy not in STRATEGIES:
@@ -142,6 +144,7 @@ class AgentSettings:
             raise ValueError(
                 f"max_epochs and patience must be >= 1; got {self.max_epochs}, {self.patience}"
             )
+        check_agent_settings(self)  # schedules over the whole run, sizes, K = 2
 
     def beta_for(self, episode: int, reached_before: bool) -> float:
         """β of ``episode``: the schedule, or ``beta_after_reached`` once the target has been

@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from moderl_ocp.envs.scenario import Scenario, paper_scenario
 
@@ -25,6 +26,9 @@ class QuadcopterNavigation(gym.Env):
       the mode that governed the step. For evaluation only, never for learning.
     * On leaving the domain the episode terminates and the observation is the state
       actually reached (which lies outside ``observation_space``).
+    * After ``terminated`` or ``truncated``, ``step`` raises
+      ``gymnasium.error.ResetNeeded`` until ``reset`` is called (Gymnasium's convention:
+      the episode is over, the env needs a reset).
 
     Args:
         scenario: the task; defaults to :func:`paper_scenario`.
@@ -57,6 +61,7 @@ class QuadcopterNavigation(gym.Env):
         self._state = np.array(scenario.start, dtype=np.float64)
         self._t = 0
         self._trajectory: list[np.ndarray] = [self._state.copy()]
+        self._done = False
 
     @property
     def state(self) -> np.ndarray:
@@ -83,9 +88,16 @@ class QuadcopterNavigation(gym.Env):
         self._state = start
         self._t = 0
         self._trajectory = [start.copy()]
+        self._done = False
         return start.copy(), {"mode": self.scenario.mode_at(start), "t": 0}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One step of the dynamics; raises ``ResetNeeded`` after the episode has ended."""
+        if self._done:
+            raise ResetNeeded(
+                f"QuadcopterNavigation.step called after the episode ended (terminated or "
+                f"truncated at t = {self._t}); call reset() before stepping again"
+            )
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,); got {np.shape(action)}")
@@ -102,6 +114,7 @@ class QuadcopterNavigation(gym.Env):
         truncated = (not terminated) and self._t >= self.scenario.horizon
         if terminated or truncated:
             reward += self.scenario.terminal_reward(s_next)
+            self._done = True
         self._state = s_next
         self._trajectory.append(s_next.copy())
         info = {

@@ -1,0 +1,119 @@
+"""Argument checks shared by settings, the CLI and the solver (no heavy imports).
+
+Every check raises a ``TypeError`` (wrong kind of value) or ``ValueError`` (right kind,
+wrong value) with a one-line message that names the argument, the value and what is
+accepted. The size limits below are where the cost of a setting stops being reasonable
+on a workstation; each message says why.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+#: Largest trajectory horizon T. The NLP's memory and derivative cost grow with T (single
+#: shooting as T²); T = 1000 ran out of memory after 74 s. The paper uses T = 15.
+MAX_HORIZON = 200
+#: Largest number of inducing points per GP (experts and gating). Training costs O(M³) per
+#: epoch and every planning step O(M²); the paper uses 50 and 90.
+MAX_INDUCING = 1000
+#: Largest number of random D0 trajectories (the paper: 50).
+MAX_INITIAL_TRAJECTORIES = 10_000
+#: Seeds must fit numpy's and TensorFlow's seed types after the per-episode offsets.
+MAX_SEED = 2**31 - 1
+
+
+def is_number(value: Any) -> bool:
+    """True for a real number (int, float or numpy scalar), False for bools and the rest."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
+def finite_number(
+    name: str,
+    value: Any,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a finite float within the given bounds, else an error naming ``name``."""
+    accepted = _interval(low, high, low_open, high_open)
+    if not is_number(value):
+        raise TypeError(f"{name} must be a finite number{accepted}; got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number{accepted}; got {value!r}")
+    if low is not None and (v < low or (low_open and v == low)):
+        raise ValueError(f"{name} must be a finite number{accepted}; got {value!r}")
+    if high is not None and (v > high or (high_open and v == high)):
+        raise ValueError(f"{name} must be a finite number{accepted}; got {value!r}")
+    return v
+
+
+def integer(
+    name: str, value: Any, *, low: int | None = None, high: int | None = None, why: str = ""
+) -> int:
+    """``value`` as an int in [low, high], else an error naming ``name`` (and ``why``)."""
+    accepted = _interval(low, high, False, False)
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        raise TypeError(f"{name} must be an integer{accepted}; got {value!r}")
+    v = int(value)
+    if (low is not None and v < low) or (high is not None and v > high):
+        reason = f" ({why})" if why else ""
+        raise ValueError(f"{name} must be an integer{accepted}{reason}; got {value!r}")
+    return v
+
+
+def choice(name: str, value: Any, accepted: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``accepted`` strings, else an error naming ``name``."""
+    if not isinstance(value, str) or value not in accepted:
+        raise ValueError(f"{name} must be one of {list(accepted)}; got {value!r}")
+    return value
+
+
+def finite_vector(name: str, value: Any, size: int | None = None) -> np.ndarray:
+    """``value`` as a finite float64 vector (of ``size`` entries), else an error."""
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"{name} must be a vector of numbers; got {value!r}") from err
+    if size is not None and arr.size != size:
+        raise ValueError(f"{name} must have {size} entries; got {arr.size}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite; got {_short(value)}")
+    return arr
+
+
+def in_box(name: str, point: Any, low: Any, high: Any) -> None:
+    """ValueError unless ``low ≤ point ≤ high`` element-wise (the closed box)."""
+    p, lo, hi = (np.asarray(v, dtype=np.float64) for v in (point, low, high))
+    if np.any(p < lo) or np.any(p > hi):
+        raise ValueError(
+            f"{name} {p.tolist()} lies outside the domain [{lo.tolist()}, {hi.tolist()}]; "
+            "it must lie inside the state bounds"
+        )
+
+
+def _fmt(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _interval(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
+    if low is None and high is None:
+        return ""
+    if low is not None and high is not None:
+        lb, rb = "(" if low_open else "[", ")" if high_open else "]"
+        return f" in {lb}{_fmt(low)}, {_fmt(high)}{rb}"
+    if low is not None:
+        return f" {'>' if low_open else '>='} {_fmt(low)}"
+    return f" {'<' if high_open else '<='} {_fmt(high)}"
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
