@@ -210,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.getLogger("moderl_ocp.dynamics.training").setLevel(logging.WARNING)
     try:
         return _dispatch(args)
-    except (ValueError, TypeError, FileNotFoundError) as err:
+    except (ValueError, TypeError, OSError) as err:  # OSError: FileNotFoundError, permissions
         print(f"moderl-ocp {args.command}: error: {err}", file=sys.stderr)  # noqa: T201
         return 2
     except KeyboardInterrupt:

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import (
     atomic_write_json,
     atomic_write_npz,
@@ -89,41 +90,51 @@ class ModeRLRun:
         self.data: Transitions | None = None
         self.state: _State | None = None
         self.planner = Planner(self.scenario, settings)
+        self._lock: rundir.RunLock | None = None  # held by start()/resume() until close()
+
+    def close(self) -> None:
+        """Release the run directory's lock (also released when the process exits)."""
+        if self._lock is not None:
+            self._lock.release()
 
     # --------------------------------------------------------------- set-up
     @classmethod
     def start(cls, settings: AgentSettings, run_dir: str | Path | None = None) -> ModeRLRun:
-        """A new run. Refuses a directory that already holds a checkpoint (use resume)."""
+        """A new run. Refuses a directory that already holds a checkpoint (use resume), a
+        file, and a non-empty directory that is not a run directory; takes the run's lock
+        (:mod:`moderl_ocp.agent.rundir`) and removes the directory again if the start fails."""
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(settings)
-        if _checkpoint_dir(run_dir) is not None:
-            raise ValueError(
-                f"run directory {run_dir} already holds a run; continue it with "
-                f"`moderl-ocp run --resume {run_dir}` or choose another --out"
+        with rundir.claim_new_run_dir(run_dir) as lock:
+            if rundir.verified_checkpoint(run_dir) is not None:
+                raise ValueError(
+                    f"run directory {run_dir} already holds a run; continue it with "
+                    f"`moderl-ocp run --resume {run_dir}` or choose another --out"
+                )
+            run = cls(settings, run_dir)
+            run._lock = lock
+            run.run_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
+            run.env.reset(seed=settings.seed)
+            d0 = collect_initial_dataset(
+                run.env,
+                num_trajectories=settings.num_initial_trajectories,
+                width=run.scenario.initial_width,
+                seed=settings.seed,
+                min_transitions=_min_d0(settings),
             )
-        run = cls(settings, run_dir)
-        run.run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
-        run.env.reset(seed=settings.seed)
-        d0 = collect_initial_dataset(
-            run.env,
-            num_trajectories=settings.num_initial_trajectories,
-            width=run.scenario.initial_width,
-            seed=settings.seed,
-            min_transitions=_min_d0(settings),
-        )
-        run.data = d0
-        d0.save(run.run_dir / "d0.npz")
-        atomic_write_json(
-            run.run_dir / "d0_rng.json", to_jsonable(run.env.np_random.bit_generator.state)
-        )
-        run.state = _State(
-            completed_episodes=0,
-            metrics=[],
-            last_actions=None,
-            env_rng=to_jsonable(run.env.np_random.bit_generator.state),
-            consecutive_solved=0,
-            desired_mode=run.scenario.desired_mode,
-        )
+            run.data = d0
+            d0.save(run.run_dir / "d0.npz")
+            atomic_write_json(
+                run.run_dir / "d0_rng.json", to_jsonable(run.env.np_random.bit_generator.state)
+            )
+            run.state = _State(
+                completed_episodes=0,
+                metrics=[],
+                last_actions=None,
+                env_rng=to_jsonable(run.env.np_random.bit_generator.state),
+                consecutive_solved=0,
+                desired_mode=run.scenario.desired_mode,
+            )
         return run
 
     @classmethod
@@ -140,9 +151,8 @@ class ModeRLRun:
         """
         run_dir = Path(run_dir)
         settings_path = run_dir / "settings.json"
-        if not settings_path.exists():
-            raise FileNotFoundError(f"{run_dir} is not a run directory (no settings.json)")
-        raw_settings = json.loads(settings_path.read_text())
+        lock = rundir.lock_existing_run(run_dir)  # every file below is verified when read
+        raw_settings = rundir.read_json(settings_path)
         missing = sorted({f.name for f in fields(AgentSettings)} - set(raw_settings))
         if missing:
             log.warning(
@@ -150,14 +160,15 @@ class ModeRLRun:
                 "defaults (%s)", settings_path, ", ".join(missing),
                 ", ".join(f"{k}={getattr(AgentSettings(), k)!r}" for k in missing),
             )  # fmt: skip
-        saved = AgentSettings.from_dict(raw_settings)
+        _, saved = rundir.read_settings(settings_path)
         settings = saved.with_overrides(list(overrides or []))
         if episodes is not None:
             settings = settings.replace(episodes=episodes)
+        ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
         if settings != saved:
             atomic_write_json(settings_path, settings.to_dict())
         run = cls(settings, run_dir)
-        ckpt = _checkpoint_dir(run_dir)
+        run._lock = lock
         if ckpt is None:
             # killed before the first episode finished: start over from D0 and its RNG state
             d0_path, rng_path = run_dir / "d0.npz", run_dir / "d0_rng.json"
@@ -165,18 +176,16 @@ class ModeRLRun:
                 raise FileNotFoundError(
                     f"{run_dir} has neither a checkpoint nor d0.npz/d0_rng.json"
                 )
-            run.data = Transitions.load(d0_path)
+            run.data = rundir.read_transitions(d0_path)
             run.env.reset(seed=settings.seed)
-            env_rng = json.loads(rng_path.read_text())
+            env_rng = rundir.read_json(rng_path)
             run.env.np_random.bit_generator.state = env_rng
             run.state = _State(0, [], None, env_rng, 0, run.scenario.desired_mode)
             return run
-        from moderl_ocp.dynamics import load
-
-        raw = json.loads((ckpt / "state.json").read_text())
+        raw = rundir.check_state(rundir.read_json(ckpt / "state.json"), ckpt / "state.json")
         run.state = _State(**raw)
-        run.data = Transitions.load(ckpt / "data.npz")
-        run.model = load(ckpt / "model")
+        run.data = rundir.read_transitions(ckpt / "data.npz")
+        run.model = rundir.load_model(ckpt / "model")
         run._restore_optimizer(ckpt)
         run.env.reset(seed=settings.seed)
         run.env.np_random.bit_generator.state = run.state.env_rng
@@ -291,8 +300,7 @@ class ModeRLRun:
         if not path.exists():
             log.warning("%s has no %s: training continues with a fresh Adam", ckpt, OPTIMIZER_FILE)
             return
-        with np.load(path) as data:
-            state = {k: data[k] for k in data.files}
+        state = rundir.read_npz(path)
         if not state:  # the model was never trained, or its trainer was stale: fresh Adam
             return
         try:
@@ -419,7 +427,4 @@ def _checkpoint_dir(run_dir: Path) -> Path | None:
 
 def read_metrics(run_dir: str | Path) -> list[dict]:
     """The metrics of a run directory (one dict per completed episode)."""
-    path = Path(run_dir) / "metrics.jsonl"
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return rundir.read_metrics_file(Path(run_dir) / "metrics.jsonl")

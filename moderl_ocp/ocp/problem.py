@@ -13,6 +13,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from moderl_ocp.checks import MAX_HORIZON, in_box, is_number
+
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
 Risk = Literal["per_step", "joint"]
 ModeProbabilityVariant = Literal["paper", "integrated"]
@@ -94,7 +96,7 @@ class OCPProblem:
         target: (Ds,) target state s_f.
         action_low: (Du,) lower control bounds.
         action_high: (Du,) upper control bounds (each ≥ the lower bound).
-        horizon: number of steps T ≥ 1 (paper: 15).
+        horizon: number of steps 1 ≤ T ≤ 200 (paper: 15; ``checks.MAX_HORIZON``).
         Q: (Ds,Ds) state weight, symmetric PSD; a scalar or a diagonal is accepted (default I).
         R: (Du,Du) control weight, symmetric positive definite (default I).
         H: (Ds,Ds) terminal weight, symmetric PSD (default 100 I).
@@ -112,7 +114,8 @@ class OCPProblem:
         desired_mode: the mode k* to stay in (must match the model's).
         state_low: (Ds,) lower bounds on the predicted state means μ_1..μ_T, or None for
             none (``from_scenario`` uses the scenario's domain, which the environment
-            terminates on leaving; this keeps exploration inside it).
+            terminates on leaving; this keeps exploration inside it). With bounds, the
+            start and the target must lie inside [state_low, state_high].
         state_high: (Ds,) upper bounds on the means, or None.
         state_margin: a fixed back-off m ≥ 0 from the state bounds (it absorbs model error
             on the executed trajectory): low + m ≤ μ_t ≤ high − m (``from_scenario``: 0.1).
@@ -155,8 +158,14 @@ class OCPProblem:
                 f"OCPProblem.action_low {self.action_low} must be <= action_high "
                 f"{self.action_high} element-wise"
             )
-        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+        if (
+            not is_number(self.horizon)
+            or not math.isfinite(self.horizon)
+            or int(self.horizon) != self.horizon
+            or self.horizon < 1
+        ):
             raise ValueError(f"OCPProblem.horizon must be an integer >= 1; got {self.horizon!r}")
+        check_horizon(self.horizon)
         set_(self, "horizon", int(self.horizon))
         set_(self, "Q", _matrix("Q", 1.0 if self.Q is None else self.Q, ds, definite=False))
         set_(self, "R", _matrix("R", 1.0 if self.R is None else self.R, du, definite=True))
@@ -176,7 +185,12 @@ class OCPProblem:
                 "OCPProblem.mode_probability must be 'paper' or 'integrated'; "
                 f"got {self.mode_probability!r}"
             )
-        if int(self.desired_mode) != self.desired_mode or self.desired_mode < 0:
+        if (
+            not is_number(self.desired_mode)
+            or not math.isfinite(self.desired_mode)
+            or int(self.desired_mode) != self.desired_mode
+            or self.desired_mode < 0
+        ):
             raise ValueError(
                 f"OCPProblem.desired_mode must be an integer >= 0; got {self.desired_mode!r}"
             )
@@ -192,6 +206,9 @@ class OCPProblem:
                 raise ValueError(
                     f"OCPProblem.state_low {self.state_low} must be < state_high {self.state_high}"
                 )
+        if self.state_low is not None:  # a start or target outside the domain is a mistake
+            in_box("OCPProblem.start", self.start, self.state_low, self.state_high)
+            in_box("OCPProblem.target", self.target, self.state_low, self.state_high)
         for name in ("state_margin", "state_backoff"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
@@ -292,6 +309,16 @@ class OCPProblem:
         return cls(**fields)
 
 
+def check_horizon(horizon: int) -> None:
+    """ValueError when the horizon exceeds :data:`moderl_ocp.checks.MAX_HORIZON`."""
+    if horizon > MAX_HORIZON:
+        raise ValueError(
+            f"OCPProblem.horizon must be <= {MAX_HORIZON}; got {horizon}: the NLP's memory and "
+            "derivative cost grow with T (single shooting as T², T = 1000 ran out of memory); "
+            "the paper uses 15"
+        )
+
+
 def validate_delta(delta: Any) -> float:
     """δ as a float, or a ValueError unless 0 < δ < 1."""
     try:
@@ -389,6 +416,10 @@ class SolverSettings:
     plugin_options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        from moderl_ocp.ocp.options import check_solver_options, check_solver_scalars
+
+        check_solver_options(self.solver, self.ipopt_options, self.plugin_options)
+        check_solver_scalars(self)
         if self.transcription not in ("single", "multiple"):
             raise ValueError(
                 f"SolverSettings.transcription must be 'single' or 'multiple'; got {self.transcription!r}"

@@ -21,6 +21,7 @@ import numpy as np
 
 from moderl_ocp.ocp.cached import CachedRollout
 from moderl_ocp.ocp.model import ModelFunctions
+from moderl_ocp.ocp.options import check_solve_inputs, checked_status
 from moderl_ocp.ocp.problem import (
     OCPProblem,
     SolverSettings,
@@ -488,6 +489,7 @@ class TrajectoryOptimizer:
         T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
         s0 = _as_state("start", prob.start if start is None else start, ds)
         tg = _as_state("target", prob.target if target is None else target, ds)
+        check_solve_inputs(prob, s0, tg, lam_g, self.opti.ng)
         b = prob.beta if beta is None else validate_beta(beta)
         d = prob.delta if delta is None else validate_delta(delta)
         level = _levels(
@@ -542,6 +544,8 @@ class TrajectoryOptimizer:
                 ev["objective"],
             ):
                 actions, ev = guess, ev_guess
+        # a solve whose objective is not finite is never a success
+        status, success = checked_status(stats, ev["objective"], _FAILED)
         result = OCPResult(
             actions=actions,
             means=ev["means"],
@@ -553,8 +557,8 @@ class TrajectoryOptimizer:
             entropy_kind=prob.entropy_kind,
             beta=b,
             probability_level=float(level.min()),
-            status=str(stats.get("return_status", _FAILED)),
-            success=bool(stats.get("success", False)),
+            status=status,
+            success=success,
             iterations=int(stats.get("iter_count", 0)),
             solve_time_s=time.perf_counter() - t_start,
             solver_time_s=float(stats["t_wall_solve"]),

@@ -1,0 +1,371 @@
+"""Run directories: which directories may become one, a lock per run, verified reads.
+
+* :func:`claim_new_run_dir` refuses a file, and a non-empty directory that is not a run
+  directory (no ``settings.json`` of ours), before anything is written; a run start that
+  fails removes the directory it created.
+* :class:`RunLock` is an ``fcntl.flock`` on ``DIR/.lock``: a second process on the same
+  run gets "run DIR is in use by pid N". The kernel drops the lock when its process
+  exits, so the lock file of a dead process is simply taken over.
+* ``read_*`` verify every file of a run directory as they read it (JSON syntax, npz
+  integrity and keys, the checkpoint's ``state.json`` fields and types) and name the file
+  and what is wrong in a ``ValueError``; :func:`verified_checkpoint` refuses a run whose
+  checkpoint is incomplete instead of silently restarting it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import shutil
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LOCK_FILE = ".lock"
+SETTINGS_FILE = "settings.json"
+CHECKPOINT = "checkpoint"
+#: Files a complete checkpoint holds (``optimizer.npz`` is optional: older runs lack it).
+CHECKPOINT_FILES = ("state.json", "data.npz", "model/config.json", "model/params.npz")
+
+
+class RunInUseError(ValueError):
+    """Another live process holds the run directory's lock."""
+
+
+class DamagedRunError(ValueError):
+    """A file of a run directory is missing, truncated or malformed."""
+
+
+# ----------------------------------------------------------------------------- lock
+class RunLock:
+    """An exclusive, non-blocking ``flock`` on ``run_dir/.lock``, held until :meth:`release`
+    (or until the process exits).
+
+    Raises:
+        RunInUseError: another process (or another open lock here) holds it.
+    """
+
+    def __init__(self, run_dir: str | os.PathLike) -> None:
+        self.run_dir = Path(run_dir)
+        self.path = self.run_dir / LOCK_FILE
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            raise RunInUseError(
+                f"run {self.run_dir} is in use by pid {_lock_owner(self.path)}; wait for it to "
+                "finish (or stop it) before starting or resuming this run"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd: int | None = fd
+
+    @property
+    def held(self) -> bool:
+        """Whether this object still holds the lock."""
+        return self._fd is not None
+
+    def release(self) -> None:
+        """Drop the lock (idempotent)."""
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+    def __del__(self) -> None:
+        self.release()
+
+
+def _lock_owner(path: Path) -> str:
+    try:
+        text = path.read_text().strip()
+    except OSError:
+        return "?"
+    return text if text.isdigit() else "?"
+
+
+# ------------------------------------------------------------------- directories
+def is_run_dir(path: Path) -> bool:
+    """True when ``path`` holds a ``settings.json`` written by a run (a JSON object whose
+    keys are AgentSettings fields)."""
+    from dataclasses import fields
+
+    from moderl_ocp.agent.settings import AgentSettings
+
+    settings = Path(path) / SETTINGS_FILE
+    if not settings.is_file():
+        return False
+    try:
+        data = json.loads(settings.read_text())
+    except (OSError, ValueError):
+        return True  # ours but damaged: resume reports it; never overwrite it
+    names = {f.name for f in fields(AgentSettings)}
+    return isinstance(data, dict) and bool(data) and set(data) <= names
+
+
+@contextlib.contextmanager
+def claim_new_run_dir(run_dir: str | os.PathLike) -> Iterator[RunLock]:
+    """Create (or reuse) ``run_dir`` for a new run and lock it; on an error in the block,
+    remove the directory again if this call created it.
+
+    Raises:
+        ValueError: ``run_dir`` is a file, or a non-empty directory that is not a run
+            directory (nothing is written into it).
+        RunInUseError: another process holds the run.
+    """
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"--out {run_dir} is a file, not a directory; choose a directory path")
+    if run_dir.is_dir() and any(run_dir.iterdir()) and not is_run_dir(run_dir):
+        raise ValueError(
+            f"--out {run_dir} is a non-empty directory that is not a run directory (no "
+            f"{SETTINGS_FILE} written by moderl-ocp run); refusing to write into it: choose a "
+            "new or empty directory"
+        )
+    created: list[Path] = []
+    p = run_dir
+    while not p.exists():
+        created.append(p)
+        p = p.parent
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"--out {run_dir}: cannot create the directory ({err.strerror})") from None
+    try:
+        lock = RunLock(run_dir)
+    except BaseException:
+        _remove_created(created)
+        raise
+    try:
+        yield lock
+    except BaseException:
+        lock.release()
+        _remove_created(created)
+        raise
+
+
+def _remove_created(created: list[Path]) -> None:
+    for d in created:  # innermost first; only directories this call made
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def lock_existing_run(run_dir: str | os.PathLike) -> RunLock:
+    """Lock an existing run directory for ``--resume``.
+
+    Raises:
+        FileNotFoundError: no such directory, or no ``settings.json`` in it.
+        ValueError: ``run_dir`` is a file.
+        RunInUseError: another process holds the run.
+    """
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"--resume {run_dir} is a file, not a run directory")
+    if not (run_dir / SETTINGS_FILE).is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run directory (no {SETTINGS_FILE})")
+    return RunLock(run_dir)
+
+
+# --------------------------------------------------------------------- verified reads
+def read_json(path: str | os.PathLike, kind: type = dict) -> Any:
+    """The JSON content of ``path`` (an object by default), or a DamagedRunError naming it."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path} is missing") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise DamagedRunError(f"{path} cannot be read: {err}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise DamagedRunError(
+            f"{path} is damaged (truncated or not JSON: {err.msg}, line {err.lineno} "
+            f"column {err.colno})"
+        ) from None
+    if not isinstance(data, kind):
+        raise DamagedRunError(
+            f"{path} must hold a JSON {'object' if kind is dict else kind.__name__}; "
+            f"got {type(data).__name__}"
+        )
+    return data
+
+
+def read_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file (read in full, so a truncated file is detected), or a
+    DamagedRunError naming the file and what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: np.array(data[k]) for k in data.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
+        raise DamagedRunError(
+            f"{path} is damaged (truncated or not an .npz file: {type(err).__name__}: {err})"
+        ) from None
+    missing = [k for k in required if k not in arrays]
+    if missing:
+        raise DamagedRunError(f"{path} lacks the arrays {missing}; it holds {sorted(arrays)}")
+    return arrays
+
+
+def read_metrics_file(path: str | os.PathLike) -> list[dict]:
+    """The lines of a ``metrics.jsonl`` (one object per line), each verified."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    for i, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            item = json.loads(line)
+        except json.JSONDecodeError as err:
+            raise DamagedRunError(f"{path} line {i} is damaged ({err.msg})") from None
+        if not isinstance(item, dict):
+            raise DamagedRunError(f"{path} line {i} must be a JSON object")
+        out.append(item)
+    return out
+
+
+def read_transitions(path: str | os.PathLike):
+    """A :class:`~moderl_ocp.envs.Transitions` file, verified (see :func:`read_npz`)."""
+    from moderl_ocp.envs import Transitions
+
+    arrays = read_npz(path, required=("states", "actions", "next_states"))
+    try:
+        return Transitions(
+            arrays["states"], arrays["actions"], arrays["next_states"], arrays.get("modes")
+        )
+    except (TypeError, ValueError) as err:
+        raise DamagedRunError(f"{path} does not hold valid transitions: {err}") from None
+
+
+def read_settings(path: str | os.PathLike, missing_ok: bool = True) -> tuple[dict, Any]:
+    """(raw dict, AgentSettings) of a run's ``settings.json``; errors name the file."""
+    from moderl_ocp.agent.settings import AgentSettings
+
+    raw = read_json(path)
+    try:
+        return raw, AgentSettings.from_dict(raw)
+    except (TypeError, ValueError) as err:
+        raise DamagedRunError(f"{path}: {err}") from None
+
+
+def load_model(directory: str | os.PathLike):
+    """The dynamics model of a checkpoint, with its files verified (config.json parsed
+    first; params.npz is checked against its SHA-256 by :func:`moderl_ocp.dynamics.load`)."""
+    from moderl_ocp.dynamics import load
+
+    directory = Path(directory)
+    read_json(directory / "config.json")
+    try:
+        return load(directory)
+    except FileNotFoundError:
+        raise
+    except (ValueError, KeyError, TypeError, zipfile.BadZipFile, OSError) as err:
+        raise DamagedRunError(f"{directory}: {err}") from None
+
+
+#: The fields of a checkpoint's state.json and the JSON types each must have.
+_STATE_FIELDS: dict[str, tuple[type, ...]] = {
+    "completed_episodes": (int,),
+    "metrics": (list,),
+    "last_actions": (list, type(None)),
+    "env_rng": (dict,),
+    "consecutive_solved": (int,),
+    "desired_mode": (int,),
+}
+
+
+def check_state(raw: dict, path: str | os.PathLike) -> dict:
+    """Verify a checkpoint's ``state.json`` content: exactly the known fields, each of
+    its type, counts ≥ 0 and one metrics entry per completed episode."""
+    expected = set(_STATE_FIELDS)
+    missing, unknown = sorted(expected - set(raw)), sorted(set(raw) - expected)
+    if missing or unknown:
+        raise DamagedRunError(
+            f"{path} is damaged: missing fields {missing}, unknown fields {unknown}; "
+            f"expected {sorted(expected)}"
+        )
+    for name, kinds in _STATE_FIELDS.items():
+        value = raw[name]
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            raise DamagedRunError(
+                f"{path}: field {name!r} must be {' or '.join(k.__name__ for k in kinds)}; "
+                f"got {value!r:.60}"
+            )
+    for name in ("completed_episodes", "consecutive_solved", "desired_mode"):
+        if raw[name] < 0:
+            raise DamagedRunError(f"{path}: field {name!r} must be >= 0; got {raw[name]}")
+    if len(raw["metrics"]) != raw["completed_episodes"]:
+        raise DamagedRunError(
+            f"{path}: field 'metrics' has {len(raw['metrics'])} entries but "
+            f"'completed_episodes' is {raw['completed_episodes']}"
+        )
+    if not all(isinstance(m, dict) for m in raw["metrics"]):
+        raise DamagedRunError(f"{path}: field 'metrics' must be a list of objects")
+    return raw
+
+
+def verified_checkpoint(run_dir: str | os.PathLike) -> Path | None:
+    """The newest complete checkpoint of a run (None before episode 0 completed), after
+    checking that it is complete.
+
+    Raises:
+        DamagedRunError: the run has progressed (a checkpoint directory, or completed
+            episodes in ``metrics.jsonl``) but its checkpoint is incomplete; resuming from
+            D0 would silently rerun every episode.
+    """
+    run_dir = Path(run_dir)
+    main, old = run_dir / CHECKPOINT, run_dir / f".{CHECKPOINT}.old"
+    for d in (main, old):
+        if (d / "state.json").exists():
+            if d == old and main.exists():
+                break  # checkpoint/ exists but lacks state.json: damaged, reported below
+            absent = [f for f in CHECKPOINT_FILES if not (d / f).is_file()]
+            if absent:
+                raise DamagedRunError(
+                    f"run {run_dir} has an incomplete checkpoint: {', '.join(absent)} missing "
+                    f"in {d}; refusing to resume (restore the files or start a new run)"
+                )
+            return d
+    evidence = []
+    if main.exists():
+        evidence.append(f"{main}/ exists")
+    metrics = run_dir / "metrics.jsonl"
+    if metrics.is_file() and metrics.read_text().strip():
+        evidence.append(f"{metrics} records completed episodes")
+    if evidence:
+        raise DamagedRunError(
+            f"run {run_dir} has an incomplete checkpoint: {main / 'state.json'} is missing "
+            f"while {' and '.join(evidence)}; refusing to restart from D0 (that would rerun "
+            "every episode): restore the checkpoint or start a new run"
+        )
+    return None
+
+
+def read_snapshot(directory: str | os.PathLike):
+    """A run's per-episode model snapshot (:func:`moderl_ocp.export.load_snapshot`), with a
+    damaged file reported as a DamagedRunError naming the directory."""
+    from moderl_ocp.export import load_snapshot
+
+    directory = Path(directory)
+    read_json(directory / "snapshot.json")
+    read_npz(directory / "snapshot.npz")
+    try:
+        return load_snapshot(directory)
+    except FileNotFoundError:
+        raise
+    except (ValueError, KeyError, TypeError, zipfile.BadZipFile, OSError) as err:
+        raise DamagedRunError(f"{directory}: {err}") from None
