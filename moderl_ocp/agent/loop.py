@@ -165,8 +165,6 @@ class ModeRLRun:
         if episodes is not None:
             settings = settings.replace(episodes=episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
-        if settings != saved:
-            atomic_write_json(settings_path, settings.to_dict())
         run = cls(settings, run_dir)
         run._lock = lock
         if ckpt is None:
@@ -181,6 +179,8 @@ class ModeRLRun:
             env_rng = rundir.read_json(rng_path)
             run.env.np_random.bit_generator.state = env_rng
             run.state = _State(0, [], None, env_rng, 0, run.scenario.desired_mode)
+            if settings != saved:  # only once every file has been read and verified
+                atomic_write_json(settings_path, settings.to_dict())
             return run
         raw = rundir.check_state(rundir.read_json(ckpt / "state.json"), ckpt / "state.json")
         run.state = _State(**raw)
@@ -189,6 +189,8 @@ class ModeRLRun:
         run._restore_optimizer(ckpt)
         run.env.reset(seed=settings.seed)
         run.env.np_random.bit_generator.state = run.state.env_rng
+        if settings != saved:  # only once every file has been read and verified
+            atomic_write_json(settings_path, settings.to_dict())
         run._write_metrics()  # drop lines of an episode that did not complete
         log.info("resumed %s after episode %d", run_dir, run.state.completed_episodes - 1)
         return run

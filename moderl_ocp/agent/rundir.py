@@ -52,6 +52,7 @@ class RunLock:
     """
 
     def __init__(self, run_dir: str | os.PathLike) -> None:
+        self._fd: int | None = None
         self.run_dir = Path(run_dir)
         self.path = self.run_dir / LOCK_FILE
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -67,7 +68,7 @@ class RunLock:
             ) from None
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
-        self._fd: int | None = fd
+        self._fd = fd
 
     @property
     def held(self) -> bool:

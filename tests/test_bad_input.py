@@ -1,0 +1,399 @@
+"""Issue 11: every bad input is refused before work starts with a one-line error naming the
+argument or file, the value and what is accepted; no traceback on the CLI; no silent
+wrong result; no run directory damaged or overwritten."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.cli import main
+from moderl_ocp.ocp import OCPProblem, SolverSettings, TrajectoryOptimizer
+from moderl_ocp.ocp.testing import linear_gaussian_model
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "moderl_ocp.cli"]
+MODEL = str(ROOT / "models" / "paper_d0")
+BOX = dict(action_low=(-1.0, -1.0), action_high=(1.0, 1.0))
+
+
+# ------------------------------------------------------------- 1. validated up front
+@pytest.mark.parametrize(
+    "changes,match",
+    [
+        (dict(delta_rate=1e6, episodes=2), r"delta_rate=1000000.0 .* reach 1.194 >= 1"),
+        (dict(delta=0.5, delta_rate=2.0, delta_steps=1, episodes=3), r"δ must stay in \(0, 1\)"),
+        (dict(delta_steps=0), "delta_steps must be an integer >= 1"),
+        (dict(beta_steps=0), "beta_steps must be an integer >= 1"),
+        (dict(beta_rate=1e6, episodes=30), "β schedule exceed"),
+        (dict(num_experts=3), "num_experts must be 2; got 3: the planner"),
+        (dict(num_inducing_gating=1_000_000), r"num_inducing_gating .* \[1, 1000\] .*O\(M³\)"),
+        (dict(num_inducing_experts=5000), r"num_inducing_experts .*limit is 1000"),
+        (dict(num_initial_trajectories=10**7), "num_initial_trajectories"),
+        (dict(beta=float("nan")), "beta must be a finite number; got nan"),
+        (dict(delta=float("inf")), "delta must be a finite number"),
+        (dict(gating_lengthscale=float("nan")), "gating_lengthscale"),
+        (dict(beta_after_reached=float("inf")), "beta_after_reached"),
+        (dict(episodes=2.5), "episodes must be an integer"),
+        (dict(seed=-1), r"seed must be an integer in \[0, 2147483647\]"),
+        (dict(use_mpc="yes"), "use_mpc must be true or false"),
+        (dict(solved_distance=0.0), "solved_distance"),
+    ],
+)
+def test_agent_settings_refused_up_front(changes, match):
+    with pytest.raises(ValueError, match=match):
+        AgentSettings(**changes)
+
+
+def test_a_tightening_delta_schedule_is_accepted():
+    s = AgentSettings(delta_rate=0.5, episodes=200)  # clamps at delta_min, stays in (0, 1)
+    assert all(0 < s.delta_schedule(i) < 1 for i in range(200))
+    s = AgentSettings(delta=0.3, delta_rate=1.05, episodes=30)  # 0.3·1.05^2.9 < 1
+    assert s.delta_schedule(29) < 1
+
+
+# ------------------------------------------------------------------ CLI, in process
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["run", "--beta", "nan"], "--beta: must be a finite number; got nan"),
+        (["run", "--delta", "inf"], "--delta: must be a finite number"),
+        (["run", "--delta-schedule", "0"], "--delta-schedule: must be a finite number > 0"),
+        (["run", "--seed", "-3"], r"--seed: must be an integer in \[0, "),
+        (["run", "--episodes", "x"], "--episodes: must be an integer >= 1; got 'x'"),
+        (["solve", "--model", MODEL, "--horizon", "1000"], r"--horizon: must be .*\[1, 200\]"),
+        (["solve", "--model", MODEL, "--start", "nan", "0"], "--start: must be a finite number"),
+    ],
+)
+def test_cli_argument_errors(argv, match, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert __import__("re").search(match, err), err
+
+
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["run", "--delta-schedule", "1e6", "--episodes", "2"], "reach 1.194 >= 1"),
+        (["run", "--set", "delta_steps=0"], "delta_steps must be an integer >= 1"),
+        (["run", "--set", "num_experts=3"], "num_experts must be 2"),
+        (["run", "--set", "num_inducing_gating=1000000"], "limit is 1000"),
+        (["run", "--set", "beta=nan"], "beta must be a finite number"),
+        (["solve", "--model", MODEL, "--target", "1e300", "0"], "target .* outside the domain"),
+        (["solve", "--model", MODEL, "--start", "-9", "0"], "start .* outside the domain"),
+    ],
+)
+def test_cli_setting_errors_exit_2_with_one_line(argv, match, capsys, tmp_path):
+    if argv[0] == "run":
+        argv = argv + ["--out", str(tmp_path / "r")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert __import__("re").search(match, err), err
+    assert not (tmp_path / "r").exists()  # refused before the directory was made
+
+
+# --------------------------------------------------------------- 2. solver options
+@pytest.mark.parametrize(
+    "kwargs,error,match",
+    [
+        (dict(ipopt_options={"no_such_option": 1}), ValueError, "'no_such_option' is not an IPOPT"),
+        (dict(ipopt_options={"max_iter": "abc"}), TypeError, r"\['max_iter'\] must be an integer"),
+        (dict(ipopt_options={"max_iter": 1.5}), TypeError, "max_iter"),
+        (dict(ipopt_options={"tol": -1.0}), ValueError, r"\['tol'\] must be a real number > 0"),
+        (dict(ipopt_options={"tol": float("nan")}), ValueError, "tol"),
+        (dict(ipopt_options={"mu_strategy": "fast"}), ValueError, "monotone"),
+        (dict(ipopt_options={"print_level": 99}), ValueError, "<= 12"),
+        (dict(solver="snopt"), ValueError, r"solver must be one of \['ipopt', 'sqpmethod'\]"),
+        (dict(solver="sqpmethod", ipopt_options={"mu_strategy": "adaptive"}), ValueError, "sqp"),
+        (dict(solver="sqpmethod", ipopt_options={"max_iter": "x"}), TypeError, "integer"),
+        (dict(plugin_options={"no_such": 1}), ValueError, "Unknown option: no_such"),
+        (dict(plugin_options={"print_time": "abc"}), ValueError, "print_time"),
+        (dict(max_iter=True), TypeError, "max_iter"),
+        (dict(warm_start_tol=float("inf")), ValueError, "warm_start_tol"),
+        (dict(ipopt_options=[("tol", 1)]), TypeError, "ipopt_options must be a dict"),
+    ],
+)
+def test_solver_settings_refused_before_building(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        SolverSettings(**kwargs)
+
+
+def test_documented_ipopt_options_are_accepted():
+    SolverSettings(ipopt_options={"mu_strategy": "adaptive", "tol": 1, "sb": "yes"})
+    SolverSettings(solver="sqpmethod", ipopt_options={"max_iter": 5, "qpsol": "qrqp"})
+
+
+@pytest.fixture(scope="module")
+def optimizer():
+    problem = OCPProblem(start=(0.0, 0.0), target=(0.5, 0.0), horizon=5, strategy="greedy", **BOX)
+    return TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem)
+
+
+@pytest.mark.parametrize(
+    "lam_g,match",
+    [
+        (np.full(10, np.nan), "lam_g must be finite"),
+        (np.full(10, np.inf), "lam_g must be finite"),
+        (np.zeros(3), r"lam_g must have one multiplier per constraint row \(10\); got 3"),
+        (np.zeros(11), "got 11"),
+    ],
+)
+def test_lam_g_checked(optimizer, lam_g, match):
+    assert optimizer.opti.ng == 10
+    with pytest.raises(ValueError, match=match):
+        optimizer.solve(lam_g=lam_g)
+
+
+# ---------------------------------------------------------- 5. nonsense values
+@pytest.mark.parametrize(
+    "changes,match",
+    [
+        (dict(target=(1e300, 0.0)), r"target \[1e\+300, 0.0\] lies outside the domain"),
+        (dict(start=(5.0, 0.0)), "start .* outside the domain"),
+        (dict(target=(0.0, np.nan)), "target must be finite"),
+        (dict(horizon=1000), "horizon must be <= 200"),
+        (dict(horizon=float("nan")), "horizon must be an integer"),
+        (dict(beta=np.inf), "beta must be a finite"),
+        (dict(delta=np.nan), "delta"),
+        (dict(state_margin=np.nan), "state_margin"),
+        (dict(desired_mode=np.nan), "desired_mode"),
+    ],
+)
+def test_problem_fields_refused(changes, match):
+    base = dict(start=(0.0, 0.0), target=(1.0, 0.0), state_low=(-3, -3), state_high=(3, 3))
+    with pytest.raises((ValueError, TypeError), match=match):
+        OCPProblem(**{**base, **BOX, **changes})
+
+
+def test_start_and_target_of_solve_must_lie_in_the_domain():
+    problem = OCPProblem(
+        start=(0.0, 0.0), target=(1.0, 0.0), horizon=4, strategy="greedy",
+        state_low=(-3, -3), state_high=(3, 3), **BOX,
+    )  # fmt: skip
+    opt = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem)
+    with pytest.raises(ValueError, match="target .* outside the domain"):
+        opt.solve(target=(0.0, 1e300))
+    with pytest.raises(ValueError, match="start .* outside the domain"):
+        opt.solve(start=(-4.0, 0.0))
+
+
+@pytest.mark.parametrize("target", [(1e300, 0.0), (0.0, -1e200), (1e170, 1e170)])
+def test_a_non_finite_objective_is_never_a_success(target):
+    problem = OCPProblem(start=(0.0, 0.0), target=target, horizon=3, strategy="greedy", **BOX)
+    result = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem).solve()
+    assert not np.isfinite(result.objective)
+    assert result.success is False and result.status != "Solve_Succeeded"
+
+
+# ------------------------------------------------------ 6. the env after termination
+@pytest.mark.parametrize("how", ["truncated", "terminated"])
+def test_env_step_after_the_episode_ended_raises_until_reset(how):
+    from gymnasium.error import ResetNeeded
+
+    from moderl_ocp.envs import QuadcopterNavigation
+
+    env = QuadcopterNavigation()
+    env.reset(seed=0)
+    hold = -np.array(env.scenario.noise_mean[0]) / env.scenario.dt  # cancels the mode-0 drift
+    action = hold if how == "truncated" else np.array([7.0, 7.0])
+    for _ in range(env.scenario.horizon):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    assert truncated if how == "truncated" else terminated
+    state = env.state
+    for _ in range(2):
+        with pytest.raises(ResetNeeded, match="call reset"):
+            env.step(np.zeros(2))
+    np.testing.assert_array_equal(env.state, state)  # nothing integrated
+    env.reset()
+    env.step(np.zeros(2))
+
+
+# ------------------------------------------------------ 3. and 4. run directories
+TINY = dict(
+    strategy="greedy", episodes=1, max_epochs=20, num_inducing_experts=10,
+    num_inducing_gating=10, num_initial_trajectories=10, solved_consecutive=0, progress=False,
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    """A real run directory after one (tiny, greedy) episode."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    run_dir = tmp_path_factory.mktemp("tiny") / "run"
+    run = ModeRLRun.start(AgentSettings(**TINY), run_dir)
+    run.run()
+    run.close()
+    return run_dir
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns(".lock"))
+    return dst
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _edit_state(run: Path, fn) -> None:
+    path = run / "checkpoint" / "state.json"
+    raw = json.loads(path.read_text())
+    fn(raw)
+    path.write_text(json.dumps(raw))
+
+
+DAMAGE = [
+    ("checkpoint/data.npz", _truncate, r"checkpoint/data.npz is damaged \(truncated"),
+    ("checkpoint/optimizer.npz", _truncate, r"checkpoint/optimizer.npz is damaged"),
+    ("checkpoint/state.json", _truncate, r"checkpoint/state.json is damaged \(truncated"),
+    ("checkpoint/model/config.json", _truncate, r"model/config.json is damaged"),
+    ("checkpoint/model/params.npz", _truncate, r"params.npz does not match"),
+    ("settings.json", _truncate, r"settings.json is damaged"),
+    ("checkpoint/state.json", Path.unlink, r"incomplete checkpoint: .*state.json is missing"),
+    ("checkpoint/data.npz", Path.unlink, r"incomplete checkpoint: data.npz missing"),
+    ("checkpoint", shutil.rmtree, r"state.json is missing while .*metrics.jsonl records"),
+    ("d0.npz", "d0", r"d0.npz is damaged"),
+    (
+        "state:type",
+        lambda r: r.update(completed_episodes="one"),
+        r"'completed_episodes' must be int",
+    ),
+    ("state:missing", lambda r: r.pop("env_rng"), r"missing fields \['env_rng'\]"),
+    ("state:count", lambda r: r.update(completed_episodes=5), r"'metrics' has 1 entries"),
+    ("state:list", lambda r: r.update(metrics={}), r"'metrics' must be list"),
+]
+
+
+@pytest.mark.parametrize(
+    "target,damage,match", DAMAGE, ids=[f"{d[0]}-{i}" for i, d in enumerate(DAMAGE)]
+)
+def test_a_damaged_run_directory_is_refused_naming_the_file(
+    tiny_run, tmp_path, target, damage, match
+):
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    run = _copy(tiny_run, tmp_path / "run")
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    if target.startswith("state:"):
+        _edit_state(run, damage)
+    elif damage == "d0":  # killed before episode 0 completed, then d0.npz damaged
+        shutil.rmtree(run / "checkpoint")
+        (run / "metrics.jsonl").write_text("")
+        _truncate(run / "d0.npz")
+    else:
+        damage(run / target)
+    damaged = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    with pytest.raises(ValueError, match=match):
+        ModeRLRun.resume(run, episodes=3)
+    after = {p: p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != ".lock"}
+    assert after == {p: b for p, b in damaged.items() if p.name != ".lock"}  # nothing written
+    assert before  # (the copy was real)
+
+
+def test_cli_resume_of_a_damaged_run_is_one_line_without_traceback(tiny_run, tmp_path):
+    run = _copy(tiny_run, tmp_path / "run")
+    _truncate(run / "checkpoint" / "data.npz")
+    done = subprocess.run(
+        CLI + ["run", "--resume", str(run)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 2
+    last = done.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in done.stderr
+    assert "checkpoint/data.npz is damaged" in last and last.startswith("moderl-ocp run: error")
+
+
+def test_a_second_process_on_a_locked_run_is_refused(tiny_run, tmp_path):
+    from moderl_ocp.agent.rundir import RunLock
+
+    run = _copy(tiny_run, tmp_path / "run")
+    lock = RunLock(run)
+    try:
+        done = subprocess.run(
+            CLI + ["run", "--resume", str(run), "--episodes", "2"],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert done.returncode == 2 and "Traceback" not in done.stderr
+        assert f"run {run} is in use by pid {os.getpid()}" in done.stderr
+        assert len(json.loads((run / "checkpoint" / "state.json").read_text())["metrics"]) == 1
+    finally:
+        lock.release()
+
+
+def test_a_lock_is_exclusive_in_process_and_a_dead_owner_is_taken_over(tmp_path):
+    from moderl_ocp.agent.rundir import RunInUseError, RunLock
+
+    first = RunLock(tmp_path)
+    with pytest.raises(RunInUseError, match=f"in use by pid {os.getpid()}"):
+        RunLock(tmp_path)
+    first.release()
+    # a lock file left by a process that died (its flock went with it) is taken over
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / ".lock").write_text(f"{dead.pid}\n")
+    second = RunLock(tmp_path)
+    assert (tmp_path / ".lock").read_text().strip() == str(os.getpid())
+    second.release()
+
+
+def test_out_must_be_a_new_empty_or_run_directory(tmp_path, capsys):
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "settings.json").write_text('{"my": "own file"}')
+    (user / "notes.txt").write_text("keep me")
+    afile = tmp_path / "file.txt"
+    afile.write_text("x")
+    for out, match in [
+        (user, "is a non-empty directory that is not a run directory"),
+        (afile, "is a file, not a directory"),
+        (afile / "sub", "cannot create the directory"),
+    ]:
+        assert main(["run", "--episodes", "1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert match in err and "Traceback" not in err
+    assert (user / "settings.json").read_text() == '{"my": "own file"}'
+    assert sorted(p.name for p in user.iterdir()) == ["notes.txt", "settings.json"]
+    assert afile.read_text() == "x"
+
+
+def test_a_failed_start_leaves_no_directory_behind(tmp_path, monkeypatch):
+    from moderl_ocp.agent import loop
+
+    def boom(*args, **kwargs):
+        raise ValueError("D0 collection failed")
+
+    monkeypatch.setattr(loop, "collect_initial_dataset", boom)
+    out = tmp_path / "new" / "run"
+    with pytest.raises(ValueError, match="D0 collection failed"):
+        loop.ModeRLRun.start(AgentSettings(**TINY), out)
+    assert not (tmp_path / "new").exists()
+    existing = tmp_path / "empty"
+    existing.mkdir()
+    with pytest.raises(ValueError, match="D0 collection failed"):
+        loop.ModeRLRun.start(AgentSettings(**TINY), existing)
+    assert existing.is_dir()  # the user's directory stays; only what the start made goes
+
+
+def test_start_refuses_a_directory_that_holds_a_run(tiny_run, tmp_path):
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    run = _copy(tiny_run, tmp_path / "run")
+    before = (run / "settings.json").read_bytes()
+    with pytest.raises(ValueError, match="already holds a run"):
+        ModeRLRun.start(AgentSettings(**TINY), run)
+    assert (run / "settings.json").read_bytes() == before
