@@ -90,7 +90,7 @@ class ModeRLRun:
         self.data: Transitions | None = None
         self.state: _State | None = None
         self.planner = Planner(self.scenario, settings)
-        self._lock: rundir.RunLock | None = None  # held by start()/resume() until close()
+        self._lock: rundir.RunLock | None = None  # held from start()/resume() until close()
 
     def close(self) -> None:
         """Release the run directory's lock (also released when the process exits)."""
@@ -206,11 +206,13 @@ class ModeRLRun:
         return s.completed_episodes >= self.settings.episodes or solved
 
     def run(self, callback=None) -> list[dict]:
-        """Run episodes until the total is reached or the task is solved; returns all metrics."""
+        """Run episodes until the total is reached or the task is solved; returns all metrics.
+        The run directory's lock is released when the run has finished."""
         while not self.finished:
             metrics = self.run_episode()
             if callback is not None:
                 callback(metrics)
+        self.close()
         return self.state.metrics
 
     def run_episode(self) -> dict:

@@ -173,6 +173,11 @@ def _probe(solver: str, name: str, key: Any, value: Any) -> str:
     base: dict[str, Any] = {"print_time": False}
     if solver == "ipopt":
         base["ipopt"] = {"print_level": 0, "sb": "yes"}
+    else:  # quiet: qrqp prints nothing at construction, qpOASES (the default) a banner
+        base.update(
+            qpsol="qrqp", qpsol_options={"print_iter": False, "print_header": False},
+            print_header=False, print_iteration=False, print_status=False,
+        )  # fmt: skip
     base[name] = value
     if name in ("jit", "compiler", "jit_options"):
         base.pop(name)  # needs a C compiler to build; type-check only
