@@ -50,9 +50,12 @@ ABSURD_VALUES = [None, "abc", True, [1, 2, 3], {"a": 1}, (), object]
 
 
 # ----------------------------------------------------------------------- drawing
+_ABSURD_SCALE = [1.0]  # 0 while drawing an all-plausible case
+
+
 def _pick(rng: np.random.Generator, plausible, absurd=None, p_absurd: float = 0.15):
     """A plausible value (a callable of rng, or a list to choose from) or an absurd one."""
-    if absurd is not None and rng.random() < p_absurd:
+    if absurd is not None and rng.random() < p_absurd * _ABSURD_SCALE[0]:
         pool = list(absurd) if not isinstance(absurd, list) else absurd
         return pool[rng.integers(len(pool))]
     if callable(plausible):
@@ -148,10 +151,24 @@ def draw_problem_fields(rng, solve: bool) -> dict:
 
 
 def draw_solve_case(rng) -> dict:
+    plausible_only = rng.random() < 0.5  # half the solves reach the solver
+    _ABSURD_SCALE[0] = 0.0 if plausible_only else 1.0
+    try:
+        return _draw_solve_case(rng, plausible_only)
+    finally:
+        _ABSURD_SCALE[0] = 1.0
+
+
+def _draw_solve_case(rng, plausible_only: bool) -> dict:
     problem = draw_problem_fields(rng, solve=True)
     if "state_low" in problem and rng.random() < 0.5:
         problem["target"] = _pick(rng, [(1e300, 0.0), (1e150, 1e150), (40.0, -40.0)])
     args: dict[str, Any] = {}
+    if plausible_only:
+        return {
+            "kind": "solve", "model": MODELS[int(rng.integers(len(MODELS)))],
+            "problem": problem, "solver": draw_solver_settings(rng), "args": args,
+        }  # fmt: skip
     if rng.random() < 0.15:
         args["lam_g"] = _pick(rng, [None], [np.full(3, np.nan), np.zeros(7), np.zeros(10**4)], 0.9)
     if rng.random() < 0.15:
@@ -403,7 +420,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", type=int, default=520)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cli-fraction", type=float, default=0.12)
+    parser.add_argument("--reasons", action="store_true", help="also count the error messages")
     args = parser.parse_args(argv)
+    reasons: Counter = Counter()
     counts: dict[str, Counter] = {}
     notable: list[str] = []
     t0 = time.perf_counter()
@@ -417,6 +436,8 @@ def main(argv: list[str] | None = None) -> int:
             kind = case["kind"] if case["kind"] != "cli" else f"cli {case['argv'][0]}"
             outcome, detail = run_cli_case(case) if case["kind"] == "cli" else worker.run(case)
             counts.setdefault(kind, Counter())[outcome] += 1
+            if outcome in ("clean error", "failure status"):
+                reasons[f"{kind}: {outcome}: {detail[:70]}"] += 1
             if outcome in ("crash", "hang", "false success"):
                 notable.append(f"case {i} [{kind}] {outcome}: {detail[:400]} <- {case}")
         worker.close()
@@ -441,6 +462,10 @@ def main(argv: list[str] | None = None) -> int:
           f"foreign --out directory untouched: {foreign_ok}")  # fmt: skip
     for line in notable:
         print(line)
+    if args.reasons:
+        print("\nmost common errors and failure statuses:")
+        for text, n in reasons.most_common(40):
+            print(f"{n:5d}  {text}")
     return 0 if not notable and foreign_ok else 1
 
 
