@@ -43,7 +43,8 @@ class OCPResult:
             levels (MPC recovery) the lowest of them.
         status: the solver's return status (IPOPT ``return_status``, e.g.
             ``Solve_Succeeded``), or ``Invalid_Number_Detected``-style failures.
-        success: True when the solver reported success.
+        success: True when the solver reported success and the objective is finite (a
+            non-finite one gives status ``Nonfinite_Objective``).
         iterations: solver iterations of the final solve (warm-start solves excluded).
         solve_time_s: wall time of the whole ``solve()`` call, warm start included.
         solver_time_s: wall time of the final ``opti.solve()`` call alone.
