@@ -24,3 +24,29 @@ $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.4 --set delta_rate=0.75 --episode
   --out runs/q5-schedule-mpc
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --set delta_rate=0.5 --episodes "$EPISODES" --mpc \
   --out runs/q5-schedule05-mpc
+
+# Safe exploration (issue 9): what δ promises in the closed loop. Every cell runs MPC for at
+# most 30 episodes and stops 10 episodes after its first success (reached the target
+# without leaving the desired mode). The README's table is compare_runs.py of these.
+S9=${S9_SEEDS:-"1 2 3 4 5"}
+SAFE="--episodes 30 --mpc --set stop_after_success=10 --set solved_consecutive=0"
+EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
+  --set refresh_inducing=true --set exploit_after=success --set terminal_delta=0.02"
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --out runs/s9-paper-per_step
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --set terminal_probe=true \
+  --set refresh_inducing=true --set exploit_after=reached --set exploit_delta=0.1 \
+  --out runs/s9-paper-per_step-exploit
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --set risk=joint --out runs/s9-paper-joint
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --set risk=joint --set terminal_probe=true \
+  --out runs/s9-paper-joint-probe
+for SC in paper obstacle tip; do
+  for D in 0.3 0.1; do
+    $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta $D $SAFE $EPISODE \
+      --out runs/s9-$SC-episode-d$D
+  done
+done
+$BIN/python experiments/compare_runs.py "per_step=runs/s9-paper-per_step" \
+  "per_step, exploit once reached=runs/s9-paper-per_step-exploit" "joint=runs/s9-paper-joint" \
+  "episode=runs/s9-paper-episode-d0.3" --out runs/s9-compare
+$BIN/python experiments/terminal_violations.py "joint=runs/s9-paper-joint" \
+  "joint + probe=runs/s9-paper-joint-probe"
