@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon, Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-from moderl_ocp.envs.scenario import Scenario  # noqa: E402
+from moderl_ocp.envs.scenario import Scenario
 
 
 def draw_scenario(
@@ -29,7 +27,7 @@ def draw_scenario(
         w = scenario.initial_width
         sx, sy = scenario.start
         ax.add_patch(
-            plt.Rectangle((sx - w, sy - w), 2 * w, 2 * w, fill=False, edgecolor="grey",
+            Rectangle((sx - w, sy - w), 2 * w, 2 * w, fill=False, edgecolor="grey",
                           linestyle=":", label="initial region $S_0$")
         )  # fmt: skip
     ax.plot(*scenario.start, "o", color="tab:blue", markersize=8, label="start $s_0$")
@@ -43,7 +41,9 @@ def draw_scenario(
 
 def plot_rollout(scenario: Scenario, trajectories: list[np.ndarray], title: str = "", path=None):
     """Figure of trajectories (each (T+1, 2)) over the scenario; saved when ``path`` is given."""
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    fig = Figure(figsize=(5.5, 5.5))  # no pyplot: the user's backend stays as it is
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     draw_scenario(ax, scenario)
     for i, traj in enumerate(trajectories):
         traj = np.asarray(traj)
@@ -62,5 +62,4 @@ def render_rgb(scenario: Scenario, trajectory: np.ndarray) -> np.ndarray:
     fig = plot_rollout(scenario, [trajectory])
     fig.canvas.draw()
     img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
     return img

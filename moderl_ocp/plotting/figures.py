@@ -5,16 +5,19 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Ellipse  # noqa: E402
+from moderl_ocp.envs.render import draw_scenario
+from moderl_ocp.envs.scenario import Scenario
+from moderl_ocp.plotting.maps import gating_maps
 
-from moderl_ocp.envs.render import draw_scenario  # noqa: E402
-from moderl_ocp.envs.scenario import Scenario  # noqa: E402
-from moderl_ocp.plotting.maps import gating_maps  # noqa: E402
+
+def _subplots(*args, figsize, **kwargs):
+    """Like pyplot's subplots, without pyplot: no backend is chosen, the user's stays."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def save_figure(fig, stem: str | Path) -> list[Path]:
@@ -24,7 +27,6 @@ def save_figure(fig, stem: str | Path) -> list[Path]:
     paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
     fig.savefig(paths[0], dpi=130, bbox_inches="tight")
     fig.savefig(paths[1], bbox_inches="tight")
-    plt.close(fig)
     return paths
 
 
@@ -83,7 +85,7 @@ def plot_episode_panels(
     bad = [e for e in episodes if not 0 <= e < n]
     if bad:
         raise ValueError(f"episodes {bad} are not among the run's completed episodes 0..{n - 1}")
-    fig, axes = plt.subplots(1, len(episodes), figsize=(4.2 * len(episodes), 4.4), squeeze=False)
+    fig, axes = _subplots(1, len(episodes), figsize=(4.2 * len(episodes), 4.4), squeeze=False)
     cs = None
     for ax, ep in zip(axes[0], episodes, strict=True):
         snap = rundir.read_snapshot(run_dir / "snapshots" / f"ep_{ep:03d}")
@@ -111,7 +113,7 @@ def plot_strategy_comparison(
     ``plans`` maps a strategy name to an object with ``means`` (T+1, Ds) and ``covariances``.
     """
     maps = gating_maps(snapshot, scenario.domain_low, scenario.domain_high)
-    fig, axes = plt.subplots(1, len(plans), figsize=(4.2 * len(plans), 4.4), squeeze=False)
+    fig, axes = _subplots(1, len(plans), figsize=(4.2 * len(plans), 4.4), squeeze=False)
     im = None
     for ax, (name, plan) in zip(axes[0], plans.items(), strict=True):
         im = ax.contourf(maps.x, maps.y, maps.h_var, levels=20, cmap="viridis")
@@ -128,7 +130,7 @@ def plot_strategy_comparison(
 def plot_entropy_maps(snapshot, scenario: Scenario, observed_states: np.ndarray | None = None):
     """Paper Fig. 4: aleatoric (mode indicator) against epistemic (gating function) entropy."""
     maps = gating_maps(snapshot, scenario.domain_low, scenario.domain_high)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4.4))
+    fig, axes = _subplots(1, 2, figsize=(9, 4.4))
     for ax, field_, title in (
         (axes[0], maps.aleatoric_entropy, r"aleatoric: $\mathcal{H}[\alpha \mid s]$"),
         (axes[1], maps.epistemic_entropy, r"epistemic: $\mathcal{H}[h_{k^*}(s) \mid s]$"),
@@ -176,8 +178,8 @@ def plot_training_curves(groups: Mapping[str, Sequence[Sequence[dict]]]):
     """Paper Fig. 5 and Fig. 8: return and accumulated violating episodes against episode,
     mean and 95 % interval over seeds. ``groups`` maps a label (e.g. "δ=0.3") to a list of
     runs, each a list of per-episode metric dicts. Returns (fig_return, fig_violations)."""
-    fig_r, ax_r = plt.subplots(figsize=(6, 4))
-    fig_v, ax_v = plt.subplots(figsize=(6, 4))
+    fig_r, ax_r = _subplots(figsize=(6, 4))
+    fig_v, ax_v = _subplots(figsize=(6, 4))
     for label, runs in groups.items():
         runs = [r for r in runs if len(r)]
         if not runs:
