@@ -243,3 +243,18 @@ def test_initial_dataset_min_transitions_and_action_scale():
     assert np.all(np.abs(d0.actions) <= 0.5 * np.array(sc.action_high) + 1e-12)
     with pytest.raises(ValueError, match="action_scale must be in"):
         collect_initial_dataset(env, action_scale=0.0)
+
+
+def test_tip_scenario_blocks_the_direct_path_with_a_sharp_tip():
+    from moderl_ocp.envs import get_scenario, tip_scenario
+
+    sc = tip_scenario()
+    assert get_scenario("tip") == sc
+    line = np.linspace(sc.start, sc.target, 200)
+    assert sc.modes_at(line).any()  # the straight way crosses the turbulent wedge
+    around = np.array([[1.0, y] for y in np.linspace(-2.5, 2.5, 50)])
+    assert not sc.modes_at(around).any()  # a way round the tip stays in mode 0
+    tip, upper, lower = np.array([0.8, 0.0]), np.array([-3.0, 0.6]), np.array([-3.0, -0.6])
+    a, b = upper - tip, lower - tip
+    angle = np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
+    assert angle < 25  # sharp: far below the ~90° corners of the other scenarios

@@ -302,46 +302,37 @@ def paper_scenario() -> Scenario:
     )
 
 
-def obstacle_scenario() -> Scenario:
-    """A central turbulent obstacle, with start and target on opposite sides."""
+def _square_world(name: str, start, target, region) -> Scenario:
+    """A task in the paper's square world (domain, action box, dt, T, noise per mode) with
+    one turbulent region."""
     return Scenario(
-        name="obstacle",
+        name=name,
         domain_low=(-3.0, -3.0),
         domain_high=(3.0, 3.0),
         action_low=(-7.0, -5.5),
         action_high=(7.0, 5.5),
         dt=0.2,
         horizon=15,
-        start=(0.0, -2.5),
-        target=(0.0, 2.5),
-        regions=(
-            ModeRegion(
-                1, ((-1.0, -0.8), (1.0, -0.8), (1.2, 0.0), (1.0, 0.8), (-1.0, 0.8), (-1.2, 0.0))
-            ),
-        ),
+        start=start,
+        target=target,
+        regions=(ModeRegion(1, region),),
         noise_mean=(_OPERABLE_NOISE[0], _TURBULENT_NOISE[0]),
         noise_var=(_OPERABLE_NOISE[1], _TURBULENT_NOISE[1]),
     )
+
+
+def obstacle_scenario() -> Scenario:
+    """A central turbulent obstacle, with start and target on opposite sides."""
+    hexagon = ((-1.0, -0.8), (1.0, -0.8), (1.2, 0.0), (1.0, 0.8), (-1.0, 0.8), (-1.2, 0.0))
+    return _square_world("obstacle", (0.0, -2.5), (0.0, 2.5), hexagon)
 
 
 def tip_scenario() -> Scenario:
     """A thin turbulent wedge from the left wall whose sharp tip (at x = 0.8) the direct path
     from start to target crosses: the way round passes the tip, where a smooth gating GP
     cuts the corner most."""
-    return Scenario(
-        name="tip",
-        domain_low=(-3.0, -3.0),
-        domain_high=(3.0, 3.0),
-        action_low=(-7.0, -5.5),
-        action_high=(7.0, 5.5),
-        dt=0.2,
-        horizon=15,
-        start=(-1.5, -2.5),
-        target=(-1.5, 2.5),
-        regions=(ModeRegion(1, ((-3.0, -0.6), (0.8, 0.0), (-3.0, 0.6))),),
-        noise_mean=(_OPERABLE_NOISE[0], _TURBULENT_NOISE[0]),
-        noise_var=(_OPERABLE_NOISE[1], _TURBULENT_NOISE[1]),
-    )
+    wedge = ((-3.0, -0.6), (0.8, 0.0), (-3.0, 0.6))
+    return _square_world("tip", (-1.5, -2.5), (-1.5, 2.5), wedge)
 
 
 SCENARIOS = {"paper": paper_scenario, "obstacle": obstacle_scenario, "tip": tip_scenario}
