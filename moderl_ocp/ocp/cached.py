@@ -50,12 +50,27 @@ class CachedRollout(ca.Callback):
         step: the model's one-step moment-matching Function.
         horizon: T.
         name: the callback's name.
+        jacobian: ``stagewise`` (default): one Jacobian of the step per stage (the T stage
+            Jacobians are one ``Function.map`` call, cost linear in T), chained in numpy,
+            G_t = [J^x_t G_{t−1}, J^a_t] (O(n² Du T²) flops for n = Ds + Ds², tiny next
+            to the step's O(Ds² M² D)); ``chain``: CasADi's forward-mode Jacobian of the
+            whole ``mapaccum`` rollout (T·Du directions through T steps, cost ∝ T²).
+            Both give the same matrix to rounding.
     """
 
-    def __init__(self, step: ca.Function, horizon: int, name: str = "cached_rollout") -> None:
+    def __init__(
+        self,
+        step: ca.Function,
+        horizon: int,
+        name: str = "cached_rollout",
+        jacobian: str = "stagewise",
+    ) -> None:
         ca.Callback.__init__(self)
+        if jacobian not in ("stagewise", "chain"):
+            raise ValueError(f"jacobian must be 'stagewise' or 'chain'; got {jacobian!r}")
         ds, du = step.size1_in(0), step.size1_in(2)
         self.ds, self.du, self.horizon = ds, du, horizon
+        self.jacobian_mode = jacobian
         A = ca.MX.sym("A", du, horizon)
         s0 = ca.MX.sym("s0", ds)
         mn, cn = step.mapaccum("rollout", horizon, 2, {})(s0, ca.MX.zeros(ds, ds), A)
@@ -63,7 +78,20 @@ class CachedRollout(ca.Callback):
         self.n_out = int(y.size1())
         self.sp_actions, self.sp_start = A.sparsity(), s0.sparsity()
         self._value = ca.Function("rollout_value", [A, s0], [y])
-        self._value_jac = ca.Function("rollout_jac", [A, s0], [y, ca.jacobian(y, ca.vec(A))])
+        if jacobian == "chain":
+            self._value_jac = ca.Function("rollout_jac", [A, s0], [y, ca.jacobian(y, ca.vec(A))])
+        else:
+            # per-stage Jacobian of z' = [mean'; vec cov'] wrt [mean; vec cov; action]
+            m, S, a = ca.MX.sym("m", ds), ca.MX.sym("S", ds, ds), ca.MX.sym("a", du)
+            m1, S1 = step(m, S, a)
+            z1 = ca.vertcat(m1, ca.vec(S1))
+            jstep = ca.Function(
+                "stage_jac", [m, S, a], [ca.jacobian(z1, ca.vertcat(m, ca.vec(S), a))]
+            )
+            prev_m = ca.horzcat(s0, mn[:, : horizon - 1])
+            prev_S = ca.horzcat(ca.MX.zeros(ds, ds), cn[:, : ds * (horizon - 1)])
+            J = jstep.map(horizon)(prev_m, prev_S, A)  # (n, (n + du) T)
+            self._value_jac = ca.Function("rollout_stage_jac", [A, s0], [y, J])
         self._kv: bytes | None = None
         self._kj: bytes | None = None
         self._v = self._j = None
@@ -108,9 +136,26 @@ class CachedRollout(ca.Callback):
         if key != self._kj:
             self.n_jacobians += 1
             v, j = self._value_jac(a, s)
+            if self.jacobian_mode == "stagewise":
+                j = ca.DM(self._chain(np.array(j)))
             self._kj, self._j = key, j
             self._kv, self._v = key, v
         return self._j
+
+    def _chain(self, J: np.ndarray) -> np.ndarray:
+        """d y / d vec(A) from the T stage Jacobians J (n, (n + Du) T), n = Ds + Ds²."""
+        ds, du, T = self.ds, self.du, self.horizon
+        n = ds + ds * ds
+        out = np.zeros((self.n_out, du * T))
+        mean_rows, cov_rows = np.arange(ds), np.arange(ds * ds)
+        G = np.zeros((n, 0))
+        for t in range(T):
+            Jt = J[:, (n + du) * t : (n + du) * (t + 1)]
+            G = np.hstack([Jt[:, :n] @ G, Jt[:, n:]])  # (n, du (t + 1))
+            cols = slice(0, du * (t + 1))
+            out[ds * t + mean_rows, cols] = G[:ds]
+            out[ds * T + ds * ds * t + cov_rows, cols] = G[ds:]
+        return out
 
     def has_jacobian(self) -> bool:
         return True

@@ -347,11 +347,14 @@ class SolverSettings:
             equality constraints). The default was chosen by measurement, see docs/ocp.md.
         hessian: ``limited-memory`` (L-BFGS, IPOPT ``hessian_approximation``) or
             ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
-        derivatives: single shooting only: ``cached`` (one rollout and one forward-mode
-            Jacobian of the moment-matching chain per point, shared by f, g, ∇f and ∂g via
-            :class:`moderl_ocp.ocp.cached.CachedRollout`; switched to ``casadi`` when
-            ``hessian="exact"`` or ``jit=True``) or ``casadi`` (plain CasADi AD on the
-            expression graph).
+        derivatives: single shooting only: ``stagewise`` (the default: one rollout and
+            one Jacobian per point, shared by f, g, ∇f and ∂g via
+            :class:`moderl_ocp.ocp.cached.CachedRollout`; the Jacobian is built from the T
+            per-stage Jacobians of the step, chained in numpy, so its cost is linear in T),
+            ``cached`` (the same cache, but the Jacobian is CasADi's forward mode through
+            the whole rollout, cost ∝ T²: the default before issue 12) or ``casadi``
+            (plain CasADi AD on the expression graph). ``stagewise`` and ``cached`` switch
+            to ``casadi`` when ``hessian="exact"`` or ``jit=True``.
         max_iter: IPOPT iteration limit.
         tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
             objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
@@ -386,7 +389,7 @@ class SolverSettings:
     solver: Literal["ipopt", "sqpmethod"] = "ipopt"
     transcription: Literal["single", "multiple"] = "single"
     hessian: Literal["limited-memory", "exact"] = "limited-memory"
-    derivatives: Literal["cached", "casadi"] = "cached"
+    derivatives: Literal["stagewise", "cached", "casadi"] = "stagewise"
     max_iter: int = 200
     tol: float = 1e-4
     constr_viol_tol: float = 1e-8
@@ -412,11 +415,12 @@ class SolverSettings:
             raise ValueError(
                 f"SolverSettings.hessian must be 'limited-memory' or 'exact'; got {self.hessian!r}"
             )
-        if self.derivatives not in ("cached", "casadi"):
+        if self.derivatives not in ("stagewise", "cached", "casadi"):
             raise ValueError(
-                f"SolverSettings.derivatives must be 'cached' or 'casadi'; got {self.derivatives!r}"
+                "SolverSettings.derivatives must be 'stagewise', 'cached' or 'casadi'; "
+                f"got {self.derivatives!r}"
             )
-        if self.derivatives == "cached" and (self.hessian == "exact" or self.jit):
+        if self.derivatives != "casadi" and (self.hessian == "exact" or self.jit):
             # second derivatives and code generation need the plain CasADi graph
             object.__setattr__(self, "derivatives", "casadi")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:

@@ -29,6 +29,7 @@ from moderl_ocp.ocp.problem import (
     validate_delta,
 )
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.stagewise import StagewiseNLP
 
 _FAILED = "Solver_Exception"
 
@@ -161,46 +162,37 @@ class TrajectoryOptimizer:
         self._p_budget = opti.parameter()  # risk="episode": bound on Σ_t (1 − p_t)
         self._A = opti.variable(du, T)
         self._cached = None
-        if st.transcription == "single" and st.derivatives == "cached":
-            self._cached = CachedRollout(fns.step, T)
-            means_next, covs_next = self._cached.split(self._cached(self._A, self._p_s0))
-            self._X = self._L = None
-        elif st.transcription == "single":
-            means_next, covs_next = roll(self._p_s0, ca.MX.zeros(ds, ds), self._A)
-            self._X = self._L = None
-        else:
-            means_next, covs_next = self._multiple_shooting(opti, roll_step=fns.step)
-        _, _, cost, ent, probs = parts(self._p_s0, self._p_target, self._A, means_next, covs_next)
+        self._stagewise = None
+        self._X = self._L = None
 
         scale = st.objective_scale
         if scale is None:
             e0 = np.array(prob.start) - np.array(prob.target)
             scale = 1.0 / max(1.0, T * float(e0 @ Q @ e0) + float(e0 @ H @ e0))
         self.objective_scale = float(scale)
-        opti.minimize(self.objective_scale * (cost - self._p_beta * ent))
 
-        lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
-        hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
-        opti.subject_to(opti.bounded(lo, self._A, hi))
-        if prob.state_low is not None:
-            m = prob.state_margin
-            slo = np.repeat(np.array(prob.state_low)[:, None] + m, T, axis=1)
-            shi = np.repeat(np.array(prob.state_high)[:, None] - m, T, axis=1)
-            if prob.state_backoff > 0:
-                # σ_t = sqrt(diag Σ_t) of every step; Σ_t ≥ the expert's noise, so sqrt is smooth
-                spread = prob.state_backoff * ca.sqrt(_diagonals(covs_next, ds, T))
-                # vec(): Opti reads an inequality between (Ds, T) matrices as a matrix one
-                opti.subject_to(ca.vec(means_next - spread - ca.DM(slo)) >= 0)
-                opti.subject_to(ca.vec(ca.DM(shi) - means_next - spread) >= 0)
+        if st.transcription == "single" and st.derivatives == "stagewise":
+            self._build_stagewise(opti, parts)
+        else:
+            if st.transcription == "single" and st.derivatives == "cached":
+                self._cached = CachedRollout(fns.step, T, jacobian="chain")
+                means_next, covs_next = self._cached.split(self._cached(self._A, self._p_s0))
+            elif st.transcription == "single":
+                means_next, covs_next = roll(self._p_s0, ca.MX.zeros(ds, ds), self._A)
             else:
-                opti.subject_to(opti.bounded(slo, means_next, shi))
-        self._constraint = None
-        if prob.constrained:
-            self._constraint = probs - self._p_level
-            opti.subject_to(self._constraint >= 0)
-        if prob.constrained and prob.risk == "episode":
-            # one union bound; the optimiser allocates the risk over the steps
-            opti.subject_to(self._p_budget - ca.sum2(1.0 - probs) >= 0)
+                means_next, covs_next = self._multiple_shooting(opti, roll_step=fns.step)
+            _, _, cost, ent, probs = parts(
+                self._p_s0, self._p_target, self._A, means_next, covs_next
+            )
+            opti.minimize(self.objective_scale * (cost - self._p_beta * ent))
+            self._pose_bounds(opti)
+            for kind, expr, lo_b, hi_b in self._constraint_exprs(
+                means_next, covs_next, probs, self._p_level, self._p_budget
+            ):
+                if kind == "bounded":
+                    opti.subject_to(opti.bounded(lo_b, expr, hi_b))
+                else:
+                    opti.subject_to(expr >= 0)
 
         plugin: dict[str, Any] = {"print_time": False, "detect_simple_bounds": True}
         if st.jit:
@@ -216,6 +208,79 @@ class TrajectoryOptimizer:
         self.opti = opti
         self._budget = float(prob.delta)
         self._set_parameters(np.array(prob.start), np.array(prob.target), prob.beta, 0.0)
+
+    def _pose_bounds(self, opti: ca.Opti) -> None:
+        prob, T = self.problem, self.problem.horizon
+        lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
+        hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
+        opti.subject_to(opti.bounded(lo, self._A, hi))
+
+    def _constraint_exprs(
+        self, means_next: ca.MX, covs_next: ca.MX, probs: ca.MX, level: ca.MX, budget: ca.MX
+    ) -> list[tuple[str, ca.MX, Any, Any]]:
+        """The constraints after the action box, in the order of :meth:`_constraint_blocks`:
+        (kind, expression, lower, upper) with kind ``bounded`` (lower ≤ expr ≤ upper) or
+        ``positive`` (expr ≥ 0)."""
+        prob, T, ds = self.problem, self.problem.horizon, self.problem.state_dim
+        out: list[tuple[str, ca.MX, Any, Any]] = []
+        if prob.state_low is not None:
+            m = prob.state_margin
+            slo = np.repeat(np.array(prob.state_low)[:, None] + m, T, axis=1)
+            shi = np.repeat(np.array(prob.state_high)[:, None] - m, T, axis=1)
+            if prob.state_backoff > 0:
+                # σ_t = sqrt(diag Σ_t) of every step; Σ_t ≥ the expert's noise, so sqrt is smooth
+                spread = prob.state_backoff * ca.sqrt(_diagonals(covs_next, ds, T))
+                # vec(): Opti reads an inequality between (Ds, T) matrices as a matrix one
+                out.append(("positive", ca.vec(means_next - spread - ca.DM(slo)), None, None))
+                out.append(("positive", ca.vec(ca.DM(shi) - means_next - spread), None, None))
+            else:
+                out.append(("bounded", means_next, slo, shi))
+        self._constraint = None
+        if prob.constrained:
+            self._constraint = probs - level
+            out.append(("positive", self._constraint, None, None))
+        if prob.constrained and prob.risk == "episode":
+            # one union bound; the optimiser allocates the risk over the steps
+            out.append(("positive", budget - ca.sum2(1.0 - probs), None, None))
+        return out
+
+    def _build_stagewise(self, opti: ca.Opti, parts: Any) -> None:
+        """Single shooting through one :class:`StagewiseNLP` node (the default)."""
+        prob, fns = self.problem, self.model
+        T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
+        params = ca.vertcat(
+            self._p_s0, self._p_target, self._p_beta, ca.vec(self._p_level), self._p_budget
+        )
+        p = ca.MX.sym("p", params.numel())
+        s0, tgt, beta = p[:ds], p[ds : 2 * ds], p[2 * ds]
+        level = p[2 * ds + 1 : 2 * ds + 1 + T].T
+        budget = p[2 * ds + 1 + T]
+        rollout = CachedRollout(fns.step, T)
+        y = ca.MX.sym("y", rollout.n_out)
+        A = ca.MX.sym("A", du, T)
+        means_next, covs_next = rollout.split(y)
+        _, _, cost, ent, probs = parts(s0, tgt, A, means_next, covs_next)
+        exprs = self._constraint_exprs(means_next, covs_next, probs, level, budget)
+        g = [ca.vec(e) for _, e, _, _ in exprs]
+        outputs = ca.Function(
+            "nlp_outputs",
+            [y, A, p],
+            [self.objective_scale * (cost - beta * ent), ca.vertcat(ca.MX(0, 1), *g)],
+        )
+        self._stagewise = StagewiseNLP(fns.step, T, outputs, ca.Function("start", [p], [s0]))
+        out = self._stagewise(self._A, params)
+        opti.minimize(out[0])
+        self._pose_bounds(opti)
+        offset = 1
+        for kind, e, lo_b, hi_b in exprs:
+            n = int(e.numel())
+            row = out[offset : offset + n]
+            offset += n
+            if kind == "bounded":
+                opti.subject_to(opti.bounded(ca.vec(ca.DM(lo_b)), row, ca.vec(ca.DM(hi_b))))
+            else:
+                opti.subject_to(row >= 0)
+        self._constraint = None  # only the symbolic outputs know it
 
     def _multiple_shooting(self, opti: ca.Opti, roll_step: ca.Function) -> tuple[ca.MX, ca.MX]:
         """Means and Cholesky factors of the covariances as variables, with defects."""
