@@ -132,12 +132,17 @@ class CachedRollout(ca.Callback):
 
     def jacobian(self, a, s) -> ca.DM:
         """d y / d vec(A) at (a, s), computed once per point (also caches the value)."""
+        j = self.jacobian_array(a, s)
+        return j if isinstance(j, ca.DM) else ca.DM(j)
+
+    def jacobian_array(self, a, s) -> np.ndarray | ca.DM:
+        """:meth:`jacobian` without the conversion to a DM (a numpy array if stagewise)."""
         key = self._key(a, s)
         if key != self._kj:
             self.n_jacobians += 1
             v, j = self._value_jac(a, s)
             if self.jacobian_mode == "stagewise":
-                j = ca.DM(self._chain(np.array(j)))
+                j = self._chain(j.full())
             self._kj, self._j = key, j
             self._kv, self._v = key, v
         return self._j

@@ -137,11 +137,13 @@ class StagewiseNLP(ca.Callback):
         key = self._key(a, p)
         if key != self._kj:
             self.n_jacobians += 1
-            Jy = np.array(self.rollout.jacobian(a, self._s0(p)))  # (Ny, Du T)
+            Jy = self.rollout.jacobian_array(a, self._s0(p))  # (Ny, Du T)
             y = self.rollout._v
             f, g, fy, fa, gy, ga = self._outputs_jac(y, a, p)
-            grad = np.array(fy) @ Jy + np.array(fa)
-            jac_g = _sparse(gy) @ Jy + np.array(ga)
+            grad = fy.full() @ Jy + fa.full()
+            jac_g = np.asarray(_sparse(gy) @ Jy)
+            if ga.nnz():  # the actions enter g directly only through user expressions
+                jac_g = jac_g + ga.full()
             self._kj, self._j = key, np.vstack([grad, jac_g])
             self._kv, self._v = key, ca.vertcat(f, g)
         return self._j
