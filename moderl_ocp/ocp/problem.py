@@ -373,12 +373,21 @@ class SolverSettings:
             unconstrained solution satisfies the mode constraint.
         warm_start_tol: IPOPT ``tol`` of the §5.1 fake-target solves (a separate, lazily
             built unconstrained optimizer: the guess only needs to be feasible, not
-            optimal). None = use this optimizer itself with ``tol``.
+            optimal). None = use this optimizer itself with ``tol``. ``"auto"`` (default):
+            None for small problems (T·Ds ≤ ``small_size``, the paper's T = 15, Ds = 2,
+            so its plans are unchanged), 1e-2 above (at T = 60 the warm start took 33
+            iterations at ``tol`` and 14 at 1e-2; on the 4-state point mass 55 and 4).
         warm_start_max_iter: iteration limit of the fake-target solves.
         feasibility_tol: a guess (or solution) counts as satisfying the mode constraint
             when its largest violation is at most this.
         initial_width: half-width of the initial region S0 = s0 ± width for the fake
             target (the scenario's ``initial_width``; paper: 1).
+        lbfgs_history: IPOPT ``limited_memory_max_history`` (the number of L-BFGS pairs).
+            ``"auto"`` (default): IPOPT's 6 for small problems (T·Ds ≤ ``small_size``), 50
+            above (moderl at T = 60: 77 instead of 150 iterations; the 4-state point mass
+            39 instead of 61).
+        small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
+            values (default 40).
         jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
         ipopt_options: further IPOPT options, passed through unchanged (they override
             the fields above), e.g. ``{"mu_strategy": "adaptive"}``.
@@ -398,10 +407,12 @@ class SolverSettings:
     print_level: int = 0
     objective_scale: float | None = None
     fake_target_fraction: tuple[float, ...] = (0.5, 0.25, 0.0)
-    warm_start_tol: float | None = None
+    warm_start_tol: float | None | Literal["auto"] = "auto"
     warm_start_max_iter: int = 30
     feasibility_tol: float = 1e-6
     initial_width: float = 1.0
+    lbfgs_history: int | Literal["auto"] = "auto"
+    small_size: int = 40
     jit: bool = False
     ipopt_options: dict[str, Any] = field(default_factory=dict)
     plugin_options: dict[str, Any] = field(default_factory=dict)
@@ -443,6 +454,24 @@ class SolverSettings:
             raise ValueError(
                 f"SolverSettings.objective_scale must be None or > 0; got {self.objective_scale!r}"
             )
+        wt = self.warm_start_tol
+        if not (
+            wt is None
+            or wt == "auto"
+            or (isinstance(wt, int | float) and math.isfinite(wt) and wt > 0)
+        ):
+            raise ValueError(
+                f"SolverSettings.warm_start_tol must be None, 'auto' or a number > 0; got {wt!r}"
+            )
+        lh = self.lbfgs_history
+        if lh != "auto" and (isinstance(lh, bool) or not isinstance(lh, int) or lh < 1):
+            raise ValueError(
+                f"SolverSettings.lbfgs_history must be 'auto' or an integer >= 1; got {lh!r}"
+            )
+        if isinstance(self.small_size, bool) or not isinstance(self.small_size, int):
+            raise ValueError(
+                f"SolverSettings.small_size must be an integer; got {self.small_size!r}"
+            )
         fr = tuple(float(f) for f in self.fake_target_fraction)
         if not fr or any(not (0.0 <= f <= 1.0) for f in fr):
             raise ValueError(
@@ -452,6 +481,17 @@ class SolverSettings:
         object.__setattr__(self, "fake_target_fraction", fr)
         object.__setattr__(self, "ipopt_options", dict(self.ipopt_options))
         object.__setattr__(self, "plugin_options", dict(self.plugin_options))
+
+    def resolved(self, horizon: int, state_dim: int) -> SolverSettings:
+        """A copy with the ``"auto"`` fields replaced by their values for a problem of
+        ``horizon`` steps and ``state_dim`` states (see ``small_size``)."""
+        small = int(horizon) * int(state_dim) <= self.small_size
+        changes: dict[str, Any] = {}
+        if self.warm_start_tol == "auto":
+            changes["warm_start_tol"] = None if small else 1e-2
+        if self.lbfgs_history == "auto":
+            changes["lbfgs_history"] = 6 if small else 50
+        return replace(self, **changes) if changes else self
 
     def ipopt_dict(self) -> dict[str, Any]:
         """The IPOPT option dictionary these settings stand for."""
@@ -466,6 +506,8 @@ class SolverSettings:
             "sb": "yes",
             "hessian_approximation": self.hessian,
         }
+        if isinstance(self.lbfgs_history, int) and self.lbfgs_history != 6:
+            opts["limited_memory_max_history"] = int(self.lbfgs_history)
         opts.update(self.ipopt_options)
         return opts
 

@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 
 from moderl_ocp.ocp.model import ModelFunctions
+from moderl_ocp.ocp.problem import OCPProblem
 
 
 def _phi(x: ca.MX) -> ca.MX:
@@ -206,3 +207,142 @@ def synthetic_snapshot(
         scenario=scenario.to_dict(),
         metadata={"synthetic": True, "coverage": coverage, "seed": seed},
     )
+
+
+# ---------------------------------------------------------------- point mass with a drag disc
+POINT_MASS_DT = 0.2
+"""Time step of :func:`point_mass_transitions` (s)."""
+
+
+def point_mass_transitions(
+    dims: int = 2,
+    num_transitions: int = 600,
+    seed: int = 0,
+    drag: tuple[float, float] = (0.2, 4.0),
+    noise_std: tuple[float, float] = (0.01, 0.05),
+    disc_center: tuple[float, ...] | None = None,
+    disc_radius: float = 0.8,
+) -> dict[str, np.ndarray]:
+    """Random transitions of a point mass in ``dims`` dimensions with a hidden high-drag disc.
+
+    State s = (position p ∈ R^d, velocity v ∈ R^d), Ds = 2d; action u ∈ R^d (an
+    acceleration), Du = d; time step dt = 0.2. Semi-implicit Euler with linear drag c_k:
+
+        v' = v + dt (u − c_k v) + ε_v,   p' = p + dt v',   ε ~ N(0, σ_k² I) on v' and p'
+
+    Mode 0 (free space, the desired mode): c = 0.2, σ = 0.01. Mode 1 (a ball of radius 0.8
+    around (0, 0.25, 0, ...) in position, e.g. a patch of mud or a turbulent region): c = 4,
+    σ = 0.05. The mode is a function of the position only and is never observed by the
+    planner. States are uniform over p ∈ [−3, 3]^d, v ∈ [−2, 2]^d, actions over [−2, 2]^d.
+
+    Returns:
+        ``states`` (N, 2d), ``actions`` (N, d), ``next_states`` (N, 2d), ``modes`` (N,).
+    """
+    if dims not in (1, 2, 3):
+        raise ValueError(f"dims must be 1, 2 or 3; got {dims!r}")
+    rng = np.random.default_rng(seed)
+    d = int(dims)
+    center = np.zeros(d) if disc_center is None else np.asarray(disc_center, dtype=np.float64)
+    if disc_center is None and d > 1:
+        center[1] = 0.25
+    p = rng.uniform(-3.0, 3.0, (num_transitions, d))
+    v = rng.uniform(-2.0, 2.0, (num_transitions, d))
+    u = rng.uniform(-2.0, 2.0, (num_transitions, d))
+    modes = (np.linalg.norm(p - center, axis=1) < disc_radius).astype(int)
+    c = np.asarray(drag)[modes][:, None]
+    sd = np.asarray(noise_std)[modes][:, None]
+    v2 = v + POINT_MASS_DT * (u - c * v) + sd * rng.standard_normal(v.shape)
+    p2 = p + POINT_MASS_DT * v2 + sd * rng.standard_normal(p.shape)
+    return {
+        "states": np.hstack([p, v]),
+        "actions": u,
+        "next_states": np.hstack([p2, v2]),
+        "modes": modes,
+    }
+
+
+def point_mass_snapshot(
+    dims: int = 2,
+    num_inducing: int = 50,
+    num_gating_inducing: int = 90,
+    num_transitions: int = 600,
+    seed: int = 0,
+):
+    """A 2d-state MoSVGPE snapshot of :func:`point_mass_transitions` data, in closed form.
+
+    Like :func:`synthetic_snapshot` (no TensorFlow; fixed hyperparameters, optimal Titsias
+    q(u)): expert k regresses Δs on (s, u) over the transitions of mode k (SE-ARD, variance
+    0.5 per output, lengthscales 5 on positions, 3 on velocities and actions; noise σ_k²);
+    the gating GP regresses +2.5 / −2.5 (desired / other mode) on the states (lengthscales
+    0.8 on positions, 10 on velocities), with the true mode labels standing in for what
+    the ELBO would infer. ``dims=2`` gives Ds = 4, Du = 2; ``dims=3`` gives Ds = 6, Du = 3.
+    """
+    from moderl_ocp.export.from_gpflow import precompute_posterior
+    from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+
+    data = point_mass_transitions(dims, num_transitions, seed)
+    rng = np.random.default_rng(seed + 1)
+    S, U, S2, modes = data["states"], data["actions"], data["next_states"], data["modes"]
+    d = int(dims)
+    ds, du = 2 * d, d
+    X, Y = np.hstack([S, U]), S2 - S
+    noise = np.array([0.01, 0.05]) ** 2
+    ls_expert = np.concatenate([np.full(d, 5.0), np.full(d, 3.0), np.full(d, 3.0)])
+    experts = []
+    for k in range(2):
+        Xk, Yk = X[modes == k], Y[modes == k]
+        idx = rng.choice(len(Xk), size=num_inducing, replace=len(Xk) < num_inducing)
+        Z = Xk[idx] + 1e-3 * rng.standard_normal((num_inducing, ds + du))
+        var = np.full(ds, 0.5)
+        ls = np.tile(ls_expert, (ds, 1))
+        q_mu = np.zeros((num_inducing, ds))
+        q_sqrt = np.zeros((ds, num_inducing, num_inducing))
+        for p in range(ds):
+            q_mu[:, p], q_sqrt[p] = _titsias_posterior(Xk, Yk[:, p], Z, 0.5, ls[p], noise[k])
+        alpha, B = precompute_posterior(var, ls, Z, q_mu, q_sqrt, False, 1e-6)
+        experts.append(
+            SparseGPSnapshot(
+                variance=var, lengthscales=ls, Z=Z, mean_constant=np.zeros(ds), alpha=alpha,
+                B=B, q_mu=q_mu, q_sqrt=q_sqrt, likelihood_variance=np.full(ds, noise[k]),
+                likelihood="gaussian", whiten=False, jitter=1e-6,
+            )
+        )  # fmt: skip
+    idx = rng.choice(len(S), size=num_gating_inducing, replace=len(S) < num_gating_inducing)
+    Zg = S[idx] + 1e-3 * rng.standard_normal((num_gating_inducing, ds))
+    lsg = np.concatenate([np.full(d, 0.8), np.full(d, 10.0)])[None, :]
+    h = np.where(modes == 0, 2.5, -2.5)
+    gm, gs = _titsias_posterior(S, h, Zg, 1.0, lsg[0], 0.5)
+    alpha, B = precompute_posterior(np.ones(1), lsg, Zg, gm[:, None], gs[None], False, 1e-6)
+    gating = SparseGPSnapshot(
+        variance=np.ones(1), lengthscales=lsg, Z=Zg, mean_constant=np.zeros(1), alpha=alpha, B=B,
+        q_mu=gm[:, None], q_sqrt=gs[None], likelihood_variance=None,
+        likelihood="bernoulli_probit", whiten=False, jitter=1e-6,
+    )  # fmt: skip
+    return ModelSnapshot(
+        experts=tuple(experts),
+        gating=gating,
+        desired_mode=0,
+        state_dim=ds,
+        action_dim=du,
+        gating_sign=1.0,
+        metadata={"synthetic": "point_mass", "dims": d, "seed": seed, "dt": POINT_MASS_DT},
+    )
+
+
+def point_mass_problem(dims: int = 2, horizon: int = 20, **overrides) -> OCPProblem:
+    """The task on :func:`point_mass_snapshot`: from rest at p = (−2, 0, ..) to rest at
+    p = (2, 0, ..), past the drag disc (which the straight line crosses), with actions in
+    [−2, 2]^d, Q = I, R = 0.1 I, H = 100 I, δ = 0.3, ``greedy_constrained``."""
+    from moderl_ocp.ocp.problem import OCPProblem
+
+    d = int(dims)
+    start = np.zeros(2 * d)
+    target = np.zeros(2 * d)
+    start[0], target[0] = -2.0, 2.0
+    kw = dict(
+        start=tuple(start), target=tuple(target), action_low=(-2.0,) * d,
+        action_high=(2.0,) * d, horizon=horizon, R=0.1, strategy="greedy_constrained",
+        delta=0.3,
+    )  # fmt: skip
+    kw.update(overrides)
+    return OCPProblem(**kw)

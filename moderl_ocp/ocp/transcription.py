@@ -97,7 +97,7 @@ class TrajectoryOptimizer:
             )
         self.model = model.with_mode_probability(problem.mode_probability)
         self.problem = problem
-        self.settings = settings
+        self.settings = settings.resolved(problem.horizon, problem.state_dim)
         self._previous: OCPResult | None = None
         self._previous_lam_g: np.ndarray | None = None
         t0 = time.perf_counter()
