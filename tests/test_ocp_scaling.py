@@ -58,3 +58,99 @@ def test_stagewise_nlp_equals_plain_casadi(model, risk, backoff):
         for a, b in zip(f_new(x, p_new), f_ref(x, p_ref), strict=True):
             a, b = np.array(a), np.array(b)
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10 * max(1.0, np.abs(b).max()))
+
+
+def _monte_carlo(snapshot, s0, actions, n=40000, seed=0):
+    """Particles through the desired expert: s' = s + f(s, a) + ε, f ~ GP marginal."""
+    from moderl_ocp.export.numeric import predict
+
+    gp, rng = snapshot.expert(None), np.random.default_rng(seed)
+    S = np.tile(s0, (n, 1))
+    out = [S.copy()]
+    for a in actions:
+        m, v = predict(gp, np.hstack([S, np.tile(a, (n, 1))]))
+        S = S + m + np.sqrt(v + gp.likelihood_variance) * rng.standard_normal(S.shape)
+        out.append(S.copy())
+    X = np.array(out)
+    return X.mean(1), np.array([np.cov(x.T) for x in X])
+
+
+@pytest.fixture(scope="module")
+def snapshot():
+    return synthetic_snapshot(num_inducing=20, num_gating_inducing=30)
+
+
+# the documented errors against Monte Carlo (docs/ocp.md, "Propagation"), on this problem:
+# largest |mean error| over t and dims in units of the MC standard deviation, and largest
+# relative error of the standard deviations
+MEAN_ERROR = {"exact": 0.01, "linearized": 0.06, "mean": 0.06}
+SD_ERROR = {"exact": 0.02, "linearized": 0.08, "mean": 0.1}
+
+
+@pytest.mark.parametrize("kind", ["exact", "linearized", "mean"])
+def test_propagation_error_against_monte_carlo(snapshot, kind):
+    model = ModelFunctions.from_snapshot(snapshot)
+    prob = _problem(model, horizon=10, strategy="greedy_constrained")
+    actions = TrajectoryOptimizer(model, prob).solve().actions
+    ev = TrajectoryOptimizer(model, prob, SolverSettings(propagation=kind)).evaluate(actions)
+    mean_mc, cov_mc = _monte_carlo(snapshot, np.array(prob.start), actions)
+    sd_mc = np.sqrt(np.diagonal(cov_mc, axis1=1, axis2=2))[1:]
+    sd = np.sqrt(np.diagonal(ev["covariances"], axis1=1, axis2=2))[1:]
+    mean_err = np.max(np.abs(ev["means"][1:] - mean_mc[1:]) / sd_mc)
+    rel = np.max(np.abs(sd - sd_mc) / sd_mc)
+    assert mean_err <= MEAN_ERROR[kind]
+    assert rel <= SD_ERROR[kind]
+    if kind != "exact":  # the cheap ones must actually be worse, or the test is vacuous
+        assert max(mean_err / MEAN_ERROR["exact"], rel / SD_ERROR["exact"]) > 1
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        SolverSettings(derivatives="cached"),
+        SolverSettings(derivatives="casadi"),
+        SolverSettings(transcription="multiple"),
+        SolverSettings(lbfgs_history=50, warm_start_tol=1e-2),
+    ],
+    ids=["cached", "casadi", "multiple", "large-size-auto-values"],
+)
+def test_every_transcription_gives_the_same_plan(model, settings):
+    prob = _problem(model, strategy="greedy_constrained")
+    tight = dict(tol=1e-9, acceptable_iter=0)
+    ref = TrajectoryOptimizer(model, prob, SolverSettings(**tight)).solve()
+    res = TrajectoryOptimizer(model, prob, settings.with_(**tight)).solve()
+    assert ref.success and res.success
+    assert res.objective == pytest.approx(ref.objective, rel=1e-6)
+    np.testing.assert_allclose(res.actions, ref.actions, atol=1e-3)
+
+
+@pytest.mark.parametrize("kind,cost_error", [("linearized", 0.01), ("mean", 0.01)])
+def test_cheaper_propagation_plans_cost_little_more(model, kind, cost_error):
+    prob = _problem(model, strategy="greedy_constrained")
+    exact = TrajectoryOptimizer(model, prob)
+    ref = exact.solve()
+    res = TrajectoryOptimizer(model, prob, SolverSettings(propagation=kind)).solve()
+    assert res.success
+    ev = exact.evaluate(res.actions)  # its plan, judged by exact moment matching
+    assert ev["cost"] == pytest.approx(ref.cost, rel=cost_error)
+    assert ev["mode_probs"][1:].min() >= prob.probability_level - 0.02
+
+
+def test_propagation_settings_are_checked(model):
+    from moderl_ocp.ocp.testing import linear_gaussian_model
+
+    with pytest.raises(ValueError, match="propagation"):
+        SolverSettings(propagation="unscented")
+    with pytest.raises(ValueError, match="lbfgs_history"):
+        SolverSettings(lbfgs_history=0)
+    with pytest.raises(ValueError, match="warm_start_tol"):
+        SolverSettings(warm_start_tol="fast")
+    with pytest.raises(ValueError, match="cannot switch"):
+        linear_gaussian_model().with_propagation("linearized")
+    assert model.with_propagation("mean").propagation == "mean"
+    small = SolverSettings().resolved(15, 2)
+    large = SolverSettings().resolved(60, 2)
+    assert (small.warm_start_tol, small.lbfgs_history) == (None, 6)
+    assert (large.warm_start_tol, large.lbfgs_history) == (1e-2, 50)
+    assert "limited_memory_max_history" not in small.ipopt_dict()
+    assert large.ipopt_dict()["limited_memory_max_history"] == 50

@@ -49,6 +49,9 @@ class ModelFunctions:
         scenario: the scenario the model was trained on, if known (a
             :class:`moderl_ocp.envs.Scenario` or None).
         source: where the functions came from (a path or a description).
+        propagation: how ``step`` propagates the state distribution: ``exact`` (moment
+            matching) or an approximation (``linearized``, ``mean``; see
+            :mod:`moderl_ocp.export.propagation` and :meth:`with_propagation`).
     """
 
     step: ca.Function
@@ -60,6 +63,7 @@ class ModelFunctions:
     mode_probability_variant: str = "paper"
     scenario: Any = None
     source: str = ""
+    propagation: str = "exact"
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -112,7 +116,41 @@ class ModelFunctions:
             mode_probability_variant=variant,
             scenario=self.scenario,
             source=self.source,
-            _cache={"prob_builder": builder},
+            propagation=self.propagation,
+            _cache={k: v for k, v in self._cache.items() if str(k).endswith("_builder")},
+        )
+
+    def with_propagation(self, kind: str) -> ModelFunctions:
+        """The same model with another state propagation: ``exact`` (moment matching),
+        ``linearized`` or ``mean`` (see :mod:`moderl_ocp.export.propagation`; needs a
+        snapshot source, i.e. :meth:`from_snapshot` or :func:`load_model`)."""
+        from moderl_ocp.export.propagation import PROPAGATIONS
+
+        if kind not in PROPAGATIONS:
+            raise ValueError(f"propagation must be one of {PROPAGATIONS}; got {kind!r}")
+        if kind == self.propagation:
+            return self
+        builder = self._cache.get("step_builder")
+        if builder is None:
+            raise ValueError(
+                f"these ModelFunctions ({self.source or 'hand-written'}) have propagation "
+                f"{self.propagation!r} only; cannot switch to {kind!r}"
+            )
+        key = ("step", kind)
+        if key not in self._cache:
+            self._cache[key] = builder(kind)
+        return ModelFunctions(
+            step=self._cache[key],
+            mode_probability=self.mode_probability,
+            entropy=self.entropy,
+            state_dim=self.state_dim,
+            action_dim=self.action_dim,
+            desired_mode=self.desired_mode,
+            mode_probability_variant=self.mode_probability_variant,
+            scenario=self.scenario,
+            source=self.source,
+            propagation=kind,
+            _cache={k: v for k, v in self._cache.items() if str(k).endswith("_builder")},
         )
 
     @classmethod
@@ -140,6 +178,13 @@ class ModelFunctions:
         def entropy(kind: str, num_points: int) -> ca.Function:
             return export.gating_entropy(snapshot, kind=kind, num_points=num_points)
 
+        def step_builder(kind: str) -> ca.Function:
+            if kind == "exact":
+                return export.state_propagation_step(snapshot)
+            from moderl_ocp.export.propagation import approximate_propagation_step
+
+            return approximate_propagation_step(snapshot, kind)
+
         return cls(
             step=export.state_propagation_step(snapshot),
             mode_probability=prob_builder(mode_probability),
@@ -150,7 +195,7 @@ class ModelFunctions:
             mode_probability_variant=mode_probability,
             scenario=scenario,
             source=str(getattr(snapshot, "source", "") or "snapshot"),
-            _cache={"prob_builder": prob_builder},
+            _cache={"prob_builder": prob_builder, "step_builder": step_builder},
         )
 
 

@@ -382,6 +382,11 @@ class SolverSettings:
             when its largest violation is at most this.
         initial_width: half-width of the initial region S0 = s0 ± width for the fake
             target (the scenario's ``initial_width``; paper: 1).
+        propagation: how the state distribution is propagated: ``exact`` (moment
+            matching, the paper; default), ``linearized`` (first-order Taylor of the GP
+            mean) or ``mean`` (no uncertainty propagation through the dynamics); see
+            :mod:`moderl_ocp.export.propagation` and docs/ocp.md for each one's error
+            against Monte Carlo. The approximations need a model built from a snapshot.
         lbfgs_history: IPOPT ``limited_memory_max_history`` (the number of L-BFGS pairs).
             ``"auto"`` (default): IPOPT's 6 for small problems (T·Ds ≤ ``small_size``), 50
             above (moderl at T = 60: 77 instead of 150 iterations; the 4-state point mass
@@ -411,6 +416,7 @@ class SolverSettings:
     warm_start_max_iter: int = 30
     feasibility_tol: float = 1e-6
     initial_width: float = 1.0
+    propagation: Literal["exact", "linearized", "mean"] = "exact"
     lbfgs_history: int | Literal["auto"] = "auto"
     small_size: int = 40
     jit: bool = False
@@ -462,6 +468,11 @@ class SolverSettings:
         ):
             raise ValueError(
                 f"SolverSettings.warm_start_tol must be None, 'auto' or a number > 0; got {wt!r}"
+            )
+        if self.propagation not in ("exact", "linearized", "mean"):
+            raise ValueError(
+                "SolverSettings.propagation must be 'exact', 'linearized' or 'mean'; "
+                f"got {self.propagation!r}"
             )
         lh = self.lbfgs_history
         if lh != "auto" and (isinstance(lh, bool) or not isinstance(lh, int) or lh < 1):

@@ -95,7 +95,9 @@ class TrajectoryOptimizer:
                 f"problem.desired_mode={problem.desired_mode} but the model's mode probability "
                 f"is for mode {model.desired_mode}"
             )
-        self.model = model.with_mode_probability(problem.mode_probability)
+        self.model = model.with_mode_probability(problem.mode_probability).with_propagation(
+            settings.propagation
+        )
         self.problem = problem
         self.settings = settings.resolved(problem.horizon, problem.state_dim)
         self._previous: OCPResult | None = None
