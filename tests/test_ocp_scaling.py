@@ -154,3 +154,44 @@ def test_propagation_settings_are_checked(model):
     assert (large.warm_start_tol, large.lbfgs_history) == (1e-2, 50)
     assert "limited_memory_max_history" not in small.ipopt_dict()
     assert large.ipopt_dict()["limited_memory_max_history"] == 50
+
+
+@pytest.mark.slow
+def test_four_state_round_trip_train_export_solve_mpc():
+    """A 4-state point mass with a drag disc: train (GPflow) → export → solve → MPC."""
+    import moderl_ocp  # noqa: F401  (sets TF_USE_LEGACY_KERAS before TensorFlow loads)
+    from moderl_ocp import export
+    from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, train
+    from moderl_ocp.envs import Transitions
+    from moderl_ocp.ocp import MPC, MPCSettings
+    from moderl_ocp.ocp.testing import POINT_MASS_DT, point_mass_problem, point_mass_transitions
+
+    d = point_mass_transitions(2, 300, seed=0)
+    data = Transitions(d["states"], d["actions"], d["next_states"], d["modes"])
+    model = MixtureOfSVGPExperts.from_transitions(
+        data, num_inducing_experts=20, num_inducing_gating=40, seed=0
+    )
+    train(model, data, TrainingSettings(batch_size=300, learning_rate=0.02, max_epochs=150,
+                                        progress_bar=False))  # fmt: skip
+    snap = export.snapshot(model)
+    assert (snap.state_dim, snap.action_dim) == (4, 2)
+    fns = ModelFunctions.from_snapshot(snap)
+    prob = point_mass_problem(2, horizon=10, desired_mode=snap.desired_mode)
+    opt = TrajectoryOptimizer(fns, prob)
+    res = opt.solve()
+    assert res.success and res.max_violation <= 1e-6
+    assert res.mode_probs[1:].min() >= prob.probability_level - 1e-6
+    start, target = np.array(prob.start), np.array(prob.target)
+    # the plan moves towards the target (the horizon is too short to reach it)
+    assert np.linalg.norm(res.means[-1] - target) < np.linalg.norm(start - target) - 1.0
+    # the same plan through the exported functions: rollout matches the result
+    np.testing.assert_allclose(opt.evaluate(res.actions)["means"], res.means, atol=1e-10)
+    mpc = MPC(opt, settings=MPCSettings(horizon_mode="receding"))
+    s = start.copy()
+    for _ in range(3):
+        u = np.asarray(mpc(s))
+        assert u.shape == (2,) and np.all(np.abs(u) <= 2.0 + 1e-9)
+        v = s[2:] + POINT_MASS_DT * (u - 0.2 * s[2:])  # free-space dynamics, no noise
+        s = np.concatenate([s[:2] + POINT_MASS_DT * v, v])
+    assert s[0] > start[0] + 0.05  # it moved towards the target
+    assert all(step.result.success for step in mpc.steps)

@@ -371,7 +371,8 @@ class MixtureOfSVGPExperts(gpflow.Module):
     def gating_prior_mean(self) -> float:
         """The gating function's fixed constant prior mean (0 when it has none)."""
         mf = self.gating.mean_function
-        if isinstance(mf, gpflow.functions.Constant):
+        # gpflow's Zero is a Constant subclass without a parameter
+        if isinstance(mf, gpflow.functions.Constant) and not isinstance(mf, gpflow.functions.Zero):
             return float(np.asarray(mf.c.numpy()).ravel()[0])
         return 0.0
 
