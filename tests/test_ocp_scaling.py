@@ -190,7 +190,7 @@ def test_four_state_round_trip_train_export_solve_mpc():
     s = start.copy()
     for _ in range(3):
         u = np.asarray(mpc(s))
-        assert u.shape == (2,) and np.all(np.abs(u) <= 2.0 + 1e-9)
+        assert u.shape == (2,) and np.all(np.abs(u) <= 2.0 + 1e-6)  # IPOPT relaxes bounds 1e-8
         v = s[2:] + POINT_MASS_DT * (u - 0.2 * s[2:])  # free-space dynamics, no noise
         s = np.concatenate([s[:2] + POINT_MASS_DT * v, v])
     assert s[0] > start[0] + 0.05  # it moved towards the target
