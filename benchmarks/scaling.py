@@ -160,7 +160,7 @@ def point_mass_episode(prob: OCPProblem, steps: int, seed: int):
         for _ in range(steps):
             u = np.asarray(mpc(s))
             p, v = s[:d], s[d:]
-            inside = np.linalg.norm(p - center) < 0.8
+            inside = np.linalg.norm(p - center) < (0.8 if d < 3 else 1.5)
             c, sd = (4.0, 0.05) if inside else (0.2, 0.01)
             v = v + POINT_MASS_DT * (u - c * v) + sd * rng.standard_normal(d)
             p = p + POINT_MASS_DT * v + sd * rng.standard_normal(d)
@@ -175,9 +175,13 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="T <= 60, M_f <= 200")
     ap.add_argument("--old-max-horizon", type=int, default=1000, help="skip old above this T")
     ap.add_argument("--only", choices=["horizon", "inducing", "state", "mpc"], default=None)
+    ap.add_argument("--horizons", type=int, nargs="+", default=None, help="default 15 30 60 120")
+    ap.add_argument("--inducing", type=int, nargs="+", default=None, help="default 50 .. 400")
     a = ap.parse_args()
-    horizons = [15, 30, 60] if a.quick else [15, 30, 60, 120]
-    inducing = [50, 100, 200] if a.quick else [50, 100, 200, 400]
+    horizons = a.horizons or ([15, 30, 60] if a.quick else [15, 30, 60, 120])
+    inducing = a.inducing or ([50, 100, 200] if a.quick else [50, 100, 200, 400])
+    if a.only is not None:
+        _row(f"# section {a.only} only")
     _row("case", "size", "old default: wall / cpu / iters", "new default: wall / cpu / iters",
          "ratio", "cpu ratio", "obj old", "obj new", "viol new", "final dist new", "target")  # fmt: skip
     _row(*["---"] * 11)

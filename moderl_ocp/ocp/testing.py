@@ -221,7 +221,7 @@ def point_mass_transitions(
     drag: tuple[float, float] = (0.2, 4.0),
     noise_std: tuple[float, float] = (0.01, 0.05),
     disc_center: tuple[float, ...] | None = None,
-    disc_radius: float = 0.8,
+    disc_radius: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Random transitions of a point mass in ``dims`` dimensions with a hidden high-drag disc.
 
@@ -230,7 +230,8 @@ def point_mass_transitions(
 
         v' = v + dt (u − c_k v) + ε_v,   p' = p + dt v',   ε ~ N(0, σ_k² I) on v' and p'
 
-    Mode 0 (free space, the desired mode): c = 0.2, σ = 0.01. Mode 1 (a ball of radius 0.8
+    Mode 0 (free space, the desired mode): c = 0.2, σ = 0.01. Mode 1 (a ball of radius
+    ``disc_radius`` (default 0.8 in 1-D/2-D, 1.5 in 3-D, about 6 % of the positions)
     around (0, 0.25, 0, ...) in position, e.g. a patch of mud or a turbulent region): c = 4,
     σ = 0.05. The mode is a function of the position only and is never observed by the
     planner. States are uniform over p ∈ [−3, 3]^d, v ∈ [−2, 2]^d, actions over [−2, 2]^d.
@@ -242,13 +243,14 @@ def point_mass_transitions(
         raise ValueError(f"dims must be 1, 2 or 3; got {dims!r}")
     rng = np.random.default_rng(seed)
     d = int(dims)
+    radius = (0.8 if d < 3 else 1.5) if disc_radius is None else float(disc_radius)
     center = np.zeros(d) if disc_center is None else np.asarray(disc_center, dtype=np.float64)
     if disc_center is None and d > 1:
         center[1] = 0.25
     p = rng.uniform(-3.0, 3.0, (num_transitions, d))
     v = rng.uniform(-2.0, 2.0, (num_transitions, d))
     u = rng.uniform(-2.0, 2.0, (num_transitions, d))
-    modes = (np.linalg.norm(p - center, axis=1) < disc_radius).astype(int)
+    modes = (np.linalg.norm(p - center, axis=1) < radius).astype(int)
     c = np.asarray(drag)[modes][:, None]
     sd = np.asarray(noise_std)[modes][:, None]
     v2 = v + POINT_MASS_DT * (u - c * v) + sd * rng.standard_normal(v.shape)
@@ -273,7 +275,9 @@ def point_mass_snapshot(
     Like :func:`synthetic_snapshot` (no TensorFlow; fixed hyperparameters, optimal Titsias
     q(u)): expert k regresses Δs on (s, u) over the transitions of mode k (SE-ARD, variance
     0.5 per output, lengthscales 5 on positions, 3 on velocities and actions; noise σ_k²);
-    the gating GP regresses +2.5 / −2.5 (desired / other mode) on the states (lengthscales
+    an expert with fewer than 10 transitions (the disc holds ~1 % of the 3-D volume) is fitted
+    on all of them instead (the planner only uses the desired expert); the gating GP
+    regresses +2.5 / −2.5 (desired / other mode) on the states (lengthscales
     0.8 on positions, 10 on velocities), with the true mode labels standing in for what
     the ELBO would infer. ``dims=2`` gives Ds = 4, Du = 2; ``dims=3`` gives Ds = 6, Du = 3.
     """
@@ -291,6 +295,8 @@ def point_mass_snapshot(
     experts = []
     for k in range(2):
         Xk, Yk = X[modes == k], Y[modes == k]
+        if len(Xk) < 10:  # the disc is small in 3-D: its expert then sees all the data
+            Xk, Yk = X, Y
         idx = rng.choice(len(Xk), size=num_inducing, replace=len(Xk) < num_inducing)
         Z = Xk[idx] + 1e-3 * rng.standard_normal((num_inducing, ds + du))
         var = np.full(ds, 0.5)
