@@ -442,7 +442,7 @@ class ModeRLRun:
             "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
             "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
             "terminated": bool(terminated), "mpc": mpc_record,
-            "risk_spent": float(policy.risk_spent) if policy is not None else float("nan"),
+            "risk_spent": float(policy.risk_spent) if policy is not None else None,
         }  # fmt: skip
 
     def _metrics(

@@ -220,7 +220,7 @@ def check_solver_scalars(settings: Any) -> None:
     integer("SolverSettings.acceptable_iter", settings.acceptable_iter, low=0)
     integer("SolverSettings.print_level", settings.print_level, low=0, high=12)
     integer("SolverSettings.warm_start_max_iter", settings.warm_start_max_iter, low=1)
-    if settings.warm_start_tol is not None:
+    if settings.warm_start_tol is not None and settings.warm_start_tol != "auto":
         finite_number(
             "SolverSettings.warm_start_tol", settings.warm_start_tol, low=0, low_open=True
         )
