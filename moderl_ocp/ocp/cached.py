@@ -11,16 +11,22 @@ start state is an ``opti.parameter`` and IPOPT never differentiates with respect
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import numpy as np
 
 
-class _CachedJacobian(ca.Callback):
-    """(A, s0, out) -> (d out / d A, d out / d s0 = 0), served from the owner's cache."""
+class CachedJacobian(ca.Callback):
+    """(A, p, out) -> (d out / d A (dense), d out / d p = 0), served from the owner's cache.
 
-    def __init__(self, owner: CachedRollout, name: str) -> None:
+    ``owner`` provides ``sp_actions``, ``n_out`` and ``jacobian(A, p)``; ``second`` is the
+    sparsity of its second input (the start state, or a parameter vector)."""
+
+    def __init__(self, owner: Any, name: str, second: ca.Sparsity) -> None:
         ca.Callback.__init__(self)
         self._owner = owner
+        self._second = second
         self.construct(name, {})
 
     def get_n_in(self) -> int:
@@ -31,16 +37,16 @@ class _CachedJacobian(ca.Callback):
 
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         o = self._owner
-        return [o.sp_actions, o.sp_start, ca.Sparsity.dense(o.n_out, 1)][i]
+        return [o.sp_actions, self._second, ca.Sparsity.dense(o.n_out, 1)][i]
 
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         o = self._owner
         if i == 0:
             return ca.Sparsity.dense(o.n_out, o.sp_actions.numel())
-        return ca.Sparsity(o.n_out, o.sp_start.numel())
+        return ca.Sparsity(o.n_out, self._second.numel())
 
     def eval(self, args):
-        return [self._owner.jacobian(args[0], args[1]), ca.DM(self.get_sparsity_out(1))]
+        return [ca.DM(self._owner.jacobian(args[0], args[1])), ca.DM(self.get_sparsity_out(1))]
 
 
 class CachedRollout(ca.Callback):
@@ -97,7 +103,7 @@ class CachedRollout(ca.Callback):
         self._v = self._j = None
         self.n_evaluations = 0
         self.n_jacobians = 0
-        self._jac_cb: _CachedJacobian | None = None
+        self._jac_cb: CachedJacobian | None = None
         self.construct(name, {"enable_fd": False})
 
     def split(self, y: ca.MX) -> tuple[ca.MX, ca.MX]:
@@ -166,6 +172,6 @@ class CachedRollout(ca.Callback):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac_cb = _CachedJacobian(self, name + "_cb")
+        self._jac_cb = CachedJacobian(self, name + "_cb", self.sp_start)
         x = [ca.MX.sym(n, self._jac_cb.sparsity_in(i)) for i, n in enumerate(inames)]
         return ca.Function(name, x, self._jac_cb.call(x), inames, onames, opts)

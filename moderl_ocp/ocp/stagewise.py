@@ -28,35 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.ocp.cached import CachedRollout
-
-
-class _Jacobian(ca.Callback):
-    """(A, p, out) -> (d out / d A (dense), d out / d p = 0), from the owner's cache."""
-
-    def __init__(self, owner: StagewiseNLP, name: str) -> None:
-        ca.Callback.__init__(self)
-        self._owner = owner
-        self.construct(name, {})
-
-    def get_n_in(self) -> int:
-        return 3
-
-    def get_n_out(self) -> int:
-        return 2
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        o = self._owner
-        return [o.sp_actions, o.sp_params, ca.Sparsity.dense(o.n_out, 1)][i]
-
-    def get_sparsity_out(self, i: int) -> ca.Sparsity:
-        o = self._owner
-        if i == 0:
-            return ca.Sparsity.dense(o.n_out, o.sp_actions.numel())
-        return ca.Sparsity(o.n_out, o.sp_params.numel())
-
-    def eval(self, args):
-        return [ca.DM(self._owner.jacobian(args[0], args[1])), ca.DM(self.get_sparsity_out(1))]
+from moderl_ocp.ocp.cached import CachedJacobian, CachedRollout
 
 
 class StagewiseNLP(ca.Callback):
@@ -101,7 +73,7 @@ class StagewiseNLP(ca.Callback):
         self._j: np.ndarray | None = None
         self.n_evaluations = 0
         self.n_jacobians = 0
-        self._jac_cb: _Jacobian | None = None
+        self._jac_cb: CachedJacobian | None = None
         self.construct(name, {"enable_fd": False})
 
     def get_n_in(self) -> int:
@@ -152,7 +124,7 @@ class StagewiseNLP(ca.Callback):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac_cb = _Jacobian(self, name + "_cb")
+        self._jac_cb = CachedJacobian(self, name + "_cb", self.sp_params)
         x = [ca.MX.sym(n, self._jac_cb.sparsity_in(i)) for i, n in enumerate(inames)]
         return ca.Function(name, x, self._jac_cb.call(x), inames, onames, opts)
 
