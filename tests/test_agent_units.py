@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
-from moderl_ocp.agent.loop import _checkpoint_dir, read_metrics
+from moderl_ocp.agent.loop import read_metrics
+from moderl_ocp.agent.rundir import checkpoint_dir
 from moderl_ocp.agent.schedules import ExponentialSchedule
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.agent.sweep import summarise
@@ -73,12 +74,12 @@ def test_replace_directory_survives_interrupted_swap(tmp_path):
     assert json.loads((run / "checkpoint" / "state.json").read_text())["completed_episodes"] == 1
     # simulate a kill between the two renames: only the old copy exists
     (run / "checkpoint").rename(run / ".checkpoint.old")
-    assert _checkpoint_dir(run) == run / ".checkpoint.old"
+    assert checkpoint_dir(run) == run / ".checkpoint.old"
     second = run / ".checkpoint.tmp"
     second.mkdir()
     atomic_write_json(second / "state.json", {"completed_episodes": 2})
     replace_directory(second, run / "checkpoint")
-    assert _checkpoint_dir(run) == run / "checkpoint"
+    assert checkpoint_dir(run) == run / "checkpoint"
     assert json.loads((run / "checkpoint" / "state.json").read_text())["completed_episodes"] == 2
     assert not (run / ".checkpoint.old").exists()
 
@@ -173,7 +174,7 @@ def test_interrupted_swap_keeps_the_old_copy_until_the_new_one_is_in_place(tmp_p
     monkeypatch.setattr(ck.os, "replace", killed)
     with pytest.raises(KeyboardInterrupt):
         replace_directory(tmp, run / "checkpoint")
-    assert _checkpoint_dir(run) == old  # the last complete checkpoint survived
+    assert checkpoint_dir(run) == old  # the last complete checkpoint survived
     assert json.loads((old / "state.json").read_text())["completed_episodes"] == 3
 
 

@@ -22,12 +22,10 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import shutil
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -39,13 +37,14 @@ from moderl_ocp.agent.checkpoint import (
     replace_directory,
     to_jsonable,
 )
-from moderl_ocp.agent.planning import Plan, Planner
+from moderl_ocp.agent.episode import episode_metrics, execute_episode
+from moderl_ocp.agent.planning import Planner
+from moderl_ocp.agent.risk import calibration_step, inferred_violation, risk_budget
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import QuadcopterNavigation, Transitions, collect_initial_dataset, get_scenario
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT = "checkpoint"
 OPTIMIZER_FILE = "optimizer.npz"
 
 
@@ -239,7 +238,9 @@ class ModeRLRun:
         delta = self.settings.delta_schedule(i)
         if exploit and self.settings.exploit_delta is not None:
             delta = float(self.settings.exploit_delta)
-        budget = self._risk_budget(delta, exploit)
+        budget = risk_budget(
+            self.settings.risk, delta, self.state.risk_log_offset, self.scenario.horizon, exploit
+        )
         train_time, train_status = self._train(i)
         snap = self._snapshot(i)
         t0 = time.perf_counter()
@@ -247,14 +248,22 @@ class ModeRLRun:
             snap, beta=beta, delta=delta, warm_start=self.state.last_actions, risk_budget=budget
         )
         solve_time = time.perf_counter() - t0
-        executed = self._execute(plan, snap, beta, delta, budget)
+        policy = (
+            self.planner.mpc_policy(snap, plan, beta=beta, delta=delta, risk_budget=budget)
+            if self.settings.use_mpc
+            else None
+        )
+        executed = execute_episode(
+            self.env, self.scenario, plan, policy, self.settings.terminal_probe
+        )
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
-        inferred = self._inferred_violation(new)
+        inferred = inferred_violation(self.model, new)
         self.data = self.data.concatenate(new)
-        metrics = self._metrics(
-            i, plan, executed, beta, delta, train_time, train_status, solve_time
-        )
+        metrics = episode_metrics(
+            i, self.scenario, self.settings.solved_distance, plan, executed, beta, delta,
+            train_time, train_status, solve_time, len(self.data),
+        )  # fmt: skip
         metrics.update(
             inferred_violation=inferred, exploit=bool(exploit),
             risk_budget=None if budget is None else float(budget),
@@ -277,35 +286,14 @@ class ModeRLRun:
         if metrics["reached_target"] and not inferred:
             self.state.agent_succeeded = True  # what the agent itself can tell
         if self.settings.risk_calibration > 0:
-            self.state.risk_log_offset += (
-                self.settings.risk_calibration * (delta - float(inferred)) / delta
+            self.state.risk_log_offset += calibration_step(
+                self.settings.risk_calibration, delta, inferred
             )
         self.state.env_rng = to_jsonable(self.env.np_random.bit_generator.state)
         self._checkpoint()
         return metrics
 
     # --------------------------------------------------------------- pieces
-    def _risk_budget(self, delta: float, exploit: bool) -> float | None:
-        """``risk="episode"``: δ_i, times the closed-loop calibration factor unless exploiting
-        (capped at T·δ_i, which the per-step cap 1 − δ_i already implies)."""
-        if self.settings.risk != "episode":
-            return None
-        if exploit:
-            return float(delta)
-        factor = min(math.exp(self.state.risk_log_offset), self.scenario.horizon)
-        return float(delta * factor)
-
-    def _inferred_violation(self, transitions: Transitions) -> bool:
-        """Whether the planning model attributes any of these transitions to a mode other
-        than k* (responsibility Pr(α = k* | s, a, s') < 1/2): the agent's own, label-free
-        judgement of whether it left the desired mode."""
-        if self.model is None or len(transitions) == 0:
-            return False
-        post = self.model.predict_responsibilities(
-            transitions.states, transitions.actions, transitions.next_states
-        )
-        return bool(np.any(post[:, self.model.desired_mode] < 0.5))
-
     def _train(self, episode: int) -> tuple[float, str]:
         from moderl_ocp.dynamics import MixtureOfSVGPExperts, load, train
 
@@ -339,7 +327,7 @@ class ModeRLRun:
                 episode, type(err).__name__, err,
             )  # fmt: skip
             status = f"failed: {type(err).__name__}: {err}"
-            ckpt = _checkpoint_dir(self.run_dir)
+            ckpt = rundir.checkpoint_dir(self.run_dir)
             if ckpt is not None:
                 self.model = load(ckpt / "model")
                 self._restore_optimizer(ckpt)
@@ -380,109 +368,10 @@ class ModeRLRun:
         save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
         return snap
 
-    def _execute(self, plan: Plan, snap, beta: float, delta: float, budget) -> dict[str, Any]:
-        env = self.env
-        sc = self.scenario
-        obs, info = env.reset()
-        states, actions, modes = [obs], [], [info["mode"]]
-        next_states = []
-        mpc_time = 0.0
-        policy = (
-            self.planner.mpc_policy(snap, plan, beta=beta, delta=delta, risk_budget=budget)
-            if self.settings.use_mpc
-            else None
-        )
-        total = 0.0
-        terminated = truncated = False
-        for t in range(sc.horizon):
-            if policy is not None:
-                t0 = time.perf_counter()
-                a = policy(obs)
-                mpc_time += time.perf_counter() - t0
-            else:
-                a = np.asarray(plan.actions[t])
-            if not np.all(np.isfinite(a)):
-                log.warning("non-finite action %s at step %d; holding still instead", a, t)
-                a = np.zeros_like(np.asarray(self.scenario.action_low))
-            nxt, _, terminated, truncated, info = env.step(a)
-            total += sc.reward(obs, info["clipped_action"])
-            actions.append(info["clipped_action"])
-            next_states.append(nxt)
-            states.append(nxt)
-            modes.append(info["mode"])
-            obs = nxt
-            if terminated or truncated:
-                break
-        total += sc.terminal_reward(obs)
-        probe = None
-        if self.settings.terminal_probe and not (terminated or truncated):
-            hover = np.clip(np.zeros(len(sc.action_low)), sc.action_low, sc.action_high)
-            probe_next, _, _, _, probe_info = env.step(hover)
-            probe = (obs, probe_info["clipped_action"], probe_next, modes[-1])
-        steps = policy.steps if policy is not None else []
-        mpc_record = {
-            "mpc_success": np.array([st.result.success for st in steps], dtype=bool),
-            "mpc_recovered": np.array([st.recovered for st in steps], dtype=bool),
-            "mpc_violation": np.array([st.result.max_violation for st in steps], dtype=np.float64),
-            "mpc_committed_risk": np.array([st.committed_risk for st in steps], dtype=np.float64),
-        }
-        states_arr = np.array(states)
-        t_states, t_actions = list(states_arr[:-1]), list(actions)
-        t_next, t_modes = list(next_states), list(modes[:-1])
-        if probe is not None:
-            t_states.append(probe[0])
-            t_actions.append(probe[1])
-            t_next.append(probe[2])
-            t_modes.append(probe[3])
-            mpc_record["probe_state"] = np.asarray(probe[2])
-        transitions = Transitions(
-            np.array(t_states), np.array(t_actions), np.array(t_next), np.array(t_modes)
-        )
-        return {
-            "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
-            "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
-            "terminated": bool(terminated), "mpc": mpc_record,
-            "risk_spent": float(policy.risk_spent) if policy is not None else None,
-        }  # fmt: skip
-
-    def _metrics(
-        self, i, plan: Plan, ex, beta, delta, train_time, train_status, solve_time
-    ) -> dict:
-        final = ex["states"][-1]
-        dist = float(np.linalg.norm(final - np.array(self.scenario.target)))
-        k_star = self.scenario.desired_mode
-        violated = bool(np.any(ex["modes"] != k_star))
-        reached = bool(dist <= self.settings.solved_distance and not ex["terminated"])
-        return to_jsonable({
-            "episode": i,
-            "return": float(ex["return"]),
-            "violated": violated,
-            "reached_target": reached,
-            "success": reached and not violated,
-            "summed_risk": float(plan.summed_risk),
-            "mpc_risk_spent": ex["risk_spent"],
-            "final_distance": dist,
-            "min_pred_mode_prob": float(np.min(plan.mode_probs)) if len(plan.mode_probs) else math.nan,
-            "train_time_s": float(train_time),
-            "solve_time_s": float(solve_time),
-            "solver_status": plan.status,
-            "solver_success": bool(plan.success),
-            "iterations": int(plan.iterations),
-            "train_status": train_status,
-            "dataset_size": len(self.data),
-            "steps": int(len(ex["actions"])),
-            "beta": float(beta),
-            "delta": float(delta),
-            "entropy": float(plan.entropy),
-            "max_violation": float(plan.max_violation),
-            "mpc_failed_steps": int(np.sum(~ex["mpc"]["mpc_success"])),
-            "mpc_recovered_steps": int(np.sum(ex["mpc"]["mpc_recovered"])),
-        })  # fmt: skip
-
     def _checkpoint(self) -> None:
         from moderl_ocp.dynamics import optimizer_state, save
 
-        tmp = self.run_dir / f".{CHECKPOINT}.tmp"
+        tmp = self.run_dir / f".{rundir.CHECKPOINT}.tmp"
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
@@ -490,7 +379,7 @@ class ModeRLRun:
         save(self.model, tmp / "model")
         np.savez(tmp / OPTIMIZER_FILE, **optimizer_state(self.model))
         atomic_write_json(tmp / "state.json", self.state.to_dict())
-        replace_directory(tmp, self.run_dir / CHECKPOINT)
+        replace_directory(tmp, self.run_dir / rundir.CHECKPOINT)
         self._write_metrics()
 
     def _write_metrics(self) -> None:
@@ -501,16 +390,6 @@ class ModeRLRun:
 def _min_d0(settings: AgentSettings) -> int:
     """D0 must hold at least as many transitions as the largest inducing set."""
     return max(settings.num_inducing_experts, settings.num_inducing_gating)
-
-
-def _checkpoint_dir(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint (also after a kill between the two renames)."""
-    run_dir = Path(run_dir)
-    for name in (CHECKPOINT, f".{CHECKPOINT}.old"):
-        d = run_dir / name
-        if (d / "state.json").exists():
-            return d
-    return None
 
 
 def read_metrics(run_dir: str | Path) -> list[dict]:

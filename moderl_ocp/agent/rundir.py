@@ -337,6 +337,17 @@ def check_state(raw: dict, path: str | os.PathLike) -> dict:
     return raw
 
 
+def checkpoint_dir(run_dir: str | os.PathLike) -> Path | None:
+    """The newest checkpoint with a state.json (also after a kill between the two renames
+    of a checkpoint swap), without verifying it; None if there is none."""
+    run_dir = Path(run_dir)
+    for name in (CHECKPOINT, f".{CHECKPOINT}.old"):
+        d = run_dir / name
+        if (d / "state.json").exists():
+            return d
+    return None
+
+
 def verified_checkpoint(run_dir: str | os.PathLike) -> Path | None:
     """The newest complete checkpoint of a run (None before episode 0 completed), after
     checking that it is complete.

@@ -25,11 +25,12 @@ def cell_name(settings: AgentSettings) -> str:
 def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
     """Run (or resume) one cell to completion; returns its metrics. Executed in a Ray worker."""
     import moderl_ocp  # noqa: F401  (environment variables before TensorFlow)
-    from moderl_ocp.agent.loop import ModeRLRun, _checkpoint_dir
+    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.agent.rundir import checkpoint_dir
 
     settings = AgentSettings.from_dict(settings_dict)
     run_dir_p = Path(run_dir)
-    if (run_dir_p / "settings.json").exists() and _checkpoint_dir(run_dir_p) is not None:
+    if (run_dir_p / "settings.json").exists() and checkpoint_dir(run_dir_p) is not None:
         run = ModeRLRun.resume(run_dir_p, episodes=settings.episodes)
     else:
         run = ModeRLRun.start(settings, run_dir_p)

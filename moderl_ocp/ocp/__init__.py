@@ -17,10 +17,10 @@ from moderl_ocp.ocp.mpc import MPC, MPCSettings, MPCStep
 from moderl_ocp.ocp.problem import (
     STRATEGIES,
     OCPProblem,
-    SolverSettings,
     constraint_level,
 )
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
 __all__ = [

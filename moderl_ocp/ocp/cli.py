@@ -6,7 +6,8 @@ import sys
 from typing import Any
 
 from moderl_ocp.ocp.model import load_model
-from moderl_ocp.ocp.problem import STRATEGIES, OCPProblem, SolverSettings
+from moderl_ocp.ocp.problem import STRATEGIES, OCPProblem
+from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
 

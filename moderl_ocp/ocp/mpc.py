@@ -9,8 +9,9 @@ from typing import Any, Literal
 import numpy as np
 
 from moderl_ocp.ocp.model import ModelFunctions
-from moderl_ocp.ocp.problem import OCPProblem, SolverSettings
+from moderl_ocp.ocp.problem import OCPProblem
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 from moderl_ocp.words import HORIZON_MODES
 

@@ -200,7 +200,7 @@ def _probe(solver: str, name: str, key: Any, value: Any) -> str:
 
 
 def check_solver_options(solver: Any, ipopt_options: Any, plugin_options: Any) -> None:
-    """All option checks of a :class:`~moderl_ocp.ocp.problem.SolverSettings`."""
+    """All option checks of a :class:`~moderl_ocp.ocp.solver_settings.SolverSettings`."""
     if solver not in SOLVERS:
         raise ValueError(f"SolverSettings.solver must be one of {list(SOLVERS)}; got {solver!r}")
     for name, opts in (("ipopt_options", ipopt_options), ("plugin_options", plugin_options)):

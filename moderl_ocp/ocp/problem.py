@@ -8,12 +8,12 @@ can be written to JSON and rendered by any solver (the IPOPT transcription in
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
 
-from moderl_ocp.checks import MAX_HORIZON, in_box, is_number
+from moderl_ocp.checks import MAX_HORIZON, finite_vector, in_box, is_number
 from moderl_ocp.words import MODE_PROBABILITY_VARIANTS
 
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
@@ -42,15 +42,7 @@ CONSTRAINED: dict[str, bool] = {
 
 
 def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]:
-    try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as err:
-        raise TypeError(f"OCPProblem.{name} must be a vector of numbers; got {value!r}") from err
-    if size is not None and arr.size != size:
-        raise ValueError(f"OCPProblem.{name} must have {size} entries; got {arr.size}: {value!r}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"OCPProblem.{name} must be finite; got {value!r}")
-    return tuple(float(v) for v in arr)
+    return tuple(float(v) for v in finite_vector(f"OCPProblem.{name}", value, size))
 
 
 def _matrix(name: str, value: Any, size: int, definite: bool) -> tuple[tuple[float, ...], ...]:
@@ -377,217 +369,3 @@ def constraint_level(delta: float, horizon: int, risk: str) -> float:
     """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step and episode, where it caps
     each step while the summed-risk constraint carries the episode) or 1 − δ/T (joint)."""
     return 1.0 - (delta / horizon if risk == "joint" else delta)
-
-
-@dataclass(frozen=True)
-class SolverSettings:
-    """How the problem is transcribed and solved (documented defaults, all overridable).
-
-    Attributes:
-        solver: ``ipopt`` (interior point, the default) or ``sqpmethod`` (CasADi's SQP
-            with the ``qrqp`` active-set QP solver; warm starts better).
-        transcription: ``single`` (shooting over the actions only; means/covariances are
-            functions of the actions, so Σ_t stays SPD) or ``multiple`` (means, Cholesky
-            factors of the covariances and actions are all variables, linked by
-            equality constraints). The default was chosen by measurement, see docs/ocp.md.
-        hessian: ``limited-memory`` (L-BFGS, IPOPT ``hessian_approximation``) or
-            ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
-        derivatives: single shooting only: ``stagewise`` (the default: one rollout and
-            one Jacobian per point, shared by f, g, ∇f and ∂g via
-            :class:`moderl_ocp.ocp.cached.CachedRollout`; the Jacobian is built from the T
-            per-stage Jacobians of the step, chained in numpy, so its cost is linear in T),
-            ``cached`` (the same cache, but the Jacobian is CasADi's forward mode through
-            the whole rollout, cost ∝ T²: the default before issue 12) or ``casadi``
-            (plain CasADi AD on the expression graph). ``stagewise`` and ``cached`` switch
-            to ``casadi`` when ``hessian="exact"`` or ``jit=True``.
-        max_iter: IPOPT iteration limit.
-        tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
-            objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
-            the iterations, see docs/ocp.md).
-        constr_viol_tol: IPOPT ``constr_viol_tol`` (absolute constraint violation at
-            convergence); tight so that the mode constraint holds to ≤ 1e-6.
-        acceptable_tol: IPOPT ``acceptable_tol``.
-        acceptable_iter: IPOPT ``acceptable_iter`` (0, the default, disables the
-            "acceptable level" stop, which ended moderl solves at visibly worse objectives).
-        print_level: IPOPT ``print_level`` (0 = silent).
-        objective_scale: the objective is multiplied by this before it is handed to the
-            solver. None = automatic: 1 / max(1, cost of the start state held for the
-            horizon), which brings the H = 100 I terminal cost to O(1).
-        fake_target_fraction: the §5.1 warm start aims at s0 + f·(clip of s_f − s0 to the
-            initial region's half-width); f is tried in this order until the
-            unconstrained solution satisfies the mode constraint.
-        warm_start_tol: IPOPT ``tol`` of the §5.1 fake-target solves (a separate, lazily
-            built unconstrained optimizer: the guess only needs to be feasible, not
-            optimal). None = use this optimizer itself with ``tol``. ``"auto"`` (default):
-            None for small problems (T·Ds ≤ ``small_size``, the paper's T = 15, Ds = 2,
-            so its plans are unchanged), 1e-2 above (at T = 60 the warm start took 33
-            iterations at ``tol`` and 14 at 1e-2; on the 4-state point mass 55 and 4).
-        warm_start_max_iter: iteration limit of the fake-target solves.
-        feasibility_tol: a guess (or solution) counts as satisfying the mode constraint
-            when its largest violation is at most this.
-        initial_width: half-width of the initial region S0 = s0 ± width for the fake
-            target (the scenario's ``initial_width``; paper: 1).
-        propagation: how the state distribution is propagated: ``exact`` (moment
-            matching, the paper; default), ``linearized`` (first-order Taylor of the GP
-            mean) or ``mean`` (no uncertainty propagation through the dynamics); see
-            :mod:`moderl_ocp.export.propagation` and docs/ocp.md for each one's error
-            against Monte Carlo. The approximations need a model built from a snapshot.
-        lbfgs_history: IPOPT ``limited_memory_max_history`` (the number of L-BFGS pairs).
-            ``"auto"`` (default): IPOPT's 6 for small problems (T·Ds ≤ ``small_size``), 50
-            above (moderl at T = 60: 77 instead of 150 iterations; the 4-state point mass
-            39 instead of 61).
-        small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
-            values (default 40).
-        jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
-        ipopt_options: further IPOPT options, passed through unchanged (they override
-            the fields above), e.g. ``{"mu_strategy": "adaptive"}``.
-        plugin_options: options for the CasADi ``nlpsol`` plugin itself (e.g.
-            ``{"print_time": True}``), passed through unchanged.
-    """
-
-    solver: Literal["ipopt", "sqpmethod"] = "ipopt"
-    transcription: Literal["single", "multiple"] = "single"
-    hessian: Literal["limited-memory", "exact"] = "limited-memory"
-    derivatives: Literal["stagewise", "cached", "casadi"] = "stagewise"
-    max_iter: int = 200
-    tol: float = 1e-4
-    constr_viol_tol: float = 1e-8
-    acceptable_tol: float = 1e-4
-    acceptable_iter: int = 0
-    print_level: int = 0
-    objective_scale: float | None = None
-    fake_target_fraction: tuple[float, ...] = (0.5, 0.25, 0.0)
-    warm_start_tol: float | None | Literal["auto"] = "auto"
-    warm_start_max_iter: int = 30
-    feasibility_tol: float = 1e-6
-    initial_width: float = 1.0
-    propagation: Literal["exact", "linearized", "mean"] = "exact"
-    lbfgs_history: int | Literal["auto"] = "auto"
-    small_size: int = 40
-    jit: bool = False
-    ipopt_options: dict[str, Any] = field(default_factory=dict)
-    plugin_options: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        from moderl_ocp.ocp.options import check_solver_options, check_solver_scalars
-
-        check_solver_options(self.solver, self.ipopt_options, self.plugin_options)
-        check_solver_scalars(self)
-        if self.transcription not in ("single", "multiple"):
-            raise ValueError(
-                f"SolverSettings.transcription must be 'single' or 'multiple'; got {self.transcription!r}"
-            )
-        if self.hessian not in ("limited-memory", "exact"):
-            raise ValueError(
-                f"SolverSettings.hessian must be 'limited-memory' or 'exact'; got {self.hessian!r}"
-            )
-        if self.derivatives not in ("stagewise", "cached", "casadi"):
-            raise ValueError(
-                "SolverSettings.derivatives must be 'stagewise', 'cached' or 'casadi'; "
-                f"got {self.derivatives!r}"
-            )
-        if self.derivatives != "casadi" and (self.hessian == "exact" or self.jit):
-            # second derivatives and code generation need the plain CasADi graph
-            object.__setattr__(self, "derivatives", "casadi")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise ValueError(
-                f"SolverSettings.max_iter must be an integer >= 1; got {self.max_iter!r}"
-            )
-        for name in (
-            "tol",
-            "constr_viol_tol",
-            "acceptable_tol",
-            "feasibility_tol",
-            "initial_width",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"SolverSettings.{name} must be a positive number; got {v!r}")
-        if self.objective_scale is not None and not (
-            math.isfinite(self.objective_scale) and self.objective_scale > 0
-        ):
-            raise ValueError(
-                f"SolverSettings.objective_scale must be None or > 0; got {self.objective_scale!r}"
-            )
-        wt = self.warm_start_tol
-        if not (
-            wt is None
-            or wt == "auto"
-            or (isinstance(wt, int | float) and math.isfinite(wt) and wt > 0)
-        ):
-            raise ValueError(
-                f"SolverSettings.warm_start_tol must be None, 'auto' or a number > 0; got {wt!r}"
-            )
-        if self.propagation not in ("exact", "linearized", "mean"):
-            raise ValueError(
-                "SolverSettings.propagation must be 'exact', 'linearized' or 'mean'; "
-                f"got {self.propagation!r}"
-            )
-        lh = self.lbfgs_history
-        if lh != "auto" and (isinstance(lh, bool) or not isinstance(lh, int) or lh < 1):
-            raise ValueError(
-                f"SolverSettings.lbfgs_history must be 'auto' or an integer >= 1; got {lh!r}"
-            )
-        if isinstance(self.small_size, bool) or not isinstance(self.small_size, int):
-            raise ValueError(
-                f"SolverSettings.small_size must be an integer; got {self.small_size!r}"
-            )
-        fr = tuple(float(f) for f in self.fake_target_fraction)
-        if not fr or any(not (0.0 <= f <= 1.0) for f in fr):
-            raise ValueError(
-                "SolverSettings.fake_target_fraction must be a non-empty sequence in [0, 1]; "
-                f"got {self.fake_target_fraction!r}"
-            )
-        object.__setattr__(self, "fake_target_fraction", fr)
-        object.__setattr__(self, "ipopt_options", dict(self.ipopt_options))
-        object.__setattr__(self, "plugin_options", dict(self.plugin_options))
-
-    def resolved(self, horizon: int, state_dim: int) -> SolverSettings:
-        """A copy with the ``"auto"`` fields replaced by their values for a problem of
-        ``horizon`` steps and ``state_dim`` states (see ``small_size``)."""
-        small = int(horizon) * int(state_dim) <= self.small_size
-        changes: dict[str, Any] = {}
-        if self.warm_start_tol == "auto":
-            changes["warm_start_tol"] = None if small else 1e-2
-        if self.lbfgs_history == "auto":
-            changes["lbfgs_history"] = 6 if small else 50
-        return replace(self, **changes) if changes else self
-
-    def ipopt_dict(self) -> dict[str, Any]:
-        """The IPOPT option dictionary these settings stand for."""
-        opts: dict[str, Any] = {
-            "max_iter": int(self.max_iter),
-            "tol": float(self.tol),
-            "constr_viol_tol": float(self.constr_viol_tol),
-            "acceptable_tol": float(self.acceptable_tol),
-            "acceptable_iter": int(self.acceptable_iter),
-            "acceptable_constr_viol_tol": float(self.constr_viol_tol),
-            "print_level": int(self.print_level),
-            "sb": "yes",
-            "hessian_approximation": self.hessian,
-        }
-        if isinstance(self.lbfgs_history, int) and self.lbfgs_history != 6:
-            opts["limited_memory_max_history"] = int(self.lbfgs_history)
-        opts.update(self.ipopt_options)
-        return opts
-
-    def sqp_dict(self) -> dict[str, Any]:
-        """The ``sqpmethod`` plugin options these settings stand for."""
-        opts: dict[str, Any] = {
-            "qpsol": "qrqp",
-            "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
-            "hessian_approximation": self.hessian,
-            "max_iter": int(self.max_iter),
-            "tol_pr": float(self.constr_viol_tol),
-            "tol_du": float(self.tol),
-            "print_header": self.print_level > 0,
-            "print_iteration": self.print_level > 0,
-            "print_status": self.print_level > 0,
-            "error_on_fail": False,
-        }
-        opts.update(self.ipopt_options)
-        return opts
-
-    def with_(self, **changes: Any) -> SolverSettings:
-        """A copy with some fields replaced."""
-        return replace(self, **changes)

@@ -109,6 +109,20 @@ def _titsias_posterior(
     return m, np.linalg.cholesky(S)
 
 
+def _gating_snapshot(S: np.ndarray, h: np.ndarray, Z: np.ndarray, lengthscales: np.ndarray):
+    """The probit gating GP regressed in closed form on ±2.5 targets ``h`` at states ``S``."""
+    from moderl_ocp.export.from_gpflow import precompute_posterior
+    from moderl_ocp.export.record import SparseGPSnapshot
+
+    gm, gs = _titsias_posterior(S, h, Z, 1.0, lengthscales[0], 0.5)
+    alpha, B = precompute_posterior(np.ones(1), lengthscales, Z, gm[:, None], gs[None], False, 1e-6)
+    return SparseGPSnapshot(
+        variance=np.ones(1), lengthscales=lengthscales, Z=Z, mean_constant=np.zeros(1),
+        alpha=alpha, B=B, q_mu=gm[:, None], q_sqrt=gs[None], likelihood_variance=None,
+        likelihood="bernoulli_probit", whiten=False, jitter=1e-6,
+    )  # fmt: skip
+
+
 def synthetic_snapshot(
     scenario=None,
     num_inducing: int = 50,
@@ -190,13 +204,7 @@ def synthetic_snapshot(
     Zg = S[idx] + 1e-3 * rng.standard_normal((num_gating_inducing, 2))
     lsg = np.array([[0.8, 0.8]])
     h = np.where(modes == scenario.desired_mode, 2.5, -2.5)
-    gm, gs = _titsias_posterior(S, h, Zg, 1.0, lsg[0], 0.5)
-    alpha, B = precompute_posterior(np.ones(1), lsg, Zg, gm[:, None], gs[None], False, 1e-6)
-    gating = SparseGPSnapshot(
-        variance=np.ones(1), lengthscales=lsg, Z=Zg, mean_constant=np.zeros(1), alpha=alpha, B=B,
-        q_mu=gm[:, None], q_sqrt=gs[None], likelihood_variance=None,
-        likelihood="bernoulli_probit", whiten=False, jitter=1e-6,
-    )  # fmt: skip
+    gating = _gating_snapshot(S, h, Zg, lsg)
     return ModelSnapshot(
         experts=tuple(experts),
         gating=gating,
@@ -317,13 +325,7 @@ def point_mass_snapshot(
     Zg = S[idx] + 1e-3 * rng.standard_normal((num_gating_inducing, ds))
     lsg = np.concatenate([np.full(d, 0.8), np.full(d, 10.0)])[None, :]
     h = np.where(modes == 0, 2.5, -2.5)
-    gm, gs = _titsias_posterior(S, h, Zg, 1.0, lsg[0], 0.5)
-    alpha, B = precompute_posterior(np.ones(1), lsg, Zg, gm[:, None], gs[None], False, 1e-6)
-    gating = SparseGPSnapshot(
-        variance=np.ones(1), lengthscales=lsg, Z=Zg, mean_constant=np.zeros(1), alpha=alpha, B=B,
-        q_mu=gm[:, None], q_sqrt=gs[None], likelihood_variance=None,
-        likelihood="bernoulli_probit", whiten=False, jitter=1e-6,
-    )  # fmt: skip
+    gating = _gating_snapshot(S, h, Zg, lsg)
     return ModelSnapshot(
         experts=tuple(experts),
         gating=gating,

@@ -24,12 +24,12 @@ from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.options import check_solve_inputs, checked_status
 from moderl_ocp.ocp.problem import (
     OCPProblem,
-    SolverSettings,
     constraint_level,
     validate_beta,
     validate_delta,
 )
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
 
 _FAILED = "Solver_Exception"

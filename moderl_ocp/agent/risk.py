@@ -1,0 +1,37 @@
+"""The agent's closed-loop risk bookkeeping for ``risk="episode"``: the calibrated budget
+and the label-free judgement of whether an episode left the desired mode (docs/agent.md)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+def risk_budget(
+    risk: str, delta: float, log_offset: float, horizon: int, exploit: bool
+) -> float | None:
+    """``risk="episode"``: δ_i · exp(log_offset), capped at T·δ_i (which the per-step cap
+    1 − δ_i already implies), or δ_i when exploiting; None for the per-step risks."""
+    if risk != "episode":
+        return None
+    if exploit:
+        return float(delta)
+    return float(delta * min(math.exp(log_offset), horizon))
+
+
+def calibration_step(rate: float, delta: float, violated: bool) -> float:
+    """The change of the budget's log offset after one episode: η (δ − v̂) / δ."""
+    return rate * (delta - float(violated)) / delta
+
+
+def inferred_violation(model: Any, transitions: Any) -> bool:
+    """Whether ``model`` attributes any of the transitions to a mode other than k*
+    (responsibility Pr(α = k* | s, a, s') < 1/2): the agent's own judgement, without labels."""
+    if model is None or len(transitions) == 0:
+        return False
+    post = model.predict_responsibilities(
+        transitions.states, transitions.actions, transitions.next_states
+    )
+    return bool(np.any(post[:, model.desired_mode] < 0.5))
