@@ -144,3 +144,41 @@ def test_terminal_delta_does_not_hold_the_start_state_to_it():
     assert 0.7 < opt.start_probability(start) < 0.99
     res = opt.solve(start=start)
     assert res.mode_probs[-1] >= 0.99 - 1e-6
+
+
+def test_mode_margin_keeps_the_plan_its_closed_form_distance_from_the_boundary():
+    """With the ``integrated`` probability and margin r, the binding final state sits where
+    Φ((b − x_T)/√(1 + v + Σ_xx + r²)) = 1 − δ: r further back than without the margin."""
+    import dataclasses
+
+    from scipy.stats import norm
+
+    base = linear_gaussian_model(boundary_offset=1.0)
+    model = dataclasses.replace(base, mode_probability_variant="integrated")
+    model._cache.update(base._cache)
+    prob = PROB.with_(mode_probability="integrated")
+    finals = {}
+    for r in (0.0, 0.5):
+        res = TrajectoryOptimizer(model, prob.with_(mode_margin=r)).solve()
+        assert res.success
+        var_x = np.asarray(res.covariances)[-1][0, 0]
+        expected = 1.0 - norm.ppf(0.7) * np.sqrt(1.0 + 0.5 + var_x + r * r)
+        finals[r] = np.asarray(res.means)[-1][0]
+        assert finals[r] == pytest.approx(expected, abs=1e-4)
+    assert finals[0.5] < finals[0.0] - 0.04
+    with pytest.raises(ValueError, match="mode_margin"):
+        PROB.with_(mode_margin=0.5)  # the 'paper' variant has no state distribution to widen
+
+
+def test_agent_settings_hand_the_mode_margin_to_every_plan():
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs.scenario import SCENARIOS
+
+    with pytest.raises(ValueError, match=r"mode_margin=0.2 needs mode_probability='integrated'"):
+        AgentSettings(mode_margin=0.2)
+    with pytest.raises(ValueError, match=r"mode_margin must be a number in \[0, 10\]; got -1"):
+        AgentSettings(mode_margin=-1.0, mode_probability="integrated")
+    settings = AgentSettings(mode_margin=0.2, mode_probability="integrated")
+    planner = Planner(SCENARIOS["paper"](), settings)
+    assert planner._problem(beta=1.0, delta=0.3).mode_margin == 0.2

@@ -60,7 +60,7 @@ class Planner:
             self.scenario, strategy=self.settings.strategy, delta=delta, beta=beta,
             risk=self.settings.risk, mode_probability=self.settings.mode_probability,
             state_margin=self.settings.state_margin, state_backoff=self.settings.state_backoff,
-            terminal_delta=self.settings.terminal_delta,
+            terminal_delta=self.settings.terminal_delta, mode_margin=self.settings.mode_margin,
         )  # fmt: skip
 
     def _optimizer(self, snapshot, beta: float, delta: float):

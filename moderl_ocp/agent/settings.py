@@ -59,6 +59,11 @@ class AgentSettings:
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
+        mode_margin: a margin r ≥ 0 (state units) around the learned mode boundary
+            (``OCPProblem.mode_margin``; needs ``mode_probability="integrated"``): the mode
+            probability integrates over N(μ_t, Σ_t + r² I), so a plan keeps about r away
+            from where the gating falls steeply, and flat (unexplored) regions are hardly
+            affected. 0 (the paper) plans right on the learned 1 − δ contour.
         risk: ``per_step`` (paper), ``joint`` (Bonferroni δ/T per step) or ``episode``
             (one summed-risk budget per episode, kept across MPC re-plans; docs/agent.md).
         risk_calibration: ``episode`` only: the rate η of the closed-loop calibration of
@@ -115,6 +120,7 @@ class AgentSettings:
     max_epochs: int = 20000
     patience: int = 50
     mode_probability: str = "paper"
+    mode_margin: float = 0.0
     risk: str = "per_step"
     risk_calibration: float = 0.0
     terminal_delta: float | None = None
@@ -155,6 +161,13 @@ class AgentSettings:
             raise ValueError(
                 f"mode_probability must be one of {MODE_PROBABILITY_VARIANTS}; "
                 f"got {self.mode_probability!r}"
+            )
+        if not (_is_number(self.mode_margin) and 0 <= self.mode_margin <= 10):
+            raise ValueError(f"mode_margin must be a number in [0, 10]; got {self.mode_margin!r}")
+        if self.mode_margin > 0 and self.mode_probability != "integrated":
+            raise ValueError(
+                f"mode_margin={self.mode_margin} needs mode_probability='integrated'; "
+                f"got mode_probability={self.mode_probability!r}"
             )
         if self.mpc_horizon not in HORIZON_MODES:
             raise ValueError(
