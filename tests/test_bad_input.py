@@ -121,6 +121,8 @@ def test_cli_setting_errors_exit_2_with_one_line(argv, match, capsys, tmp_path):
         (dict(plugin_options={"no_such": 1}), ValueError, "Unknown option: no_such"),
         (dict(plugin_options={"print_time": "abc"}), ValueError, "print_time"),
         (dict(max_iter=True), TypeError, "max_iter"),
+        (dict(max_wall_time=0.0), ValueError, "max_wall_time"),
+        (dict(max_wall_time=float("nan")), ValueError, "max_wall_time"),
         (dict(warm_start_tol=float("inf")), ValueError, "warm_start_tol"),
         (dict(ipopt_options=[("tol", 1)]), TypeError, "ipopt_options must be a dict"),
     ],
@@ -133,6 +135,20 @@ def test_solver_settings_refused_before_building(kwargs, error, match):
 def test_documented_ipopt_options_are_accepted():
     SolverSettings(ipopt_options={"mu_strategy": "adaptive", "tol": 1, "sb": "yes"})
     SolverSettings(solver="sqpmethod", ipopt_options={"max_iter": 5, "qpsol": "qrqp"})
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_a_solve_over_its_wall_time_stops_as_a_failure(solver):
+    """No solve runs away: past ``max_wall_time`` it stops with a failure status (sqpmethod
+    has no time option, so an iteration callback stops it)."""
+    problem = OCPProblem(start=(0.0, 0.0), target=(2.0, 1.0), horizon=8, strategy="greedy", **BOX)
+    model = linear_gaussian_model(boundary_offset=2.0)
+    free = TrajectoryOptimizer(model, problem, SolverSettings(solver=solver)).solve()
+    assert free.success and free.iterations > 1
+    limited = SolverSettings(solver=solver, max_wall_time=1e-9, warm_start_tol=None)
+    res = TrajectoryOptimizer(model, problem, limited).solve()
+    assert res.status == "Maximum_WallTime_Exceeded" and not res.success
+    assert res.iterations < free.iterations
 
 
 @pytest.fixture(scope="module")

@@ -333,14 +333,14 @@ def test_trainer_is_reused_and_does_not_keep_the_model_alive(data):
 
     m = MixtureOfSVGPExperts.from_transitions(data, num_inducing_experts=5, num_inducing_gating=5)
     train(m, data, TrainingSettings(max_epochs=2, progress_bar=False))
-    trainer = training_lib._TRAINERS[m]
+    trainer = m.trainer
     # epochs, patience, seed and the progress bar need no new graph or optimiser
     settings = TrainingSettings(max_epochs=3, patience=2, progress_bar=True, seed=7)
     history = train(m, data, settings)
-    assert training_lib._TRAINERS[m] is trainer and len(history) <= 3
+    assert m.trainer is trainer and len(history) <= 3
     assert trainer.run_epoch.experimental_get_tracing_count() == 1
     new = training_lib._trainer_for(m, TrainingSettings(learning_rate=0.001))
-    assert new is not trainer and training_lib._TRAINERS[m] is new  # new step size: new Adam
+    assert new is not trainer and m.trainer is new  # new step size: new Adam
     del new
     ref = weakref.ref(m)
     del m, trainer

@@ -7,7 +7,6 @@ import pytest
 
 import moderl_ocp  # noqa: F401  (sets TF_USE_LEGACY_KERAS before TensorFlow loads)
 from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, load, save, train
-from moderl_ocp.dynamics import training as training_lib
 from moderl_ocp.dynamics.reference import exact_probit_classifier_variance
 from moderl_ocp.envs import (
     QuadcopterNavigation,
@@ -183,7 +182,7 @@ def test_save_load_round_trip_is_exact(paper_model, d0, tmp_path):
 def test_warm_start_retrain_keeps_k_star_and_does_not_retrace(paper_model, d0, scenario_env):
     """Runs last among the paper tests: it continues training the shared fixture model."""
     model, _ = paper_model
-    trainer = training_lib._TRAINERS[model]
+    trainer = model.trainer
     traces = trainer.run_epoch.experimental_get_tracing_count()
     # an "episode" of 300 transitions from states reaching into the turbulent region
     rng = np.random.default_rng(0)
@@ -196,7 +195,7 @@ def test_warm_start_retrain_keeps_k_star_and_does_not_retrace(paper_model, d0, s
     episode = Transitions(states, actions, np.array(nxt), paper_scenario().modes_at(states))
     history = train(model, d0 + episode, QUIET)
     assert trainer.run_epoch.experimental_get_tracing_count() == traces  # no retracing
-    assert training_lib._TRAINERS[model] is trainer  # Adam state carried over
+    assert model.trainer is trainer  # Adam state carried over
     assert np.isfinite(history).all()
     assert model.desired_mode == 0 and model.desired_mode_source == "auto"
     assert model.predict_mode_probability(d0.states)[:, 0].min() >= 0.9

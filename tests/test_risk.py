@@ -182,3 +182,31 @@ def test_agent_settings_hand_the_mode_margin_to_every_plan():
     settings = AgentSettings(mode_margin=0.2, mode_probability="integrated")
     planner = Planner(SCENARIOS["paper"](), settings)
     assert planner._problem(beta=1.0, delta=0.3).mode_margin == 0.2
+
+
+def test_agent_settings_hand_the_pessimism_to_every_plan():
+    """``mode_pessimism`` κ reaches the planner's mode probability: at a state the
+    snapshot's gating has not pinned down, the plan's probability is the closed-form LCB."""
+    from scipy.stats import norm
+
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs.scenario import SCENARIOS
+    from moderl_ocp.export import sparse_gp_function
+    from moderl_ocp.ocp.testing import synthetic_snapshot
+
+    with pytest.raises(ValueError, match=r"mode_pessimism must be a number in \[0, 10\]"):
+        AgentSettings(mode_pessimism=-0.5)
+    snap = synthetic_snapshot()
+    s = np.array([0.4, -0.3])
+    plain = Planner(SCENARIOS["paper"](), AgentSettings())._optimizer(snap, 0.0, 0.3)
+    lcb = Planner(SCENARIOS["paper"](), AgentSettings(mode_pessimism=1.5))._optimizer(
+        snap, 0.0, 0.3
+    )
+    m, v = (float(x) for x in sparse_gp_function(snap.gating)(s))
+    sign = snap.gating_sign
+    p0 = float(plain.model.mode_probability(s, np.zeros((2, 2))))
+    p1 = float(lcb.model.mode_probability(s, np.zeros((2, 2))))
+    assert p0 == pytest.approx(norm.cdf(sign * m / np.sqrt(1 + v)), abs=1e-12)
+    assert p1 == pytest.approx(norm.cdf((sign * m - 1.5 * np.sqrt(v)) / np.sqrt(1 + v)), abs=1e-12)
+    assert p1 < p0 - 0.01  # the state is not pinned down: σ_h > 0 there

@@ -67,7 +67,9 @@ class Planner:
         from moderl_ocp.ocp import ModelFunctions, TrajectoryOptimizer
 
         model = ModelFunctions.from_snapshot(
-            snapshot, mode_probability=self.settings.mode_probability
+            snapshot,
+            mode_probability=self.settings.mode_probability,
+            pessimism=self.settings.mode_pessimism,
         )
         return TrajectoryOptimizer(model, self._problem(beta, delta))
 

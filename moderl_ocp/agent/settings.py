@@ -64,6 +64,10 @@ class AgentSettings:
             probability integrates over N(μ_t, Σ_t + r² I), so a plan keeps about r away
             from where the gating falls steeply, and flat (unexplored) regions are hardly
             affected. 0 (the paper) plans right on the learned 1 − δ contour.
+        mode_pessimism: κ ≥ 0: every plan's mode probability uses the lower confidence bound
+            μ_h − κσ_h of the gating latent (``export.mode_probability``), so a state the
+            data have not pinned down counts as risky while a well-observed one keeps its
+            probability. 0 (the paper) trusts the posterior mean.
         risk: ``per_step`` (paper), ``joint`` (Bonferroni δ/T per step) or ``episode``
             (one summed-risk budget per episode, kept across MPC re-plans; docs/agent.md).
         risk_calibration: ``episode`` only: the rate η of the closed-loop calibration of
@@ -121,6 +125,7 @@ class AgentSettings:
     patience: int = 50
     mode_probability: str = "paper"
     mode_margin: float = 0.0
+    mode_pessimism: float = 0.0
     risk: str = "per_step"
     risk_calibration: float = 0.0
     terminal_delta: float | None = None
@@ -168,6 +173,14 @@ class AgentSettings:
             raise ValueError(
                 f"mode_margin={self.mode_margin} needs mode_probability='integrated'; "
                 f"got mode_probability={self.mode_probability!r}"
+            )
+        if not (_is_number(self.mode_pessimism) and 0 <= self.mode_pessimism <= 10):
+            raise ValueError(
+                f"mode_pessimism must be a number in [0, 10]; got {self.mode_pessimism!r}"
+            )
+        if self.mode_pessimism != 0 and self.num_experts != 2:
+            raise ValueError(
+                f"mode_pessimism={self.mode_pessimism} needs num_experts=2 (probit gating)"
             )
         if self.mpc_horizon not in HORIZON_MODES:
             raise ValueError(

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import TYPE_CHECKING
 
 import gpflow
 import numpy as np
@@ -40,7 +41,9 @@ import tensorflow_probability as tfp
 from gpflow.inducing_variables import SharedIndependentInducingVariables
 from gpflow.kernels import SeparateIndependent
 
-from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
+if TYPE_CHECKING:  # for types only, so that model.py can import this module
+    from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
+
 
 ESTIMATORS = ("auto", "quadrature", "monte_carlo")
 #: Largest tensor-product grid "auto" uses before falling back to Monte Carlo.

@@ -17,6 +17,7 @@ from gpflow.inducing_variables import InducingPoints, SharedIndependentInducingV
 from gpflow.kernels import SeparateIndependent, SquaredExponential
 from gpflow.utilities import set_trainable
 
+from moderl_ocp.dynamics import predictions
 from moderl_ocp.dynamics._checks import as_matrix, positive_float, positive_int
 
 if TYPE_CHECKING:
@@ -127,6 +128,10 @@ class MixtureOfSVGPExperts(gpflow.Module):
             with a probit ``Bernoulli`` likelihood and Pr(α = 0 | s) = Φ(μ_h / √(1 + σ²_h)),
             Pr(α = 1 | s) = 1 − Pr(α = 0 | s). K > 2: K latent GPs with a softmax.
 
+        trainer: what :func:`~moderl_ocp.dynamics.train` keeps between calls, owned by the
+            model: Adam's state and the compiled epoch function (None before the first
+            training; :func:`~moderl_ocp.dynamics.optimizer_state` reads it).
+
     Use :meth:`from_transitions` to build one from data. The desired mode k* is
     :attr:`desired_mode`; see there for when it is determined.
 
@@ -169,6 +174,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
         self.gating = gating
         self._fix_gating_kernel = bool(fix_gating_kernel)
         self._fix_undesired_noise = bool(fix_undesired_noise)
+        self.trainer: Any = None  # set by dynamics.training.train
         if desired_mode is None:
             self._desired_mode, self._desired_mode_source = 0, "pending"
         else:
@@ -466,54 +472,38 @@ class MixtureOfSVGPExperts(gpflow.Module):
     # moderl_ocp.dynamics.predictions.
     def predict_mode_probability(self, states: np.ndarray, **kwargs: Any) -> np.ndarray:
         """(N, Ds) states → (N, K) Pr(α = k | s). See :func:`.predictions.mode_probability`."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.mode_probability(self, states, **kwargs)
 
     def predict_gating(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, Ds) → mean, variance (N, G) of the gating function(s) h (epistemic)."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.gating_moments(self, states)
 
     def predict_mode_entropy(self, states: np.ndarray, **kwargs: Any) -> np.ndarray:
         """(N, Ds) → (N,) entropy (nats) of the mode indicator α (aleatoric)."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.mode_entropy(self, states, **kwargs)
 
     def predict_experts_f(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, D) ŝ → mean, variance (K, N, P) of every f_k (epistemic)."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.experts_f(self, inputs)
 
     def predict_experts_delta(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, D) ŝ → mean, variance (K, N, P) of Δs under each expert (epistemic + noise)."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.experts_delta(self, inputs)
 
     def predict_next_state(
         self, states: np.ndarray, actions: np.ndarray, **kwargs: Any
     ) -> tuple[np.ndarray, np.ndarray]:
         """Mean and variance (N, Ds) of s' under the full mixture."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.next_state_moments(self, states, actions, **kwargs)
 
     def predict_responsibilities(
         self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray
     ) -> np.ndarray:
         """(N,) transitions → (N, K) Pr(α = k | s, a, s'). See :func:`.predictions.responsibilities`."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.responsibilities(self, states, actions, next_states)
 
     def sample_next_state(
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator | int | None = None
     ) -> np.ndarray:
         """One sample (N, Ds) of s' under the full mixture (mode, then Δs)."""
-        from moderl_ocp.dynamics import predictions
-
         return predictions.sample_next_state(self, states, actions, rng=rng)

@@ -7,13 +7,17 @@ numpy arrays.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import tensorflow as tf
 from scipy.special import ndtr
 
 from moderl_ocp.dynamics._checks import as_matrix, positive_int
 from moderl_ocp.dynamics.elbo import experts_marginals, gating_marginals
-from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
+
+if TYPE_CHECKING:  # for types only, so that model.py can import this module
+    from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
 
 
 def experts_f(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -125,7 +125,7 @@ class _Trainer:
         batch_size = settings.batch_size
         variables, optimizer, generator = self.variables, self.optimizer, self.generator
         d, p = model.input_dim, model.state_dim
-        # a weak reference, so the trainer (stored per model) does not keep the model alive
+        # a weak reference: the model owns its trainer, and the trainer must not own it back
         model_ref = weakref.ref(model)
 
         # autograph=False: the loop is an explicit tf.while_loop, and converting GPflow's
@@ -169,17 +169,19 @@ class _Trainer:
         )
 
 
-# One trainer per model, reused by later train() calls so that Adam's state and the
-# compiled graph carry over (the data set may grow: the graph has a None batch axis).
-# Changing a _GRAPH_FIELDS setting or the trainable set starts a new trainer (fresh Adam).
-_TRAINERS: weakref.WeakKeyDictionary[MixtureOfSVGPExperts, _Trainer] = weakref.WeakKeyDictionary()
+def _trainer_of(model: MixtureOfSVGPExperts) -> _Trainer | None:
+    """The trainer the model owns (``model.trainer``), None before its first training."""
+    return model.trainer
 
 
 def _trainer_for(model: MixtureOfSVGPExperts, settings: TrainingSettings) -> _Trainer:
-    trainer = _TRAINERS.get(model)
+    """The model's own trainer, reused by later train() calls so that Adam's state and the
+    compiled graph carry over (the data set may grow: the graph has a None batch axis).
+    Changing a _GRAPH_FIELDS setting or the trainable set gives it a new one (fresh Adam)."""
+    trainer = _trainer_of(model)
     if trainer is None or not trainer.matches(model, settings):
         trainer = _Trainer(model, settings)
-        _TRAINERS[model] = trainer
+        model.trainer = trainer
     return trainer
 
 
@@ -191,7 +193,7 @@ def optimizer_state(model: MixtureOfSVGPExperts) -> dict[str, np.ndarray]:
     and give it to :func:`restore_optimizer_state` after loading, so that training
     continues exactly as if the process had not stopped.
     """
-    trainer = _TRAINERS.get(model)
+    trainer = _trainer_of(model)
     # a trainer whose variables are no longer the model's trainable set (e.g. k* was
     # determined after the first training, which changes what is fixed) is stale: the next
     # train() starts a fresh Adam, so there is no state to carry over
@@ -204,7 +206,7 @@ def reset_optimizer_state(model: MixtureOfSVGPExperts) -> None:
     """Zero the Adam moments and step count of ``model``'s trainer (keeping its compiled
     graph), e.g. after :func:`moderl_ocp.dynamics.inducing.refresh_gating_inducing` has
     moved variables to values the old moments no longer describe."""
-    trainer = _TRAINERS.get(model)
+    trainer = _trainer_of(model)
     if trainer is None:
         return
     for var in trainer.optimizer.variables:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from moderl_ocp.checks import finite_number
 from moderl_ocp.export.moments import _check_snapshot, moment_matching_expr
 from moderl_ocp.export.record import ModelSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_expr
@@ -29,7 +30,10 @@ def require_binary_gating(snapshot: ModelSnapshot) -> None:
 
 
 def mode_probability(
-    snapshot: ModelSnapshot, variant: str = "paper", name: str | None = None
+    snapshot: ModelSnapshot,
+    variant: str = "paper",
+    name: str | None = None,
+    pessimism: float = 0.0,
 ) -> ca.Function:
     """Pr(α = k* | state distribution) as a CasADi Function.
 
@@ -41,7 +45,13 @@ def mode_probability(
       symmetric PSD; other inputs are guarded by :func:`~moderl_ocp.export.spd.psd_guard`.
 
     ``sign`` = ``snapshot.gating_sign`` (+1 when k* = 0, as Pr(α = 0 | h) = Φ(h)).
+
+    ``pessimism`` κ ≥ 0 lowers the gating latent by κ epistemic standard deviations:
+    Φ((sign · μ_h − κ σ_h) / √(1 + σ²_h)), a lower confidence bound that leaves states the
+    data pin down alone (σ_h ≈ 0) and pulls unexplored ones (σ_h ≈ 1) towards 0. κ = 0 is
+    the probability itself.
     """
+    finite_number("pessimism", pessimism, low=0)
     snapshot = _check_snapshot(snapshot)
     if variant not in MODE_PROBABILITY_VARIANTS:
         raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
@@ -53,7 +63,10 @@ def mode_probability(
         m, v = sparse_gp_expr(snapshot.gating, mu)
     else:
         m, v, _ = moment_matching_expr(snapshot.gating, mu, psd_guard(Ds)(S_in))
-    prob = normal_cdf(snapshot.gating_sign * m / ca.sqrt(1.0 + v))
+    lower = snapshot.gating_sign * m
+    if pessimism > 0:
+        lower = lower - float(pessimism) * ca.sqrt(ca.fmax(v, 0.0))
+    prob = normal_cdf(lower / ca.sqrt(1.0 + v))
     return ca.Function(
         name or f"mode_probability_{variant}", [mu, S_in], [prob], ["mean", "cov"], ["prob"]
     )

@@ -154,12 +154,16 @@ class ModelFunctions:
         )
 
     @classmethod
-    def from_snapshot(cls, snapshot: Any, mode_probability: str = "paper") -> ModelFunctions:
+    def from_snapshot(
+        cls, snapshot: Any, mode_probability: str = "paper", pessimism: float = 0.0
+    ) -> ModelFunctions:
         """Functions of an exported model (a :class:`moderl_ocp.export.ModelSnapshot`).
 
         Args:
             snapshot: the model snapshot.
             mode_probability: ``paper`` or ``integrated`` (see ``export.mode_probability``).
+            pessimism: κ ≥ 0, the mode probability's lower confidence bound on the gating
+                latent (``export.mode_probability``); 0 is the probability itself.
         """
         from moderl_ocp import export
 
@@ -173,7 +177,7 @@ class ModelFunctions:
                 scenario = None
 
         def prob_builder(variant: str) -> ca.Function:
-            return export.mode_probability(snapshot, variant=variant)
+            return export.mode_probability(snapshot, variant=variant, pessimism=pessimism)
 
         def entropy(kind: str, num_points: int) -> ca.Function:
             return export.gating_entropy(snapshot, kind=kind, num_points=num_points)

@@ -228,6 +228,8 @@ def check_solver_scalars(settings: Any) -> None:
         finite_number(
             "SolverSettings.objective_scale", settings.objective_scale, low=0, low_open=True
         )
+    if settings.max_wall_time is not None:
+        finite_number("SolverSettings.max_wall_time", settings.max_wall_time, low=0, low_open=True)
     if not isinstance(settings.jit, bool):
         raise TypeError(f"SolverSettings.jit must be true or false; got {settings.jit!r}")
     try:

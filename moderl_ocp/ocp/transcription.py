@@ -31,6 +31,7 @@ from moderl_ocp.ocp.problem import (
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
+from moderl_ocp.ocp.wallclock import WALL_TIME_STATUS, WallClock
 
 _FAILED = "Solver_Exception"
 
@@ -223,12 +224,16 @@ class TrajectoryOptimizer:
         if st.jit:
             plugin.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
         plugin.update(st.plugin_options)
+        self._clock: WallClock | None = None
         if st.solver == "ipopt":
             ipopt = st.ipopt_dict()
             self._ipopt_options = ipopt
             opti.solver("ipopt", plugin, ipopt)
         else:
             plugin.update(st.sqp_dict())
+            if st.max_wall_time is not None:
+                self._clock = WallClock(opti.nx, opti.ng, st.max_wall_time)
+                plugin["iteration_callback"] = self._clock
             opti.solver("sqpmethod", plugin)
         self.opti = opti
         self._budget = float(prob.delta)
@@ -496,6 +501,9 @@ class TrajectoryOptimizer:
         else:
             self.opti.set_initial(self.opti.lam_g, np.zeros(self.opti.ng))
         lam = None
+        clock = self._clock
+        if clock is not None:
+            clock.start()
         t0 = time.perf_counter()
         try:
             sol = self.opti.solve()
@@ -514,6 +522,8 @@ class TrajectoryOptimizer:
             if not np.isfinite(actions).all():
                 actions = guess.copy()
         stats["t_wall_solve"] = time.perf_counter() - t0
+        if clock is not None and clock.fired:
+            stats["return_status"], stats["success"] = WALL_TIME_STATUS, False
         return actions, stats, lam
 
     def _warm_start_optimizer(self) -> TrajectoryOptimizer:
