@@ -185,6 +185,8 @@ def test_lam_g_checked(optimizer, lam_g, match):
         (dict(delta=np.nan), "delta"),
         (dict(state_margin=np.nan), "state_margin"),
         (dict(desired_mode=np.nan), "desired_mode"),
+        (dict(Q=1e200), r"OCPProblem.Q entries must be at most 1e\+12 in magnitude"),
+        (dict(H=(1.0, -1e15)), r"OCPProblem.H entries must be at most 1e\+12"),
     ],
 )
 def test_problem_fields_refused(changes, match):

@@ -392,6 +392,4 @@ def _min_d0(settings: AgentSettings) -> int:
     return max(settings.num_inducing_experts, settings.num_inducing_gating)
 
 
-def read_metrics(run_dir: str | Path) -> list[dict]:
-    """The metrics of a run directory (one dict per completed episode)."""
-    return rundir.read_metrics_file(Path(run_dir) / "metrics.jsonl")
+read_metrics = rundir.read_metrics  # the documented name, kept here

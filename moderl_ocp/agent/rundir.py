@@ -7,8 +7,8 @@
   run gets "run DIR is in use by pid N". The kernel drops the lock when its process
   exits, so the lock file of a dead process is simply taken over.
 * ``read_*`` verify every file of a run directory as they read it (JSON syntax, npz
-  integrity and keys, the checkpoint's ``state.json`` fields and types) and name the file
-  and what is wrong in a ``ValueError``; :func:`verified_checkpoint` refuses a run whose
+  integrity and keys: :mod:`moderl_ocp.runfiles`; here the checkpoint's ``state.json``
+  fields and types) and name the file and what is wrong in a ``ValueError``; :func:`verified_checkpoint` refuses a run whose
   checkpoint is incomplete instead of silently restarting it.
 """
 
@@ -25,7 +25,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from moderl_ocp.runfiles import (  # the verified reads, re-exported
+    DamagedRunError,
+    read_json,
+    read_metrics,
+    read_metrics_file,
+    read_npz,
+    read_snapshot,
+    read_transitions,
+)
 
 LOCK_FILE = ".lock"
 SETTINGS_FILE = "settings.json"
@@ -34,12 +42,23 @@ CHECKPOINT = "checkpoint"
 CHECKPOINT_FILES = ("state.json", "data.npz", "model/config.json", "model/params.npz")
 
 
+__all__ = [
+    "CHECKPOINT",
+    "DamagedRunError",
+    "RunInUseError",
+    "RunLock",
+    "checkpoint_dir",
+    "read_json",
+    "read_metrics",
+    "read_metrics_file",
+    "read_npz",
+    "read_snapshot",
+    "read_transitions",
+]
+
+
 class RunInUseError(ValueError):
     """Another live process holds the run directory's lock."""
-
-
-class DamagedRunError(ValueError):
-    """A file of a run directory is missing, truncated or malformed."""
 
 
 # ----------------------------------------------------------------------------- lock
@@ -176,82 +195,6 @@ def lock_existing_run(run_dir: str | os.PathLike) -> RunLock:
     return RunLock(run_dir)
 
 
-# --------------------------------------------------------------------- verified reads
-def read_json(path: str | os.PathLike, kind: type = dict) -> Any:
-    """The JSON content of ``path`` (an object by default), or a DamagedRunError naming it."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path} is missing") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise DamagedRunError(f"{path} cannot be read: {err}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise DamagedRunError(
-            f"{path} is damaged (truncated or not JSON: {err.msg}, line {err.lineno} "
-            f"column {err.colno})"
-        ) from None
-    if not isinstance(data, kind):
-        raise DamagedRunError(
-            f"{path} must hold a JSON {'object' if kind is dict else kind.__name__}; "
-            f"got {type(data).__name__}"
-        )
-    return data
-
-
-def read_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
-    """Every array of an ``.npz`` file (read in full, so a truncated file is detected), or a
-    DamagedRunError naming the file and what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} is missing")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: np.array(data[k]) for k in data.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
-        raise DamagedRunError(
-            f"{path} is damaged (truncated or not an .npz file: {type(err).__name__}: {err})"
-        ) from None
-    missing = [k for k in required if k not in arrays]
-    if missing:
-        raise DamagedRunError(f"{path} lacks the arrays {missing}; it holds {sorted(arrays)}")
-    return arrays
-
-
-def read_metrics_file(path: str | os.PathLike) -> list[dict]:
-    """The lines of a ``metrics.jsonl`` (one object per line), each verified."""
-    path = Path(path)
-    if not path.exists():
-        return []
-    out = []
-    for i, line in enumerate(path.read_text().splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            item = json.loads(line)
-        except json.JSONDecodeError as err:
-            raise DamagedRunError(f"{path} line {i} is damaged ({err.msg})") from None
-        if not isinstance(item, dict):
-            raise DamagedRunError(f"{path} line {i} must be a JSON object")
-        out.append(item)
-    return out
-
-
-def read_transitions(path: str | os.PathLike):
-    """A :class:`~moderl_ocp.envs.Transitions` file, verified (see :func:`read_npz`)."""
-    from moderl_ocp.envs import Transitions
-
-    arrays = read_npz(path, required=("states", "actions", "next_states"))
-    try:
-        return Transitions(
-            arrays["states"], arrays["actions"], arrays["next_states"], arrays.get("modes")
-        )
-    except (TypeError, ValueError) as err:
-        raise DamagedRunError(f"{path} does not hold valid transitions: {err}") from None
-
-
 def read_settings(path: str | os.PathLike, missing_ok: bool = True) -> tuple[dict, Any]:
     """(raw dict, AgentSettings) of a run's ``settings.json``; errors name the file."""
     from moderl_ocp.agent.settings import AgentSettings
@@ -383,19 +326,3 @@ def verified_checkpoint(run_dir: str | os.PathLike) -> Path | None:
             "every episode): restore the checkpoint or start a new run"
         )
     return None
-
-
-def read_snapshot(directory: str | os.PathLike):
-    """A run's per-episode model snapshot (:func:`moderl_ocp.export.load_snapshot`), with a
-    damaged file reported as a DamagedRunError naming the directory."""
-    from moderl_ocp.export import load_snapshot
-
-    directory = Path(directory)
-    read_json(directory / "snapshot.json")
-    read_npz(directory / "snapshot.npz")
-    try:
-        return load_snapshot(directory)
-    except FileNotFoundError:
-        raise
-    except (ValueError, KeyError, TypeError, zipfile.BadZipFile, OSError) as err:
-        raise DamagedRunError(f"{directory}: {err}") from None

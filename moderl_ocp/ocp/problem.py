@@ -45,6 +45,11 @@ def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]
     return tuple(float(v) for v in finite_vector(f"OCPProblem.{name}", value, size))
 
 
+#: Largest magnitude of a weight-matrix entry: beyond it, T·eᵀQe overflows float64 for
+#: states of ordinary size and the objective scaling degenerates.
+MAX_WEIGHT = 1e12
+
+
 def _matrix(name: str, value: Any, size: int, definite: bool) -> tuple[tuple[float, ...], ...]:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 0:
@@ -58,6 +63,11 @@ def _matrix(name: str, value: Any, size: int, definite: bool) -> tuple[tuple[flo
         )
     if not np.isfinite(arr).all() or not np.allclose(arr, arr.T):
         raise ValueError(f"OCPProblem.{name} must be finite and symmetric; got {arr.tolist()}")
+    if np.abs(arr).max() > MAX_WEIGHT:
+        raise ValueError(
+            f"OCPProblem.{name} entries must be at most {MAX_WEIGHT:g} in magnitude (larger "
+            f"weights overflow the cost); got {np.abs(arr).max():g}"
+        )
     eig = np.linalg.eigvalsh(arr).min()
     if (definite and eig <= 0) or eig < -1e-12:
         kind = "positive definite" if definite else "positive semi-definite"

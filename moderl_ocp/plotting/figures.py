@@ -67,15 +67,15 @@ def plot_episode_panels(
 ):
     """Paper Fig. 2: for chosen episodes, mode-probability contours, the δ level set, the
     GP-predicted trajectory (mean and 2σ ellipses), the executed one and the true region."""
-    from moderl_ocp.agent import rundir
-    from moderl_ocp.agent.loop import read_metrics
+    from moderl_ocp import runfiles
     from moderl_ocp.envs import get_scenario
+    from moderl_ocp.runfiles import read_metrics
 
     run_dir = Path(run_dir)
     metrics = read_metrics(run_dir)
     if not metrics:
         raise ValueError(f"{run_dir} has no completed episodes to plot")
-    settings = rundir.read_json(run_dir / "settings.json")
+    settings = runfiles.read_json(run_dir / "settings.json")
     scenario = get_scenario(settings["scenario"])
     n = len(metrics)
     if episodes is None:
@@ -88,8 +88,8 @@ def plot_episode_panels(
     fig, axes = _subplots(1, len(episodes), figsize=(4.2 * len(episodes), 4.4), squeeze=False)
     cs = None
     for ax, ep in zip(axes[0], episodes, strict=True):
-        snap = rundir.read_snapshot(run_dir / "snapshots" / f"ep_{ep:03d}")
-        data = rundir.read_npz(run_dir / "episodes" / f"ep_{ep:03d}.npz")
+        snap = runfiles.read_snapshot(run_dir / "snapshots" / f"ep_{ep:03d}")
+        data = runfiles.read_npz(run_dir / "episodes" / f"ep_{ep:03d}.npz")
         m = metrics[ep]
         # the per-step level: 1 − δ, or 1 − δ/T with risk="joint"
         delta_t = m["delta"] / scenario.horizon if settings.get("risk") == "joint" else m["delta"]
@@ -205,9 +205,9 @@ def plot_training_curves(groups: Mapping[str, Sequence[Sequence[dict]]]):
 
 def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list[Path]:
     """All figures of one run into ``run_dir/figures``; returns the written paths."""
-    from moderl_ocp.agent import rundir
-    from moderl_ocp.agent.loop import read_metrics
+    from moderl_ocp import runfiles
     from moderl_ocp.envs import get_scenario
+    from moderl_ocp.runfiles import read_metrics
 
     run_dir = Path(run_dir)
     out = run_dir / "figures"
@@ -216,11 +216,11 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     fig_r, fig_v = plot_training_curves({run_dir.name: [metrics]})
     written += save_figure(fig_r, out / "fig5_returns")
     written += save_figure(fig_v, out / "fig8_violations")
-    settings = rundir.read_json(run_dir / "settings.json")
+    settings = runfiles.read_json(run_dir / "settings.json")
     scenario = get_scenario(settings["scenario"])
     last = len(metrics) - 1
-    snap = rundir.read_snapshot(run_dir / "snapshots" / f"ep_{last:03d}")
+    snap = runfiles.read_snapshot(run_dir / "snapshots" / f"ep_{last:03d}")
     ckpt = run_dir / "checkpoint" / "data.npz"
-    states = rundir.read_transitions(ckpt).states if ckpt.exists() else None
+    states = runfiles.read_transitions(ckpt).states if ckpt.exists() else None
     written += save_figure(plot_entropy_maps(snap, scenario, states), out / "fig4_entropies")
     return written

@@ -1,0 +1,153 @@
+"""The shape of the package, read from its source with ``ast``: no import cycle between
+modules and no import from a lower layer to a higher one (docs/architecture.md).
+
+Every ``import`` counts, at module level or inside a function (a lazy import is still a
+dependency); imports under ``if TYPE_CHECKING:`` do not run and are left out.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "moderl_ocp"
+
+#: Layers from the bottom up: a module may import its own layer and the ones below it.
+LAYERS: list[set[str]] = [
+    {"words", "checks", "atomic", "_quiet"},
+    {"envs", ""},  # "" is the package root: it registers the environments
+    {"dynamics"},
+    {"export"},
+    {"ocp", "rollout"},
+    {"runfiles"},
+    {"plotting"},
+    {"agent"},
+    {"cli"},
+]
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def _resolve(name: str) -> str:
+    """The module a dotted name refers to: itself if it is a module, else its parent."""
+    path = PACKAGE.parent / name.replace(".", "/")
+    if path.with_suffix(".py").exists() or path.is_dir():
+        return name
+    return name.rsplit(".", 1)[0]
+
+
+def _imports(path: Path) -> set[str]:
+    module = _module_name(path)
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    found: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _is_type_checking(child):
+                for other in child.orelse:
+                    visit(other)
+                continue
+            if isinstance(child, ast.Import):
+                found.update(_resolve(a.name) for a in child.names)
+            elif isinstance(child, ast.ImportFrom):
+                base = child.module or ""
+                if child.level:
+                    parts = package.split(".")[: len(package.split(".")) - child.level + 1]
+                    base = ".".join(parts + ([child.module] if child.module else []))
+                for alias in child.names:
+                    found.add(_resolve(f"{base}.{alias.name}"))
+            visit(child)
+
+    visit(ast.parse(path.read_text()))
+    return {m for m in found if m == "moderl_ocp" or m.startswith("moderl_ocp.")} - {module}
+
+
+GRAPH = {_module_name(p): _imports(p) for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _layer(module: str) -> int:
+    top = module.split(".")[1] if "." in module else ""
+    for i, names in enumerate(LAYERS):
+        if top in names:
+            return i
+    raise AssertionError(f"{module} belongs to no layer of LAYERS: add its package there")
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def strongconnect(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in graph:
+                continue
+            if w not in index:
+                strongconnect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strongconnect(v)
+    return out
+
+
+def test_the_graph_is_read():
+    """The reader sees the imports it must (else the checks below would pass vacuously)."""
+    assert "moderl_ocp.dynamics.predictions" in GRAPH["moderl_ocp.dynamics.model"]
+    assert "moderl_ocp.agent.rundir" in GRAPH["moderl_ocp.agent.loop"]
+    assert "moderl_ocp.runfiles" in GRAPH["moderl_ocp.plotting.figures"]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_cycles():
+    assert _cycles(GRAPH) == []
+
+
+@pytest.mark.parametrize("module", sorted(GRAPH))
+def test_no_import_runs_up_a_layer(module):
+    mine = _layer(module)
+    upward = sorted(t for t in GRAPH[module] if _layer(t) > mine)
+    assert upward == [], f"{module} (layer {mine}) imports higher layers: {upward}"
+
+
+def test_plotting_does_not_import_the_agent():
+    reachable, todo = set(), ["moderl_ocp.plotting"]
+    while todo:
+        for dep in GRAPH.get(todo.pop(), ()):
+            if dep not in reachable:
+                reachable.add(dep)
+                todo.append(dep)
+    assert not any(m.startswith("moderl_ocp.agent") for m in reachable)
