@@ -185,6 +185,7 @@ def test_lam_g_checked(optimizer, lam_g, match):
         (dict(delta=np.nan), "delta"),
         (dict(state_margin=np.nan), "state_margin"),
         (dict(desired_mode=np.nan), "desired_mode"),
+        (dict(start=(1e300, 0.0), state_low=None, state_high=None), "overflows float64"),
         (dict(Q=1e200), r"OCPProblem.Q entries must be at most 1e\+12 in magnitude"),
         (dict(H=(1.0, -1e15)), r"OCPProblem.H entries must be at most 1e\+12"),
     ],

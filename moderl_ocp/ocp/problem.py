@@ -233,6 +233,17 @@ class OCPProblem:
         if self.state_low is not None:  # a start or target outside the domain is a mistake
             in_box("OCPProblem.start", self.start, self.state_low, self.state_high)
             in_box("OCPProblem.target", self.target, self.state_low, self.state_high)
+        e0 = np.array(self.start) - np.array(self.target)
+        with np.errstate(over="ignore", invalid="ignore"):
+            cost0 = self.horizon * float(e0 @ np.array(self.Q) @ e0) + float(
+                e0 @ np.array(self.H) @ e0
+            )
+        if not math.isfinite(cost0):
+            raise ValueError(
+                "OCPProblem: the cost of standing still, T·eᵀQe + eᵀHe with e = start − target, "
+                f"overflows float64 (start {list(self.start)}, target {list(self.target)}); "
+                "rescale the states or the weights"
+            )
         for name in ("state_margin", "state_backoff", "mode_margin"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
