@@ -35,12 +35,10 @@ class MPCSettings:
         recovery_margin: see ``recovery``.
         recovery_steps: how many steps of the plan get the lowered level (≥ 1), or
             ``None`` (default): the whole horizon. 1 requires the plan to be back inside the
-            δ-region from its second step on; in the ModeRL sweeps that was slower to reach
-            the target (3 of 5 seeds within 20 episodes against 5 of 5) and did not lower
-            the violations (56 % against 53 % of episodes).
+            δ-region from its second step on (docs/ocp.md compares the two).
         repair_guess: if True, a shifted plan that violates the constraint from the new
             state is replaced by the §5.1 fake-target warm start; if False (default,
-            measured faster) it is handed to IPOPT as it is.
+            faster, docs/ocp.md) it is handed to IPOPT as it is.
         warm_start_multipliers: also shift the previous constraint multipliers and start
             IPOPT from them (``warm_start_init_point=yes`` and the ``warm_start_ipopt``
             options are added to the solver settings of the MPC's optimizers).

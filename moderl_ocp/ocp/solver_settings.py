@@ -31,13 +31,12 @@ class SolverSettings:
             to ``casadi`` when ``hessian="exact"`` or ``jit=True``.
         max_iter: IPOPT iteration limit.
         tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
-            objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
-            the iterations, see docs/ocp.md).
+            objective scaled to O(1); docs/ocp.md measures 1e-4 against 1e-6).
         constr_viol_tol: IPOPT ``constr_viol_tol`` (absolute constraint violation at
             convergence); tight so that the mode constraint holds to ≤ 1e-6.
         acceptable_tol: IPOPT ``acceptable_tol``.
         acceptable_iter: IPOPT ``acceptable_iter`` (0, the default, disables the
-            "acceptable level" stop, which ended moderl solves at visibly worse objectives).
+            "acceptable level" stop, which ends moderl solves at worse objectives).
         print_level: IPOPT ``print_level`` (0 = silent).
         objective_scale: the objective is multiplied by this before it is handed to the
             solver. None = automatic: 1 / max(1, cost of the start state held for the
@@ -63,8 +62,8 @@ class SolverSettings:
             against Monte Carlo. The approximations need a model built from a snapshot.
         lbfgs_history: IPOPT ``limited_memory_max_history`` (the number of L-BFGS pairs).
             ``"auto"`` (default): IPOPT's 6 for small problems (T·Ds ≤ ``small_size``), 50
-            above (moderl at T = 60: 77 instead of 150 iterations; the 4-state point mass
-            39 instead of 61).
+            above (fewer iterations on long horizons, docs/ocp.md "Defaults and how cost
+            grows").
         small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
             values (default 40).
         jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
