@@ -215,3 +215,18 @@ def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
         np.load(tmp_path / "run" / "episodes" / "ep_001.npz")["states"], rtol=1e-9, atol=1e-12,
     )  # fmt: skip
     assert resumed.state.metrics[1]["risk_budget"] == pytest.approx(expected)
+
+
+def test_per_step_calibration_sets_the_next_episode_delta(tmp_path):
+    """With ``risk=per_step`` the calibration moves δ itself: episode 1 plans at
+    δ · exp(η (δ − v̂_0)/δ), v̂_0 the agent's own verdict on episode 0, capped at ½."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    eta = 0.3
+    settings = TINY_SETTINGS.replace(episodes=2, seed=3, risk_calibration=eta)
+    metrics = ModeRLRun.start(settings, tmp_path / "run").run()
+    v0 = float(metrics[0]["inferred_violation"])
+    expected = min(settings.delta * np.exp(eta * (settings.delta - v0) / settings.delta), 0.5)
+    assert metrics[0]["delta"] == pytest.approx(settings.delta)
+    assert metrics[1]["delta"] == pytest.approx(expected)
+    assert metrics[1]["risk_budget"] is None

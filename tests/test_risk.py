@@ -210,3 +210,13 @@ def test_agent_settings_hand_the_pessimism_to_every_plan():
     assert p0 == pytest.approx(norm.cdf(sign * m / np.sqrt(1 + v)), abs=1e-12)
     assert p1 == pytest.approx(norm.cdf((sign * m - 1.5 * np.sqrt(v)) / np.sqrt(1 + v)), abs=1e-12)
     assert p1 < p0 - 0.01  # the state is not pinned down: σ_h > 0 there
+
+
+def test_calibrated_delta_moves_per_step_levels_only():
+    from moderl_ocp.agent.risk import MAX_CALIBRATED_DELTA, calibrated_delta
+
+    assert calibrated_delta("per_step", 0.3, np.log(0.5), False) == pytest.approx(0.15)
+    assert calibrated_delta("joint", 0.1, np.log(2.0), False) == pytest.approx(0.2)
+    assert calibrated_delta("per_step", 0.3, 5.0, False) == MAX_CALIBRATED_DELTA  # capped
+    assert calibrated_delta("per_step", 0.3, -1.0, True) == 0.3  # exploiting: as set
+    assert calibrated_delta("episode", 0.3, -1.0, False) == 0.3  # the budget carries it

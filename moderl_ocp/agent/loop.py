@@ -39,7 +39,12 @@ from moderl_ocp.agent.checkpoint import (
 )
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.planning import Planner
-from moderl_ocp.agent.risk import calibration_step, inferred_violation, risk_budget
+from moderl_ocp.agent.risk import (
+    calibrated_delta,
+    calibration_step,
+    inferred_violation,
+    risk_budget,
+)
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import QuadcopterNavigation, Transitions, collect_initial_dataset, get_scenario
 
@@ -238,6 +243,8 @@ class ModeRLRun:
         delta = self.settings.delta_schedule(i)
         if exploit and self.settings.exploit_delta is not None:
             delta = float(self.settings.exploit_delta)
+        target_delta = delta  # what the calibration steers the episode frequency to
+        delta = calibrated_delta(self.settings.risk, delta, self.state.risk_log_offset, exploit)
         budget = risk_budget(
             self.settings.risk, delta, self.state.risk_log_offset, self.scenario.horizon, exploit
         )
@@ -287,7 +294,7 @@ class ModeRLRun:
             self.state.agent_succeeded = True  # what the agent itself can tell
         if self.settings.risk_calibration > 0:
             self.state.risk_log_offset += calibration_step(
-                self.settings.risk_calibration, delta, inferred
+                self.settings.risk_calibration, target_delta, inferred
             )
         self.state.env_rng = to_jsonable(self.env.np_random.bit_generator.state)
         self._checkpoint()

@@ -1,5 +1,5 @@
-"""The agent's closed-loop risk bookkeeping for ``risk="episode"``: the calibrated budget
-and the label-free judgement of whether an episode left the desired mode (docs/agent.md)."""
+"""The agent's closed-loop risk bookkeeping: the calibrated summed-risk budget
+(``risk="episode"``), the calibrated per-step δ (``per_step``, ``joint``) and the label-free judgement of whether an episode left the desired mode (docs/agent.md)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,20 @@ def risk_budget(
     if exploit:
         return float(delta)
     return float(delta * min(math.exp(log_offset), horizon))
+
+
+#: The largest per-step δ the calibration hands out: a level 1 − δ ≥ ½ keeps "the desired
+#: mode is the likelier one" at every planned state.
+MAX_CALIBRATED_DELTA = 0.5
+
+
+def calibrated_delta(risk: str, delta: float, log_offset: float, exploit: bool) -> float:
+    """``per_step``/``joint``: the δ of this episode's levels, δ_i · exp(log_offset), at most
+    :data:`MAX_CALIBRATED_DELTA` (δ_i itself when exploiting or for ``episode``, whose
+    budget carries the calibration instead)."""
+    if risk == "episode" or exploit:
+        return float(delta)
+    return float(min(delta * math.exp(log_offset), max(MAX_CALIBRATED_DELTA, delta)))
 
 
 def calibration_step(rate: float, delta: float, violated: bool) -> float:

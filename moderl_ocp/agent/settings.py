@@ -70,8 +70,9 @@ class AgentSettings:
             probability. 0 (the paper) trusts the posterior mean.
         risk: ``per_step`` (paper), ``joint`` (Bonferroni δ/T per step) or ``episode``
             (one summed-risk budget per episode, kept across MPC re-plans; docs/agent.md).
-        risk_calibration: ``episode`` only: the rate η of the closed-loop calibration of
-            the summed-risk budget, b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j) / δ_j), where
+        risk_calibration: the rate η of the closed-loop calibration: with ``episode`` of
+            the summed-risk budget, with ``per_step``/``joint`` of the δ of the levels
+            (capped at ½), b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j) / δ_j), where
             v̂_j ∈ {0, 1} says whether the agent *inferred* from episode j's transitions
             (the model's responsibilities) that it left the desired mode. The budget grows
             after safe episodes and shrinks after violating ones; over N episodes the
@@ -191,10 +192,6 @@ class AgentSettings:
         if not (_is_number(self.risk_calibration) and 0 <= self.risk_calibration < 100):
             raise ValueError(
                 f"risk_calibration must be a number in [0, 100); got {self.risk_calibration!r}"
-            )
-        if self.risk_calibration > 0 and self.risk != "episode":
-            raise ValueError(
-                f"risk_calibration={self.risk_calibration} needs risk='episode'; got risk={self.risk!r}"
             )
         if self.exploit_after not in (None, "success", "reached"):
             raise ValueError(
