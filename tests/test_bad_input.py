@@ -149,6 +149,12 @@ def test_a_solve_over_its_wall_time_stops_as_a_failure(solver):
     res = TrajectoryOptimizer(model, problem, limited).solve()
     assert res.status == "Maximum_WallTime_Exceeded" and not res.success
     assert res.iterations < free.iterations
+    # one deadline for the whole solve(): the §5.1 warm-start solves stop at it too
+    constrained = problem.with_(strategy="greedy_constrained", target=(2.5, 1.0))
+    model = linear_gaussian_model(boundary_offset=1.0)
+    res = TrajectoryOptimizer(model, constrained, limited.with_(warm_start_tol=1e-2)).solve()
+    assert res.status == "Maximum_WallTime_Exceeded"
+    assert res.stats["fake_target_iterations"] <= res.stats["fake_target_solves"]
 
 
 @pytest.fixture(scope="module")

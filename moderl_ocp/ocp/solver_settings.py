@@ -67,10 +67,10 @@ class SolverSettings:
         small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
             values (default 40).
         jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
-        max_wall_time: seconds after which a solve stops with status
-            ``Maximum_WallTime_Exceeded`` (a failure; the best iterate is kept), for either
-            solver (IPOPT's ``max_wall_time``; for ``sqpmethod`` an iteration callback, so
-            the check comes after each SQP iteration). Default 60; None: no limit.
+        max_wall_time: seconds after which a ``solve()`` (its §5.1 warm-start solves and
+            the main solve together) stops with status ``Maximum_WallTime_Exceeded`` (a
+            failure; the best iterate is kept), for either solver: an iteration callback
+            checks the deadline after every iteration. Default 30; None: no limit.
         ipopt_options: further IPOPT options, passed through unchanged (they override
             the fields above), e.g. ``{"mu_strategy": "adaptive"}``.
         plugin_options: options for the CasADi ``nlpsol`` plugin itself (e.g.
@@ -97,7 +97,7 @@ class SolverSettings:
     lbfgs_history: int | Literal["auto"] = "auto"
     small_size: int = 40
     jit: bool = False
-    max_wall_time: float | None = 60.0
+    max_wall_time: float | None = 30.0
     ipopt_options: dict[str, Any] = field(default_factory=dict)
     plugin_options: dict[str, Any] = field(default_factory=dict)
 
@@ -199,8 +199,6 @@ class SolverSettings:
             "sb": "yes",
             "hessian_approximation": self.hessian,
         }
-        if self.max_wall_time is not None:
-            opts["max_wall_time"] = float(self.max_wall_time)
         if isinstance(self.lbfgs_history, int) and self.lbfgs_history != 6:
             opts["limited_memory_max_history"] = int(self.lbfgs_history)
         opts.update(self.ipopt_options)

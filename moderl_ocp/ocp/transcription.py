@@ -225,15 +225,16 @@ class TrajectoryOptimizer:
             plugin.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
         plugin.update(st.plugin_options)
         self._clock: WallClock | None = None
+        self._deadline: float | None = None  # of the solve() under way
+        if st.max_wall_time is not None:
+            self._clock = WallClock(opti.nx, opti.ng)
+            plugin["iteration_callback"] = self._clock
         if st.solver == "ipopt":
             ipopt = st.ipopt_dict()
             self._ipopt_options = ipopt
             opti.solver("ipopt", plugin, ipopt)
         else:
             plugin.update(st.sqp_dict())
-            if st.max_wall_time is not None:
-                self._clock = WallClock(opti.nx, opti.ng, st.max_wall_time)
-                plugin["iteration_callback"] = self._clock
             opti.solver("sqpmethod", plugin)
         self.opti = opti
         self._budget = float(prob.delta)
@@ -492,8 +493,11 @@ class TrajectoryOptimizer:
         level: float | np.ndarray,
         guess: np.ndarray,
         lam_g: np.ndarray | None = None,
+        deadline: float | None = None,
     ) -> tuple[np.ndarray, dict[str, Any], np.ndarray | None]:
-        """One IPOPT solve from ``guess``; returns (actions (T, Du), stats, lam_g)."""
+        """One IPOPT solve from ``guess``, stopped at ``deadline`` (``time.perf_counter()``
+        seconds; None: this optimizer's own ``solve()`` deadline); returns
+        (actions (T, Du), stats, lam_g)."""
         self._set_parameters(s0, target, beta, level)
         self._set_initial(s0, guess)
         if lam_g is not None and lam_g.size == self.opti.ng:
@@ -503,7 +507,7 @@ class TrajectoryOptimizer:
         lam = None
         clock = self._clock
         if clock is not None:
-            clock.start()
+            clock.start(self._deadline if deadline is None else deadline)
         t0 = time.perf_counter()
         try:
             sol = self.opti.solve()
@@ -552,7 +556,7 @@ class TrajectoryOptimizer:
             fake = s0 + frac * step
             t0 = time.perf_counter()
             warm = self._warm_start_optimizer()
-            actions, wstats, _ = warm._run(s0, fake, 0.0, 0.0, zeros)
+            actions, wstats, _ = warm._run(s0, fake, 0.0, 0.0, zeros, deadline=self._deadline)
             timings.append(time.perf_counter() - t0)
             iterations += int(wstats.get("iter_count", 0))
             actions = self._clip(actions)
@@ -651,6 +655,8 @@ class TrajectoryOptimizer:
             level = level.copy()
             level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
 
+        limit = self.settings.max_wall_time
+        self._deadline = None if limit is None else time.perf_counter() + float(limit)
         source = "given"
         if initial_guess is None and self._previous is not None:
             initial_guess, source = self._previous, "previous"

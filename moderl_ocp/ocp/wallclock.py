@@ -1,6 +1,6 @@
-"""A wall-time limit for CasADi's ``sqpmethod``, which has no time option of its own: an
-iteration callback that asks the solver to stop once the limit has passed (IPOPT gets its
-own ``max_wall_time`` instead)."""
+"""A wall-time limit for a whole ``solve()`` (the §5.1 warm-start solves and the main one
+together): an iteration callback, for IPOPT and ``sqpmethod`` alike (the latter has no
+time option of its own), that asks the solver to stop once the deadline has passed."""
 
 from __future__ import annotations
 
@@ -14,18 +14,19 @@ WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
 
 class WallClock(ca.Callback):
     """``iteration_callback`` of an NLP with ``nx`` variables and ``ng`` constraint rows:
-    returns 1 (stop) once ``limit_s`` seconds have passed since :meth:`start`."""
+    returns 1 (stop) once the deadline given to :meth:`start` has passed."""
 
-    def __init__(self, nx: int, ng: int, limit_s: float) -> None:
+    def __init__(self, nx: int, ng: int) -> None:
         ca.Callback.__init__(self)
-        self._nx, self._ng, self.limit_s = int(nx), int(ng), float(limit_s)
-        self._t0 = time.perf_counter()
+        self._nx, self._ng = int(nx), int(ng)
+        self._deadline = float("inf")
         self.fired = False
         self.construct("wall_clock", {})
 
-    def start(self) -> None:
-        """Restart the clock (call before every solve)."""
-        self._t0 = time.perf_counter()
+    def start(self, deadline: float | None) -> None:
+        """Arm the clock for one solver call: stop after ``time.perf_counter()`` passes
+        ``deadline`` (None: never)."""
+        self._deadline = float("inf") if deadline is None else float(deadline)
         self.fired = False
 
     def get_n_in(self) -> int:
@@ -51,5 +52,5 @@ class WallClock(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg: list) -> list:
-        self.fired = time.perf_counter() - self._t0 > self.limit_s
+        self.fired = time.perf_counter() > self._deadline
         return [1 if self.fired else 0]
