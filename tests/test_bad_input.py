@@ -216,8 +216,13 @@ def test_start_and_target_of_solve_must_lie_in_the_domain():
 
 @pytest.mark.parametrize("target", [(1e300, 0.0), (0.0, -1e200), (1e170, 1e170)])
 def test_a_non_finite_objective_is_never_a_success(target):
-    problem = OCPProblem(start=(0.0, 0.0), target=target, horizon=3, strategy="greedy", **BOX)
-    result = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem).solve()
+    """A problem whose cost overflows is refused when it is made; a solve-time target that
+    makes it overflow gives a failure status, never a success."""
+    with pytest.raises(ValueError, match="overflows float64"):
+        OCPProblem(start=(0.0, 0.0), target=target, horizon=3, strategy="greedy", **BOX)
+    problem = OCPProblem(start=(0.0, 0.0), target=(1.0, 0.0), horizon=3, strategy="greedy", **BOX)
+    opt = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem)
+    result = opt.solve(target=target)
     assert not np.isfinite(result.objective)
     assert result.success is False and result.status != "Solve_Succeeded"
 

@@ -280,3 +280,47 @@ def checked_status(stats: dict[str, Any], objective: float, failed: str) -> tupl
             status = NONFINITE_OBJECTIVE
         success = False
     return status, success
+
+
+def probability_levels(level: Any, horizon: int) -> np.ndarray:
+    """(T,) per-step probability bounds from a number or a (T,) sequence, each in [0, 1)."""
+    arr = np.asarray(level, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(horizon, float(arr))
+    if arr.shape != (horizon,) or not np.all((arr >= 0.0) & (arr < 1.0)):
+        raise ValueError(
+            f"probability_level must be a number or {horizon} numbers in [0, 1); got {level!r}"
+        )
+    return arr
+
+
+def mode_margin_value(value: Any, problem: Any) -> float:
+    """A mode margin r ≥ 0 (state units), checked against the problem's variant."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+        raise ValueError(f"mode_margin must be a finite number >= 0; got {value!r}")
+    if value < 0:
+        raise ValueError(f"mode_margin must be >= 0; got {value!r}")
+    if value > 0 and problem.mode_probability != "integrated":
+        raise ValueError(
+            f"mode_margin={value} needs mode_probability='integrated' (the 'paper' variant "
+            "ignores the state distribution); got mode_probability="
+            f"{problem.mode_probability!r}"
+        )
+    return float(value)
+
+
+def as_state(name: str, value: Any, dim: int) -> np.ndarray:
+    """``value`` as a finite (dim,) state vector, else a ValueError naming ``name``."""
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (dim,) or not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be a finite ({dim},) vector; got {value!r}")
+    return arr
+
+
+def plain_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The scalar entries of a solver's stats (what an OCPResult keeps)."""
+    return {
+        k: v
+        for k, v in stats.items()
+        if k != "iterations" and isinstance(v, bool | int | float | str)
+    }

@@ -19,9 +19,22 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.ocp.cached import CachedRollout
 from moderl_ocp.ocp.model import ModelFunctions
-from moderl_ocp.ocp.options import check_solve_inputs, checked_status
+from moderl_ocp.ocp.multipliers import shift_multipliers
+from moderl_ocp.ocp.nlp_parts import (
+    build_parts,
+    constraint_blocks,
+    objective_scale,
+    plan_violation,
+)
+from moderl_ocp.ocp.options import (
+    as_state,
+    check_solve_inputs,
+    checked_status,
+    mode_margin_value,
+    plain_stats,
+    probability_levels,
+)
 from moderl_ocp.ocp.problem import (
     OCPProblem,
     constraint_level,
@@ -29,50 +42,13 @@ from moderl_ocp.ocp.problem import (
     validate_delta,
 )
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.shooting import transcription_for
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
 from moderl_ocp.ocp.wallclock import WALL_TIME_STATUS, WallClock
+from moderl_ocp.ocp.warm_start import fake_target_guess
 
 _FAILED = "Solver_Exception"
-
-
-def _diagonals(covs: ca.MX, ds: int, T: int) -> ca.MX:
-    """(Ds, T) diagonals of T horizontally stacked (Ds, Ds) covariances."""
-    return ca.vertcat(*[covs[i, i : ds * T : ds] for i in range(ds)])
-
-
-def _levels(level: Any, horizon: int) -> np.ndarray:
-    """(T,) per-step probability bounds from a number or a (T,) sequence, each in [0, 1)."""
-    arr = np.asarray(level, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = np.full(horizon, float(arr))
-    if arr.shape != (horizon,) or not np.all((arr >= 0.0) & (arr < 1.0)):
-        raise ValueError(
-            f"probability_level must be a number or {horizon} numbers in [0, 1); got {level!r}"
-        )
-    return arr
-
-
-def _margin(value: Any, problem: OCPProblem) -> float:
-    """A mode margin r ≥ 0 (state units), checked against the problem's variant."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
-        raise ValueError(f"mode_margin must be a finite number >= 0; got {value!r}")
-    if value < 0:
-        raise ValueError(f"mode_margin must be >= 0; got {value!r}")
-    if value > 0 and problem.mode_probability != "integrated":
-        raise ValueError(
-            f"mode_margin={value} needs mode_probability='integrated' (the 'paper' variant "
-            "ignores the state distribution); got mode_probability="
-            f"{problem.mode_probability!r}"
-        )
-    return float(value)
-
-
-def _as_state(name: str, value: Any, dim: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    if arr.shape != (dim,) or not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be a finite ({dim},) vector; got {value!r}")
-    return arr
 
 
 class TrajectoryOptimizer:
@@ -119,66 +95,18 @@ class TrajectoryOptimizer:
         self.settings = settings.resolved(problem.horizon, problem.state_dim)
         self._previous: OCPResult | None = None
         self._previous_lam_g: np.ndarray | None = None
+        self._warm: TrajectoryOptimizer | None = None  # the §5.1 warm start's, built lazily
         t0 = time.perf_counter()
         self._build()
         self.build_time_s = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
-        prob, fns, st = self.problem, self.model, self.settings
+        prob, st = self.problem, self.settings
         T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
-        Q, R, H = prob.Q_matrix, prob.R_matrix, prob.H_matrix
+        self._parts = build_parts(prob, self.model)
+        self._evaluate, self._start_prob = self._parts.evaluate, self._parts.start_probability
 
-        # Small reusable pieces -------------------------------------------------
-        mu, target = ca.MX.sym("mean", ds), ca.MX.sym("target", ds)
-        cov, act = ca.MX.sym("cov", ds, ds), ca.MX.sym("action", du)
-        e = mu - target
-        stage = ca.Function(
-            "stage_cost",
-            [mu, cov, act, target],
-            [ca.bilin(Q, e, e) + ca.trace(ca.mtimes(Q, cov)) + ca.bilin(R, act, act)],
-        )
-        terminal = ca.Function(
-            "terminal_cost", [mu, cov, target], [ca.bilin(H, e, e) + ca.trace(ca.mtimes(H, cov))]
-        )
-        roll = fns.step.mapaccum("rollout", T, 2, {})
-        stage_map = stage.map(T)
-        prob_map = fns.mode_probability.map(T)
-        kind = prob.entropy_kind
-        entropy_fn = fns.entropy_function(kind, T + 1) if kind is not None else None
-        self._entropy_fn = entropy_fn
-
-        eye_T = ca.DM(np.tile(np.eye(ds), (1, T)))
-
-        def parts(
-            s0: ca.MX, tgt: ca.MX, A: ca.MX, means_next: ca.MX, covs_next: ca.MX, margin: ca.MX
-        ):
-            means = ca.horzcat(s0, means_next)  # (ds, T+1)
-            covs = ca.horzcat(ca.MX.zeros(ds, ds), covs_next)  # (ds, ds (T+1))
-            cost = ca.sum2(stage_map(means[:, :T], covs[:, : ds * T], A, tgt)) + terminal(
-                means[:, T], covs[:, ds * T :], tgt
-            )
-            # the mode margin r widens the state distribution the probability integrates over
-            probs = prob_map(means_next, covs_next + margin**2 * eye_T)  # (1, T)
-            ent = entropy_fn(means) if entropy_fn is not None else ca.MX(0)
-            return means, covs, cost, ent, probs
-
-        # Numeric evaluator of any action sequence (also used after every solve) -----
-        s0s, tgs, As = ca.MX.sym("s0", ds), ca.MX.sym("target", ds), ca.MX.sym("A", du, T)
-        mn, cn = roll(s0s, ca.MX.zeros(ds, ds), As)
-        rs = ca.MX.sym("margin")
-        means, covs, cost, ent, probs = parts(s0s, tgs, As, mn, cn, rs)
-        p0 = fns.mode_probability(s0s, rs**2 * ca.DM.eye(ds))
-        self._evaluate = ca.Function(
-            "evaluate",
-            [s0s, tgs, As, rs],
-            [means, covs, ca.horzcat(p0, probs), cost, ent],
-            ["s0", "target", "actions", "margin"],
-            ["means", "covs", "probs", "cost", "entropy"],
-        )
-        self._start_prob = ca.Function("start_prob", [s0s, rs], [p0])
-
-        # The NLP --------------------------------------------------------------------
         opti = ca.Opti()
         self._p_s0 = opti.parameter(ds)
         self._p_target = opti.parameter(ds)
@@ -187,38 +115,9 @@ class TrajectoryOptimizer:
         self._p_budget = opti.parameter()  # risk="episode": bound on Σ_t (1 − p_t)
         self._p_margin = opti.parameter()  # mode margin r (integrated probability only)
         self._A = opti.variable(du, T)
-        self._cached = None
-        self._stagewise = None
-        self._X = self._L = None
-
-        scale = st.objective_scale
-        if scale is None:
-            e0 = np.array(prob.start) - np.array(prob.target)
-            scale = 1.0 / max(1.0, T * float(e0 @ Q @ e0) + float(e0 @ H @ e0))
-        self.objective_scale = float(scale)
-
-        if st.transcription == "single" and st.derivatives == "stagewise":
-            self._build_stagewise(opti, parts)
-        else:
-            if st.transcription == "single" and st.derivatives == "cached":
-                self._cached = CachedRollout(fns.step, T, jacobian="chain")
-                means_next, covs_next = self._cached.split(self._cached(self._A, self._p_s0))
-            elif st.transcription == "single":
-                means_next, covs_next = roll(self._p_s0, ca.MX.zeros(ds, ds), self._A)
-            else:
-                means_next, covs_next = self._multiple_shooting(opti, roll_step=fns.step)
-            _, _, cost, ent, probs = parts(
-                self._p_s0, self._p_target, self._A, means_next, covs_next, self._p_margin
-            )
-            opti.minimize(self.objective_scale * (cost - self._p_beta * ent))
-            self._pose_bounds(opti)
-            for kind, expr, lo_b, hi_b in self._constraint_exprs(
-                means_next, covs_next, probs, self._p_level, self._p_budget
-            ):
-                if kind == "bounded":
-                    opti.subject_to(opti.bounded(lo_b, expr, hi_b))
-                else:
-                    opti.subject_to(expr >= 0)
+        self.objective_scale = objective_scale(prob, st)
+        self.transcription = transcription_for(st)(self)
+        self.transcription.build(opti, self._parts)
 
         plugin: dict[str, Any] = {"print_time": False, "detect_simple_bounds": True}
         if st.jit:
@@ -230,9 +129,7 @@ class TrajectoryOptimizer:
             self._clock = WallClock(opti.nx, opti.ng)
             plugin["iteration_callback"] = self._clock
         if st.solver == "ipopt":
-            ipopt = st.ipopt_dict()
-            self._ipopt_options = ipopt
-            opti.solver("ipopt", plugin, ipopt)
+            opti.solver("ipopt", plugin, st.ipopt_dict())
         else:
             plugin.update(st.sqp_dict())
             opti.solver("sqpmethod", plugin)
@@ -241,113 +138,16 @@ class TrajectoryOptimizer:
         self._margin = float(prob.mode_margin)
         self._set_parameters(np.array(prob.start), np.array(prob.target), prob.beta, 0.0)
 
+    @property
+    def _stagewise(self) -> StagewiseNLP | None:
+        """The stagewise node of the default transcription (None for the others)."""
+        return getattr(self.transcription, "nlp", None)
+
     def _pose_bounds(self, opti: ca.Opti) -> None:
         prob, T = self.problem, self.problem.horizon
         lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
         hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
         opti.subject_to(opti.bounded(lo, self._A, hi))
-
-    def _constraint_exprs(
-        self, means_next: ca.MX, covs_next: ca.MX, probs: ca.MX, level: ca.MX, budget: ca.MX
-    ) -> list[tuple[str, ca.MX, Any, Any]]:
-        """The constraints after the action box, in the order of :meth:`_constraint_blocks`:
-        (kind, expression, lower, upper) with kind ``bounded`` (lower ≤ expr ≤ upper) or
-        ``positive`` (expr ≥ 0)."""
-        prob, T, ds = self.problem, self.problem.horizon, self.problem.state_dim
-        out: list[tuple[str, ca.MX, Any, Any]] = []
-        if prob.state_low is not None:
-            m = prob.state_margin
-            slo = np.repeat(np.array(prob.state_low)[:, None] + m, T, axis=1)
-            shi = np.repeat(np.array(prob.state_high)[:, None] - m, T, axis=1)
-            if prob.state_backoff > 0:
-                # σ_t = sqrt(diag Σ_t) of every step; Σ_t ≥ the expert's noise, so sqrt is smooth
-                spread = prob.state_backoff * ca.sqrt(_diagonals(covs_next, ds, T))
-                # vec(): Opti reads an inequality between (Ds, T) matrices as a matrix one
-                out.append(("positive", ca.vec(means_next - spread - ca.DM(slo)), None, None))
-                out.append(("positive", ca.vec(ca.DM(shi) - means_next - spread), None, None))
-            else:
-                out.append(("bounded", means_next, slo, shi))
-        self._constraint = None
-        if prob.constrained:
-            self._constraint = probs - level
-            out.append(("positive", self._constraint, None, None))
-        if prob.constrained and prob.risk == "episode":
-            # one union bound; the optimiser allocates the risk over the steps
-            out.append(("positive", budget - ca.sum2(1.0 - probs), None, None))
-        return out
-
-    def _build_stagewise(self, opti: ca.Opti, parts: Any) -> None:
-        """Single shooting through one :class:`StagewiseNLP` node (the default)."""
-        prob, fns = self.problem, self.model
-        T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
-        params = ca.vertcat(
-            self._p_s0,
-            self._p_target,
-            self._p_beta,
-            ca.vec(self._p_level),
-            self._p_budget,
-            self._p_margin,
-        )
-        p = ca.MX.sym("p", params.numel())
-        s0, tgt, beta = p[:ds], p[ds : 2 * ds], p[2 * ds]
-        level = p[2 * ds + 1 : 2 * ds + 1 + T].T
-        budget = p[2 * ds + 1 + T]
-        margin = p[2 * ds + 2 + T]
-        rollout = CachedRollout(fns.step, T)
-        y = ca.MX.sym("y", rollout.n_out)
-        A = ca.MX.sym("A", du, T)
-        means_next, covs_next = rollout.split(y)
-        _, _, cost, ent, probs = parts(s0, tgt, A, means_next, covs_next, margin)
-        exprs = self._constraint_exprs(means_next, covs_next, probs, level, budget)
-        g = [ca.vec(e) for _, e, _, _ in exprs]
-        outputs = ca.Function(
-            "nlp_outputs",
-            [y, A, p],
-            [self.objective_scale * (cost - beta * ent), ca.vertcat(ca.MX(0, 1), *g)],
-        )
-        self._stagewise = StagewiseNLP(fns.step, T, outputs, ca.Function("start", [p], [s0]))
-        out = self._stagewise(self._A, params)
-        opti.minimize(out[0])
-        self._pose_bounds(opti)
-        offset = 1
-        for kind, e, lo_b, hi_b in exprs:
-            n = int(e.numel())
-            row = out[offset : offset + n]
-            offset += n
-            if kind == "bounded":
-                opti.subject_to(opti.bounded(ca.vec(ca.DM(lo_b)), row, ca.vec(ca.DM(hi_b))))
-            else:
-                opti.subject_to(row >= 0)
-        self._constraint = None  # only the symbolic outputs know it
-
-    def _multiple_shooting(self, opti: ca.Opti, roll_step: ca.Function) -> tuple[ca.MX, ca.MX]:
-        """Means and Cholesky factors of the covariances as variables, with defects."""
-        T, ds = self.problem.horizon, self.problem.state_dim
-        rows, cols = np.tril_indices(ds)
-        nl = rows.size
-        lv = ca.MX.sym("l", nl)
-        L = ca.MX.zeros(ds, ds)
-        for k, (i, j) in enumerate(zip(rows, cols, strict=True)):
-            L[int(i), int(j)] = lv[k]
-        to_cov = ca.Function("chol_to_cov", [lv], [ca.mtimes(L, L.T)]).map(T)
-        S = ca.MX.sym("S", ds, ds)
-        tril = ca.Function(
-            "tril", [S], [ca.vertcat(*[S[int(i), int(j)] for i, j in zip(rows, cols, strict=True)])]
-        )
-        tril_map = tril.map(T)
-        self._tril_rows, self._tril_cols = rows, cols
-        X = opti.variable(ds, T)
-        Lv = opti.variable(nl, T)
-        covs = to_cov(Lv)  # (ds, ds T)
-        prev_means = ca.horzcat(self._p_s0, X[:, : T - 1])
-        prev_covs = ca.horzcat(ca.MX.zeros(ds, ds), covs[:, : ds * (T - 1)])
-        mn, cn = roll_step.map(T)(prev_means, prev_covs, self._A)
-        opti.subject_to(X - mn == 0)
-        opti.subject_to(tril_map(covs) - tril_map(cn) == 0)
-        diag = [k for k, (i, j) in enumerate(zip(rows, cols, strict=True)) if i == j]
-        opti.subject_to(ca.vec(Lv[diag, :]) >= 1e-9)
-        self._X, self._L = X, Lv
-        return X, covs
 
     # ------------------------------------------------------------------ helpers
     def _set_parameters(
@@ -363,22 +163,7 @@ class TrajectoryOptimizer:
         opti.set_value(self._p_margin, self._margin)
 
     def _set_initial(self, s0: np.ndarray, actions: np.ndarray) -> None:
-        self.opti.set_initial(self._A, actions.T)
-        if self._X is not None:
-            out = self._evaluate(s0, np.zeros_like(s0), actions.T, self._margin)
-            means, covs = np.array(out[0]), np.array(out[1])
-            ds, T = self.problem.state_dim, self.problem.horizon
-            lv = np.zeros((self._tril_rows.size, T))
-            for t in range(1, T + 1):
-                c = covs[:, ds * t : ds * (t + 1)]
-                c = 0.5 * (c + c.T) + 1e-12 * np.eye(ds)
-                try:
-                    Lc = np.linalg.cholesky(c)
-                except np.linalg.LinAlgError:
-                    Lc = np.diag(np.sqrt(np.clip(np.diag(c), 1e-12, None)))
-                lv[:, t - 1] = Lc[self._tril_rows, self._tril_cols]
-            self.opti.set_initial(self._X, means[:, 1:])
-            self.opti.set_initial(self._L, lv)
+        self.transcription.set_initial(self.opti, s0, actions)
 
     def _clip(self, actions: np.ndarray) -> np.ndarray:
         return np.clip(actions, self.problem.action_low, self.problem.action_high)
@@ -394,8 +179,8 @@ class TrajectoryOptimizer:
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (T, du):
             raise ValueError(f"actions must have shape ({T}, {du}); got {a.shape}")
-        s0 = _as_state("start", prob.start if start is None else start, ds)
-        tg = _as_state("target", prob.target if target is None else target, ds)
+        s0 = as_state("start", prob.start if start is None else start, ds)
+        tg = as_state("target", prob.target if target is None else target, ds)
         out = self._evaluate(s0, tg, a.T, self._margin)
         means = np.array(out[0]).T
         covs = np.array(out[1]).reshape(ds, T + 1, ds).transpose(1, 0, 2)
@@ -410,30 +195,11 @@ class TrajectoryOptimizer:
     def start_probability(self, start: Any) -> float:
         """Pr(α = k*) at a (Ds,) state (with zero covariance, widened by the mode margin)."""
         return float(
-            self._start_prob(_as_state("start", start, self.problem.state_dim), self._margin)
+            self._start_prob(as_state("start", start, self.problem.state_dim), self._margin)
         )
 
     def _violation(self, ev: dict, actions: np.ndarray, level: float | np.ndarray) -> float:
-        viol = 0.0
-        if self.problem.constrained:
-            viol = max(viol, float(np.max(level - ev["mode_probs"][1:])))
-        if self.problem.constrained and self.problem.risk == "episode":
-            viol = max(viol, float(np.sum(1.0 - ev["mode_probs"][1:])) - self._budget)
-        lo, hi = np.array(self.problem.action_low), np.array(self.problem.action_high)
-        viol = max(viol, float(np.max(lo - actions)), float(np.max(actions - hi)))
-        prob = self.problem
-        if prob.state_low is not None:
-            means = np.asarray(ev["means"])[1:]
-            covs = np.asarray(ev["covariances"])[1:]
-            spread = prob.state_margin + prob.state_backoff * np.sqrt(
-                np.maximum(np.diagonal(covs, axis1=1, axis2=2), 0.0)
-            )
-            viol = max(
-                viol,
-                float(np.max(np.array(prob.state_low) - (means - spread))),
-                float(np.max((means + spread) - np.array(prob.state_high))),
-            )
-        return max(viol, 0.0)
+        return plan_violation(self.problem, ev, actions, level, self._budget)
 
     @property
     def previous(self) -> OCPResult | None:
@@ -441,43 +207,18 @@ class TrajectoryOptimizer:
         return self._previous
 
     def _constraint_blocks(self) -> list[int]:
-        """Rows per step of each constraint block, in the order they were posed: the action
-        box (Du), the state bounds (Ds once, or twice with a back-off), the mode constraint
-        (one row per step), and (0) the single summed-risk row of ``risk="episode"``."""
-        prob = self.problem
-        blocks = [prob.action_dim]
-        if prob.state_low is not None:
-            blocks += [prob.state_dim] * (2 if prob.state_backoff > 0 else 1)
-        if prob.constrained:
-            blocks.append(1)
-        if prob.constrained and prob.risk == "episode":
-            blocks.append(0)
-        return blocks
+        """Rows per step of each constraint block (:func:`.nlp_parts.constraint_blocks`)."""
+        return constraint_blocks(self.problem)
 
     def shifted_multipliers(self, horizon: int) -> np.ndarray | None:
         """The last solve's constraint multipliers shifted one step ahead, for a problem of
         ``horizon`` steps with the same constraints (single shooting only; None if
-        unavailable). Every per-step block drops its first step and repeats its last."""
-        lam = self._previous_lam_g
-        T = self.problem.horizon
-        blocks = self._constraint_blocks()
-        size = sum(T * rows if rows else 1 for rows in blocks)
-        if lam is None or self._X is not None or lam.size != size:
+        unavailable): :func:`moderl_ocp.ocp.multipliers.shift_multipliers`."""
+        if not self.transcription.shifts_multipliers:
             return None
-        out, offset = [], 0
-        for rows in blocks:
-            if rows == 0:  # the one summed-risk row keeps its multiplier
-                out.append(lam[offset : offset + 1])
-                offset += 1
-                continue
-            block = lam[offset : offset + rows * T].reshape(T, rows)[1:]  # column-major (rows, T)
-            offset += rows * T
-            if len(block) == 0:
-                block = np.zeros((1, rows))
-            while len(block) < horizon:
-                block = np.vstack([block, block[-1:]])
-            out.append(block[:horizon].ravel())
-        return np.concatenate(out)
+        return shift_multipliers(
+            self._previous_lam_g, self._constraint_blocks(), self.problem.horizon, horizon
+        )
 
     def reset(self) -> None:
         """Forget the previous solution (the next solve starts from the §5.1 warm start)."""
@@ -530,48 +271,6 @@ class TrajectoryOptimizer:
             stats["return_status"], stats["success"] = WALL_TIME_STATUS, False
         return actions, stats, lam
 
-    def _warm_start_optimizer(self) -> TrajectoryOptimizer:
-        """The unconstrained (greedy) problem with the warm-start tolerances, built lazily."""
-        st = self.settings
-        if st.warm_start_tol is None:
-            return self
-        if getattr(self, "_warm", None) is None:
-            self._warm = TrajectoryOptimizer(
-                self.model,
-                self.problem.with_(strategy="greedy", beta=0.0),
-                st.with_(tol=st.warm_start_tol, max_iter=st.warm_start_max_iter, acceptable_iter=0),
-            )
-        return self._warm
-
-    def _fake_target_guess(
-        self, s0: np.ndarray, target: np.ndarray, level: np.ndarray, timings: list[float]
-    ) -> tuple[np.ndarray, dict]:
-        """Paper §5.1: unconstrained solves towards fake targets inside S0."""
-        width = self.settings.initial_width
-        step = np.clip(target - s0, -width, width)
-        zeros = self._clip(np.zeros((self.problem.horizon, self.problem.action_dim)))
-        best, best_viol = zeros, np.inf
-        iterations = 0
-        for frac in self.settings.fake_target_fraction:
-            fake = s0 + frac * step
-            t0 = time.perf_counter()
-            warm = self._warm_start_optimizer()
-            actions, wstats, _ = warm._run(s0, fake, 0.0, 0.0, zeros, deadline=self._deadline)
-            timings.append(time.perf_counter() - t0)
-            iterations += int(wstats.get("iter_count", 0))
-            actions = self._clip(actions)
-            ev = self.evaluate(actions, s0, target)
-            viol = self._violation(ev, actions, level)
-            if viol < best_viol:
-                best, best_viol = actions, viol
-            if viol <= self.settings.feasibility_tol:
-                break
-        return best, {
-            "fake_target_solves": len(timings),
-            "fake_target_iterations": iterations,
-            "fake_target_violation": best_viol,
-        }
-
     def solve(
         self,
         start: Any = None,
@@ -623,13 +322,54 @@ class TrajectoryOptimizer:
         """
         t_start = time.perf_counter()
         prob = self.problem
-        T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
-        s0 = _as_state("start", prob.start if start is None else start, ds)
-        tg = _as_state("target", prob.target if target is None else target, ds)
+        s0 = as_state("start", prob.start if start is None else start, prob.state_dim)
+        tg = as_state("target", prob.target if target is None else target, prob.state_dim)
         check_solve_inputs(prob, s0, tg, lam_g, self.opti.ng)
         b = prob.beta if beta is None else validate_beta(beta)
+        level, budget = self._levels(s0, delta, probability_level, risk_budget, mode_margin)
+        limit = self.settings.max_wall_time
+        self._deadline = None if limit is None else time.perf_counter() + float(limit)
+        timings: list[float] = []
+        guess, source, lam_g, extra = self._guess(
+            s0, tg, level, initial_guess, lam_g, repair_guess, timings
+        )
+        actions, stats, lam = self._run(s0, tg, b, level, guess, lam_g)
+        actions = np.where(np.isfinite(actions), actions, guess)
+        ev = self._result_parts(actions, s0, tg, level, b)
+        if not stats.get("success", False):
+            ev_guess = self._result_parts(guess, s0, tg, level, b)
+            if (ev_guess["max_violation"], ev_guess["objective"]) < (
+                ev["max_violation"],
+                ev["objective"],
+            ):
+                actions, ev = guess, ev_guess
+        # a solve whose objective is not finite is never a success
+        status, success = checked_status(stats, ev["objective"], _FAILED)
+        result = OCPResult(
+            actions=actions, means=ev["means"], covariances=ev["covariances"],
+            mode_probs=ev["mode_probs"], objective=ev["objective"], cost=ev["cost"],
+            entropy=ev["entropy"], entropy_kind=prob.entropy_kind, beta=b,
+            probability_level=float(level.min()),
+            risk_budget=budget if prob.risk == "episode" else None,
+            status=status, success=success, iterations=int(stats.get("iter_count", 0)),
+            solve_time_s=time.perf_counter() - t_start,
+            solver_time_s=float(stats["t_wall_solve"]), max_violation=ev["max_violation"],
+            warm_start=source,
+            stats={**plain_stats(stats), **extra, "warm_start_times_s": timings,
+                   "objective_scale": self.objective_scale},
+        )  # fmt: skip
+        self._previous = result
+        self._previous_lam_g = lam
+        return result
+
+    def _levels(
+        self, s0: np.ndarray, delta: Any, probability_level: Any, risk_budget: Any, margin: Any
+    ) -> tuple[np.ndarray, float]:
+        """(per-step levels (T,), summed-risk budget) of one solve, checked; sets the
+        budget and margin parameters. Raises ValueError when s0 is already below the level."""
+        prob, T = self.problem, self.problem.horizon
         d = prob.delta if delta is None else validate_delta(delta)
-        level = _levels(
+        level = probability_levels(
             constraint_level(d, T, prob.risk) if probability_level is None else probability_level,
             T,
         )
@@ -639,8 +379,8 @@ class TrajectoryOptimizer:
         if not (np.isfinite(budget) and budget > 0):
             raise ValueError(f"risk_budget must be a finite number > 0; got {risk_budget!r}")
         self._budget = budget
-        if mode_margin is not None:
-            self._margin = _margin(mode_margin, prob)
+        if margin is not None:
+            self._margin = mode_margin_value(margin, prob)
         if prob.constrained:
             p0 = self.start_probability(s0)
             if p0 < level[0]:
@@ -649,14 +389,28 @@ class TrajectoryOptimizer:
                     f"Pr(alpha = {prob.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f} "
                     f"(delta={d}, risk={prob.risk!r})"
                 )
-
         if prob.terminal_delta is not None and prob.constrained:
             # after the start-state check: the start is held to the per-step level only
             level = level.copy()
             level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
+        return level, budget
 
-        limit = self.settings.max_wall_time
-        self._deadline = None if limit is None else time.perf_counter() + float(limit)
+    def _guess(
+        self,
+        s0: np.ndarray,
+        tg: np.ndarray,
+        level: np.ndarray,
+        initial_guess: Any,
+        lam_g: Any,
+        repair_guess: bool,
+        timings: list[float],
+    ) -> tuple[np.ndarray, str, Any, dict]:
+        """(guess (T, Du), where it came from, the multipliers to start from, warm-start
+        stats): the given guess, else the previous solution, else the §5.1 warm start (or
+        zeros without a constraint); a guess that violates the constraint is repaired by
+        the §5.1 warm start when ``repair_guess``."""
+        prob = self.problem
+        T, du = prob.horizon, prob.action_dim
         source = "given"
         if initial_guess is None and self._previous is not None:
             initial_guess, source = self._previous, "previous"
@@ -672,61 +426,19 @@ class TrajectoryOptimizer:
                     f"initial_guess must be finite actions of shape ({T}, {du}); got {guess.shape}"
                 )
             guess = self._clip(guess)
-        timings: list[float] = []
         extra: dict[str, Any] = {}
         if guess is None:
             if prob.constrained:
-                guess, extra = self._fake_target_guess(s0, tg, level, timings)
+                guess, extra = fake_target_guess(self, s0, tg, level, timings)
                 source, lam_g = "fake_target", None
             else:
                 guess, source = self._clip(np.zeros((T, du))), "zeros"
         elif prob.constrained and repair_guess:
             ev = self.evaluate(guess, s0, tg)
             if self._violation(ev, guess, level) > self.settings.feasibility_tol:
-                guess, extra = self._fake_target_guess(s0, tg, level, timings)
+                guess, extra = fake_target_guess(self, s0, tg, level, timings)
                 source, lam_g = f"fake_target (infeasible {source} guess)", None
-
-        actions, stats, lam = self._run(s0, tg, b, level, guess, lam_g)
-        actions = np.where(np.isfinite(actions), actions, guess)
-        ev = self._result_parts(actions, s0, tg, level, b)
-        if not stats.get("success", False):
-            ev_guess = self._result_parts(guess, s0, tg, level, b)
-            if (ev_guess["max_violation"], ev_guess["objective"]) < (
-                ev["max_violation"],
-                ev["objective"],
-            ):
-                actions, ev = guess, ev_guess
-        # a solve whose objective is not finite is never a success
-        status, success = checked_status(stats, ev["objective"], _FAILED)
-        result = OCPResult(
-            actions=actions,
-            means=ev["means"],
-            covariances=ev["covariances"],
-            mode_probs=ev["mode_probs"],
-            objective=ev["objective"],
-            cost=ev["cost"],
-            entropy=ev["entropy"],
-            entropy_kind=prob.entropy_kind,
-            beta=b,
-            probability_level=float(level.min()),
-            risk_budget=budget if prob.risk == "episode" else None,
-            status=status,
-            success=success,
-            iterations=int(stats.get("iter_count", 0)),
-            solve_time_s=time.perf_counter() - t_start,
-            solver_time_s=float(stats["t_wall_solve"]),
-            max_violation=ev["max_violation"],
-            warm_start=source,
-            stats={
-                **_plain_stats(stats),
-                **extra,
-                "warm_start_times_s": timings,
-                "objective_scale": self.objective_scale,
-            },
-        )
-        self._previous = result
-        self._previous_lam_g = lam
-        return result
+        return guess, source, lam_g, extra
 
     def _result_parts(
         self, actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: np.ndarray, beta: float
@@ -737,13 +449,3 @@ class TrajectoryOptimizer:
         if not np.isfinite(ev["objective"]):
             ev["objective"] = float("inf")
         return ev
-
-
-def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:
-    keep = {}
-    for k, v in stats.items():
-        if k == "iterations":
-            continue
-        if isinstance(v, bool | int | float | str):
-            keep[k] = v
-    return keep
