@@ -16,11 +16,13 @@ import io as _io
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from gpflow.utilities import parameter_dict
 
 from moderl_ocp.atomic import atomic_write_bytes as _write_atomic
+from moderl_ocp.dynamics.components import expert_svgp, gating_svgp
 from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
 
 FORMAT = "moderl_ocp.dynamics.MixtureOfSVGPExperts/1"
@@ -63,7 +65,7 @@ def load(directory: str | os.PathLike) -> MixtureOfSVGPExperts:
     params = params_path.read_bytes()
     if hashlib.sha256(params).hexdigest() != config["params_sha256"]:
         raise ValueError(f"{params_path} does not match {config_path} (checksum differs)")
-    model = MixtureOfSVGPExperts._skeleton(config)
+    model = _skeleton(config)
     targets = parameter_dict(model)
     with np.load(_io.BytesIO(params)) as data:
         if set(data.files) != set(targets):
@@ -74,4 +76,35 @@ def load(directory: str | os.PathLike) -> MixtureOfSVGPExperts:
             )
         for key, parameter in targets.items():
             parameter.unconstrained_variable.assign(data[key])
+    return model
+
+
+def _skeleton(config: dict[str, Any]) -> MixtureOfSVGPExperts:
+    """A model with the structure of ``config`` and placeholder values (for :func:`load`)."""
+    k, ds, du = config["num_experts"], config["state_dim"], config["action_dim"]
+    experts = [
+        expert_svgp(
+            np.zeros((m, ds + du)),
+            ds,
+            kernel_variance=1.0,
+            lengthscale=1.0,
+            noise_variance=1.0,
+            constant_mean=0.0,
+        )
+        for m in config["num_inducing_experts"]
+    ]
+    gating = gating_svgp(
+        np.zeros((config["num_inducing_gating"], ds)), k, kernel_variance=1.0,
+        lengthscale=1.0, prior_mean=float(config.get("gating_prior_mean", 0.0)),
+    )  # fmt: skip
+    model = MixtureOfSVGPExperts(
+        experts,
+        gating,
+        state_dim=ds,
+        action_dim=du,
+        desired_mode=config["desired_mode"],
+        fix_gating_kernel=config["fix_gating_kernel"],
+        fix_undesired_noise=config["fix_undesired_noise"],
+    )
+    model._desired_mode_source = config["desired_mode_source"]
     return model

@@ -13,12 +13,16 @@ from typing import TYPE_CHECKING, Any
 
 import gpflow
 import numpy as np
-from gpflow.inducing_variables import InducingPoints, SharedIndependentInducingVariables
-from gpflow.kernels import SeparateIndependent, SquaredExponential
 from gpflow.utilities import set_trainable
 
 from moderl_ocp.dynamics import predictions
 from moderl_ocp.dynamics._checks import as_matrix, positive_float, positive_int
+from moderl_ocp.dynamics.components import (
+    expert_svgp,
+    gating_inducing_inputs,
+    gating_svgp,
+    init_gating_mean,
+)
 
 if TYPE_CHECKING:
     from moderl_ocp.envs.transitions import Transitions
@@ -29,91 +33,6 @@ logger = logging.getLogger(__name__)
 #: the data of the first :func:`moderl_ocp.dynamics.train` call ("auto"); "pending"
 #: until then (k* = 0 is used provisionally for the fixing).
 DESIRED_MODE_SOURCES = ("user", "auto", "pending")
-
-
-def _expert_svgp(
-    inducing_inputs: np.ndarray,
-    output_dim: int,
-    *,
-    kernel_variance: float,
-    lengthscale: float,
-    noise_variance: float,
-    constant_mean: float,
-) -> gpflow.models.SVGP:
-    """One expert: P independent SE-ARD GPs on ŝ sharing the inducing inputs Z (M_f, D)."""
-    input_dim = inducing_inputs.shape[1]
-    kernel = SeparateIndependent(
-        [
-            SquaredExponential(
-                variance=kernel_variance, lengthscales=np.full(input_dim, lengthscale)
-            )
-            for _ in range(output_dim)
-        ]
-    )
-    inducing = SharedIndependentInducingVariables(InducingPoints(inducing_inputs.copy()))
-    return gpflow.models.SVGP(
-        kernel=kernel,
-        likelihood=gpflow.likelihoods.Gaussian(variance=np.full(output_dim, noise_variance)),
-        inducing_variable=inducing,
-        mean_function=gpflow.functions.Constant(np.full(output_dim, constant_mean)),
-        num_latent_gps=output_dim,
-        whiten=True,
-    )
-
-
-def _gating_svgp(
-    inducing_inputs: np.ndarray,
-    num_experts: int,
-    *,
-    kernel_variance: float,
-    lengthscale: float,
-    prior_mean: float = 0.0,
-) -> gpflow.models.SVGP:
-    """The gating network on the states: one probit GP (K = 2) or K softmax GPs (K > 2).
-
-    ``prior_mean`` ≠ 0 (K = 2 only) gives h a fixed constant prior mean: far from the data
-    Pr(α = 0) = Φ(prior_mean / √(1 + σ²_h)) instead of ½."""
-    state_dim = inducing_inputs.shape[1]
-
-    def se() -> SquaredExponential:
-        return SquaredExponential(
-            variance=kernel_variance, lengthscales=np.full(state_dim, lengthscale)
-        )
-
-    if num_experts == 2:
-        mean_function = None
-        if prior_mean != 0.0:
-            mean_function = gpflow.functions.Constant(np.array([float(prior_mean)]))
-            set_trainable(mean_function, False)
-        return gpflow.models.SVGP(
-            kernel=se(),
-            likelihood=gpflow.likelihoods.Bernoulli(),
-            inducing_variable=InducingPoints(inducing_inputs.copy()),
-            mean_function=mean_function,
-            num_latent_gps=1,
-            whiten=True,
-        )
-    if prior_mean != 0.0:
-        raise ValueError(
-            f"gating_prior_mean={prior_mean} is supported for K = 2 (probit gating) only"
-        )
-    return gpflow.models.SVGP(
-        kernel=SeparateIndependent([se() for _ in range(num_experts)]),
-        likelihood=gpflow.likelihoods.Softmax(num_experts),
-        inducing_variable=SharedIndependentInducingVariables(
-            InducingPoints(inducing_inputs.copy())
-        ),
-        mean_function=None,
-        num_latent_gps=num_experts,
-        whiten=True,
-    )
-
-
-def _gating_inducing_inputs(gating: gpflow.models.SVGP) -> np.ndarray:
-    iv = gating.inducing_variable
-    if isinstance(iv, SharedIndependentInducingVariables):
-        iv = iv.inducing_variable
-    return iv.Z.numpy()
 
 
 class MixtureOfSVGPExperts(gpflow.Module):
@@ -276,7 +195,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
                 raise ValueError(f"{name} must be a finite number; got {value!r}")
         rng = np.random.default_rng(seed)
         experts = [
-            _expert_svgp(
+            expert_svgp(
                 inputs[rng.choice(n, size=m_f, replace=False)],
                 state_dim,
                 kernel_variance=hyper["expert_kernel_variance"],
@@ -286,7 +205,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
             )
             for _ in range(num_experts)
         ]
-        gating = _gating_svgp(
+        gating = gating_svgp(
             states[rng.choice(n, size=m_h, replace=False)],
             num_experts,
             kernel_variance=hyper["gating_kernel_variance"],
@@ -306,19 +225,8 @@ class MixtureOfSVGPExperts(gpflow.Module):
         return model
 
     def _init_gating_mean(self, value: float) -> None:
-        """Set q(u_h) so that the (unwhitened) gating inducing outputs of mode 0 equal ``value``.
-
-        With ``whiten=True``, u = L v (L = chol K_uu), so v = L⁻¹ (value · 1).
-        """
-        z = _gating_inducing_inputs(self.gating)
-        kern = self.gating.kernel
-        base = kern.kernels[0] if isinstance(kern, SeparateIndependent) else kern
-        kuu = base(z).numpy() + gpflow.config.default_jitter() * np.eye(len(z))
-        value = value - self.gating_prior_mean  # u is the deviation from the prior mean
-        v = np.linalg.solve(np.linalg.cholesky(kuu), np.full(len(z), value))
-        q_mu = np.zeros(self.gating.q_mu.shape)
-        q_mu[:, 0] = v
-        self.gating.q_mu.assign(q_mu)
+        """Set q(u_h) so that the gating inducing outputs of mode 0 equal ``value``."""
+        init_gating_mean(self.gating, value, self.gating_prior_mean)
 
     # ------------------------------------------------------------------ structure
     @property
@@ -395,7 +303,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
     @property
     def num_inducing_gating(self) -> int:
         """M_h."""
-        return int(_gating_inducing_inputs(self.gating).shape[0])
+        return int(gating_inducing_inputs(self.gating).shape[0])
 
     def _check_mode(self, mode: Any) -> int:
         if isinstance(mode, bool) or not isinstance(mode, int | np.integer):
@@ -435,37 +343,6 @@ class MixtureOfSVGPExperts(gpflow.Module):
             "fix_undesired_noise": self.fix_undesired_noise,
             "gating_prior_mean": self.gating_prior_mean,
         }
-
-    @classmethod
-    def _skeleton(cls, config: dict[str, Any]) -> MixtureOfSVGPExperts:
-        """A model with the structure of ``config`` and placeholder values (for :func:`load`)."""
-        k, ds, du = config["num_experts"], config["state_dim"], config["action_dim"]
-        experts = [
-            _expert_svgp(
-                np.zeros((m, ds + du)),
-                ds,
-                kernel_variance=1.0,
-                lengthscale=1.0,
-                noise_variance=1.0,
-                constant_mean=0.0,
-            )
-            for m in config["num_inducing_experts"]
-        ]
-        gating = _gating_svgp(
-            np.zeros((config["num_inducing_gating"], ds)), k, kernel_variance=1.0,
-            lengthscale=1.0, prior_mean=float(config.get("gating_prior_mean", 0.0)),
-        )  # fmt: skip
-        model = cls(
-            experts,
-            gating,
-            state_dim=ds,
-            action_dim=du,
-            desired_mode=config["desired_mode"],
-            fix_gating_kernel=config["fix_gating_kernel"],
-            fix_undesired_noise=config["fix_undesired_noise"],
-        )
-        model._desired_mode_source = config["desired_mode_source"]
-        return model
 
     # ------------------------------------------------------------------ predictions
     # Thin wrappers; the implementations (and their shape documentation) live in
