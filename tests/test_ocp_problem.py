@@ -103,3 +103,31 @@ def test_model_problem_mismatch():
         TrajectoryOptimizer(model, _problem(desired_mode=1))
     with pytest.raises(ValueError, match="state_dim"):
         TrajectoryOptimizer(model, OCPProblem(start=(0, 0, 0), target=(1, 1, 1), **BOX))
+
+
+def test_a_scenarios_initial_region_is_the_one_the_warm_start_uses():
+    """OCPProblem.from_scenario carries S0's half-width, and the §5.1 fake targets lie in
+    s0 ± that width (SolverSettings.initial_width overrides it when set)."""
+    scenario = dataclasses.replace(paper_scenario(), initial_width=0.3)
+    problem = OCPProblem.from_scenario(scenario, strategy="greedy_constrained", horizon=4)
+    assert problem.initial_width == 0.3
+    assert OCPProblem.from_dict(problem.to_dict()).initial_width == 0.3
+    model = linear_gaussian_model(boundary_offset=10.0)
+    s0, target = np.array(problem.start), np.array(problem.target)
+    for settings, width in ((SolverSettings(), 0.3), (SolverSettings(initial_width=0.7), 0.7)):
+        opt = TrajectoryOptimizer(model, problem, settings.with_(warm_start_tol=None))
+        fakes = []
+        run = opt._run
+
+        def spy(s, tg, *args, _run=run, _fakes=fakes, **kwargs):
+            _fakes.append(np.array(tg))
+            return _run(s, tg, *args, **kwargs)
+
+        opt._run = spy
+        opt.solve()
+        step = np.clip(target - s0, -width, width)
+        expected = [s0 + f * step for f in settings.fake_target_fraction]
+        np.testing.assert_allclose(fakes[0], expected[0])  # the first fake target
+        assert np.all(np.abs(np.array(fakes[:-1]) - s0) <= width + 1e-12)
+    with pytest.raises(ValueError, match="initial_width"):
+        problem.with_(initial_width=0.0)

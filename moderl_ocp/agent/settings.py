@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, fields
 
 from moderl_ocp.agent.schedules import ExponentialSchedule
 from moderl_ocp.agent.validation import check_agent_settings, check_field_types
+from moderl_ocp.ocp.problem import SCENARIO_STATE_BACKOFF, SCENARIO_STATE_MARGIN
 
 
 def _is_number(value: object) -> bool:
@@ -134,8 +135,8 @@ class AgentSettings:
     terminal_probe: bool = False
     exploit_after: str | None = None
     exploit_delta: float | None = None
-    state_margin: float = 0.1
-    state_backoff: float = 2.0
+    state_margin: float = SCENARIO_STATE_MARGIN
+    state_backoff: float = SCENARIO_STATE_BACKOFF
     progress: bool = True
 
     def __post_init__(self) -> None:

@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from moderl_ocp.checks import MAX_HORIZON, finite_vector, in_box, is_number
+from moderl_ocp.checks import MAX_HORIZON, finite_number, finite_vector, in_box, is_number
 from moderl_ocp.words import MODE_PROBABILITY_VARIANTS
 
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
@@ -44,6 +44,12 @@ CONSTRAINED: dict[str, bool] = {
 def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]:
     return tuple(float(v) for v in finite_vector(f"OCPProblem.{name}", value, size))
 
+
+#: The state margin and back-off of a scenario's problem (:meth:`OCPProblem.from_scenario`
+#: and the agent's defaults): the plan's means keep 0.1 plus two predicted standard
+#: deviations from the domain edge, where the environment ends an episode.
+SCENARIO_STATE_MARGIN = 0.1
+SCENARIO_STATE_BACKOFF = 2.0
 
 #: Largest magnitude of a weight-matrix entry: beyond it, T·eᵀQe overflows float64 for
 #: states of ordinary size and the objective scaling degenerates.
@@ -134,6 +140,8 @@ class OCPProblem:
             learned boundary (where h varies) this keeps the plan away from it; far from
             all data (h flat at its prior) it changes nothing. Needs
             ``mode_probability="integrated"``. 0 (default): none.
+        initial_width: half-width of the initial region S0 = s0 ± width (the scenario's,
+            via :meth:`from_scenario`; paper: 1): the §5.1 warm start's fake targets lie in it.
         terminal_delta: if set, the plan's final state is held to Pr(α_T = k*) ≥ 1 −
             ``terminal_delta`` (when that is tighter than its per-step level). The terminal
             cost pulls s_T towards the target, and so onto the learned boundary, episode
@@ -165,6 +173,7 @@ class OCPProblem:
     state_backoff: float = 0.0
     mode_margin: float = 0.0
     terminal_delta: float | None = None
+    initial_width: float = 1.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -233,6 +242,8 @@ class OCPProblem:
         if self.state_low is not None:  # a start or target outside the domain is a mistake
             in_box("OCPProblem.start", self.start, self.state_low, self.state_high)
             in_box("OCPProblem.target", self.target, self.state_low, self.state_high)
+        finite_number("OCPProblem.initial_width", self.initial_width, low=0, low_open=True)
+        set_(self, "initial_width", float(self.initial_width))
         e0 = np.array(self.start) - np.array(self.target)
         with np.errstate(over="ignore", invalid="ignore"):
             cost0 = self.horizon * float(e0 @ np.array(self.Q) @ e0) + float(
@@ -347,8 +358,9 @@ class OCPProblem:
             desired_mode=scenario.desired_mode,
             state_low=scenario.domain_low,
             state_high=scenario.domain_high,
-            state_margin=0.1,
-            state_backoff=2.0,
+            state_margin=SCENARIO_STATE_MARGIN,
+            state_backoff=SCENARIO_STATE_BACKOFF,
+            initial_width=scenario.initial_width,
         )
         fields.update(overrides)
         return cls(**fields)

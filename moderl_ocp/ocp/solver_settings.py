@@ -53,8 +53,9 @@ class SolverSettings:
         warm_start_max_iter: iteration limit of the fake-target solves.
         feasibility_tol: a guess (or solution) counts as satisfying the mode constraint
             when its largest violation is at most this.
-        initial_width: half-width of the initial region S0 = s0 ± width for the fake
-            target (the scenario's ``initial_width``; paper: 1).
+        initial_width: if set, overrides ``OCPProblem.initial_width`` (the half-width of
+            the initial region S0 = s0 ± width in which the §5.1 fake targets lie); None
+            (default) uses the problem's.
         propagation: how the state distribution is propagated: ``exact`` (moment
             matching, the paper; default), ``linearized`` (first-order Taylor of the GP
             mean) or ``mean`` (no uncertainty propagation through the dynamics); see
@@ -92,7 +93,7 @@ class SolverSettings:
     warm_start_tol: float | None | Literal["auto"] = "auto"
     warm_start_max_iter: int = 30
     feasibility_tol: float = 1e-6
-    initial_width: float = 1.0
+    initial_width: float | None = None
     propagation: Literal["exact", "linearized", "mean"] = "exact"
     lbfgs_history: int | Literal["auto"] = "auto"
     small_size: int = 40
@@ -131,11 +132,18 @@ class SolverSettings:
             "constr_viol_tol",
             "acceptable_tol",
             "feasibility_tol",
-            "initial_width",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SolverSettings.{name} must be a positive number; got {v!r}")
+        if self.initial_width is not None and not (
+            isinstance(self.initial_width, int | float)
+            and math.isfinite(self.initial_width)
+            and self.initial_width > 0
+        ):
+            raise ValueError(
+                f"SolverSettings.initial_width must be None or a positive number; got {self.initial_width!r}"
+            )
         if self.objective_scale is not None and not (
             math.isfinite(self.objective_scale) and self.objective_scale > 0
         ):

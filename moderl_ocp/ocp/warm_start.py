@@ -1,5 +1,5 @@
 """The §5.1 warm start of the paper: unconstrained solves towards fake targets inside S0
-(the initial region of half-width ``SolverSettings.initial_width`` around the start), the
+(the initial region of half-width ``OCPProblem.initial_width`` around the start), the
 first feasible one kept as the initial guess of the constrained solve."""
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ def fake_target_guess(
     ``level``; the least infeasible is kept otherwise. Appends each solve's time to
     ``timings``."""
     width = opt.settings.initial_width
+    if width is None:
+        width = opt.problem.initial_width
     step = np.clip(target - s0, -width, width)
     zeros = opt._clip(np.zeros((opt.problem.horizon, opt.problem.action_dim)))
     best, best_viol = zeros, np.inf
