@@ -31,6 +31,13 @@ if TYPE_CHECKING:  # for types only: transcription.py imports this module
     from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
 
+def _pose_action_box(opt: TrajectoryOptimizer, opti: ca.Opti) -> None:
+    prob, T = opt.problem, opt.problem.horizon
+    lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
+    hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
+    opti.subject_to(opti.bounded(lo, opt._A, hi))
+
+
 def _pose_rows(opti: ca.Opti, rows: list[tuple[str, ca.MX, Any, Any]]) -> None:
     for kind, expr, lo, hi in rows:
         if kind == "bounded":
@@ -62,7 +69,7 @@ class SingleShooting:
             opt._p_s0, opt._p_target, opt._A, means_next, covs_next, opt._p_margin
         )
         opti.minimize(opt.objective_scale * (cost - opt._p_beta * ent))
-        opt._pose_bounds(opti)
+        _pose_action_box(opt, opti)
         _pose_rows(
             opti,
             constraint_rows(opt.problem, means_next, covs_next, probs, opt._p_level, opt._p_budget),
@@ -120,7 +127,7 @@ class StagewiseShooting(SingleShooting):
         self.nlp = StagewiseNLP(fns.step, T, outputs, ca.Function("start", [p], [s0]))
         out = self.nlp(opt._A, params)
         opti.minimize(out[0])
-        opt._pose_bounds(opti)
+        _pose_action_box(opt, opti)
         offset = 1
         for kind, e, lo_b, hi_b in rows:
             n = int(e.numel())

@@ -1,14 +1,10 @@
-"""Transcription of an :class:`~moderl_ocp.ocp.problem.OCPProblem` to ``casadi.Opti`` + IPOPT.
+"""The solver of an :class:`~moderl_ocp.ocp.problem.OCPProblem`: :class:`TrajectoryOptimizer`.
 
-One :class:`TrajectoryOptimizer` builds its ``Opti`` object once. The start state,
-target, β and the constraint level are ``opti.parameter``s, so re-solves (the next
-episode, every MPC step, the §5.1 warm start) reuse the same NLP and solver.
-
-The trajectory is built from a few small reused Functions: the model's one-step
-moment matching, accumulated over the horizon with ``Function.mapaccum`` (single
-shooting) or applied to all steps at once with ``Function.map`` (multiple shooting),
-the mode probability mapped over t = 1..T, one stage-cost Function mapped over
-t = 0..T-1, and the entropy Function over the T+1 means.
+It builds its ``Opti`` object once, from the shared pieces of :mod:`.nlp_parts` and the
+transcription :mod:`.shooting` selects. The start state, target, β, the per-step levels,
+the summed-risk budget and the mode margin are ``opti.parameter``s, so re-solves (the next
+episode, every MPC step, the §5.1 warm start of :mod:`.warm_start`) reuse one NLP and
+solver.
 """
 
 from __future__ import annotations
@@ -46,7 +42,7 @@ from moderl_ocp.ocp.shooting import transcription_for
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
 from moderl_ocp.ocp.wallclock import WALL_TIME_STATUS, WallClock
-from moderl_ocp.ocp.warm_start import fake_target_guess
+from moderl_ocp.ocp.warm_start import initial_guess_for
 
 _FAILED = "Solver_Exception"
 
@@ -142,12 +138,6 @@ class TrajectoryOptimizer:
     def _stagewise(self) -> StagewiseNLP | None:
         """The stagewise node of the default transcription (None for the others)."""
         return getattr(self.transcription, "nlp", None)
-
-    def _pose_bounds(self, opti: ca.Opti) -> None:
-        prob, T = self.problem, self.problem.horizon
-        lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
-        hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
-        opti.subject_to(opti.bounded(lo, self._A, hi))
 
     # ------------------------------------------------------------------ helpers
     def _set_parameters(
@@ -330,8 +320,8 @@ class TrajectoryOptimizer:
         limit = self.settings.max_wall_time
         self._deadline = None if limit is None else time.perf_counter() + float(limit)
         timings: list[float] = []
-        guess, source, lam_g, extra = self._guess(
-            s0, tg, level, initial_guess, lam_g, repair_guess, timings
+        guess, source, lam_g, extra = initial_guess_for(
+            self, s0, tg, level, initial_guess, lam_g, repair_guess, timings
         )
         actions, stats, lam = self._run(s0, tg, b, level, guess, lam_g)
         actions = np.where(np.isfinite(actions), actions, guess)
@@ -394,51 +384,6 @@ class TrajectoryOptimizer:
             level = level.copy()
             level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
         return level, budget
-
-    def _guess(
-        self,
-        s0: np.ndarray,
-        tg: np.ndarray,
-        level: np.ndarray,
-        initial_guess: Any,
-        lam_g: Any,
-        repair_guess: bool,
-        timings: list[float],
-    ) -> tuple[np.ndarray, str, Any, dict]:
-        """(guess (T, Du), where it came from, the multipliers to start from, warm-start
-        stats): the given guess, else the previous solution, else the §5.1 warm start (or
-        zeros without a constraint); a guess that violates the constraint is repaired by
-        the §5.1 warm start when ``repair_guess``."""
-        prob = self.problem
-        T, du = prob.horizon, prob.action_dim
-        source = "given"
-        if initial_guess is None and self._previous is not None:
-            initial_guess, source = self._previous, "previous"
-            if lam_g is None:
-                lam_g = self._previous_lam_g
-        if isinstance(initial_guess, OCPResult):
-            initial_guess = initial_guess.actions
-        guess = None
-        if initial_guess is not None:
-            guess = np.asarray(initial_guess, dtype=np.float64)
-            if guess.shape != (T, du) or not np.isfinite(guess).all():
-                raise ValueError(
-                    f"initial_guess must be finite actions of shape ({T}, {du}); got {guess.shape}"
-                )
-            guess = self._clip(guess)
-        extra: dict[str, Any] = {}
-        if guess is None:
-            if prob.constrained:
-                guess, extra = fake_target_guess(self, s0, tg, level, timings)
-                source, lam_g = "fake_target", None
-            else:
-                guess, source = self._clip(np.zeros((T, du))), "zeros"
-        elif prob.constrained and repair_guess:
-            ev = self.evaluate(guess, s0, tg)
-            if self._violation(ev, guess, level) > self.settings.feasibility_tol:
-                guess, extra = fake_target_guess(self, s0, tg, level, timings)
-                source, lam_g = f"fake_target (infeasible {source} guess)", None
-        return guess, source, lam_g, extra
 
     def _result_parts(
         self, actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: np.ndarray, beta: float

@@ -5,9 +5,11 @@ first feasible one kept as the initial guess of the constrained solve."""
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from moderl_ocp.ocp.result import OCPResult
 
 if TYPE_CHECKING:  # for types only: transcription.py imports this module
     from moderl_ocp.ocp.transcription import TrajectoryOptimizer
@@ -65,3 +67,49 @@ def fake_target_guess(
         "fake_target_iterations": iterations,
         "fake_target_violation": best_viol,
     }
+
+
+def initial_guess_for(
+    opt: TrajectoryOptimizer,
+    s0: np.ndarray,
+    tg: np.ndarray,
+    level: np.ndarray,
+    initial_guess: Any,
+    lam_g: Any,
+    repair_guess: bool,
+    timings: list[float],
+) -> tuple[np.ndarray, str, Any, dict]:
+    """(guess (T, Du), where it came from, the multipliers to start from, warm-start
+    stats): the given guess, else the previous solution, else the §5.1 warm start (or
+    zeros without a constraint); a guess that violates the constraint is repaired by
+    the §5.1 warm start when ``repair_guess``."""
+    prob = opt.problem
+    T, du = prob.horizon, prob.action_dim
+    source = "given"
+    if initial_guess is None and opt._previous is not None:
+        initial_guess, source = opt._previous, "previous"
+        if lam_g is None:
+            lam_g = opt._previous_lam_g
+    if isinstance(initial_guess, OCPResult):
+        initial_guess = initial_guess.actions
+    guess = None
+    if initial_guess is not None:
+        guess = np.asarray(initial_guess, dtype=np.float64)
+        if guess.shape != (T, du) or not np.isfinite(guess).all():
+            raise ValueError(
+                f"initial_guess must be finite actions of shape ({T}, {du}); got {guess.shape}"
+            )
+        guess = opt._clip(guess)
+    extra: dict[str, Any] = {}
+    if guess is None:
+        if prob.constrained:
+            guess, extra = fake_target_guess(opt, s0, tg, level, timings)
+            source, lam_g = "fake_target", None
+        else:
+            guess, source = opt._clip(np.zeros((T, du))), "zeros"
+    elif prob.constrained and repair_guess:
+        ev = opt.evaluate(guess, s0, tg)
+        if opt._violation(ev, guess, level) > opt.settings.feasibility_tol:
+            guess, extra = fake_target_guess(opt, s0, tg, level, timings)
+            source, lam_g = f"fake_target (infeasible {source} guess)", None
+    return guess, source, lam_g, extra
