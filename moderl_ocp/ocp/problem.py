@@ -2,25 +2,33 @@
 
 Nothing in here knows about CasADi: an :class:`OCPProblem` is plain, validated data that
 can be written to JSON and rendered by any solver (the IPOPT transcription in
-:mod:`moderl_ocp.ocp.transcription`, or SciPy SLSQP in :mod:`moderl_ocp.ocp.slsqp`).
+:mod:`moderl_ocp.ocp.transcription`, or another OCP tool through the export). Its checks
+live in :mod:`moderl_ocp.ocp.problem_checks`.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
 
-from moderl_ocp.checks import MAX_HORIZON, finite_number, finite_vector, in_box, is_number
-from moderl_ocp.words import MODE_PROBABILITY_VARIANTS
+from moderl_ocp.ocp.problem_checks import (  # noqa: F401  (check_horizon, validate_*: re-exported)
+    check_horizon,
+    check_problem,
+    validate_beta,
+    validate_delta,
+)
+from moderl_ocp.words import (  # noqa: F401  (re-exported)
+    MODE_PROBABILITY_VARIANTS,
+    RISKS,
+    STRATEGIES,
+)
 
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
 Risk = Literal["per_step", "joint", "episode"]
 ModeProbabilityVariant = Literal["paper", "integrated"]
 
-from moderl_ocp.words import RISKS, STRATEGIES  # noqa: E402  (re-exported)
 
 #: Which entropy (``gating_entropy(kind=...)``) each strategy maximises; None = no exploration.
 ENTROPY_KIND: dict[str, str | None] = {
@@ -41,44 +49,11 @@ CONSTRAINED: dict[str, bool] = {
 }
 
 
-def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]:
-    return tuple(float(v) for v in finite_vector(f"OCPProblem.{name}", value, size))
-
-
 #: The state margin and back-off of a scenario's problem (:meth:`OCPProblem.from_scenario`
 #: and the agent's defaults): the plan's means keep 0.1 plus two predicted standard
 #: deviations from the domain edge, where the environment ends an episode.
 SCENARIO_STATE_MARGIN = 0.1
 SCENARIO_STATE_BACKOFF = 2.0
-
-#: Largest magnitude of a weight-matrix entry: beyond it, T·eᵀQe overflows float64 for
-#: states of ordinary size and the objective scaling degenerates.
-MAX_WEIGHT = 1e12
-
-
-def _matrix(name: str, value: Any, size: int, definite: bool) -> tuple[tuple[float, ...], ...]:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = float(arr) * np.eye(size)
-    elif arr.ndim == 1:
-        arr = np.diag(arr)
-    if arr.shape != (size, size):
-        raise ValueError(
-            f"OCPProblem.{name} must be a scalar, a diagonal of {size} or ({size},{size}); "
-            f"got shape {arr.shape}"
-        )
-    if not np.isfinite(arr).all() or not np.allclose(arr, arr.T):
-        raise ValueError(f"OCPProblem.{name} must be finite and symmetric; got {arr.tolist()}")
-    if np.abs(arr).max() > MAX_WEIGHT:
-        raise ValueError(
-            f"OCPProblem.{name} entries must be at most {MAX_WEIGHT:g} in magnitude (larger "
-            f"weights overflow the cost); got {np.abs(arr).max():g}"
-        )
-    eig = np.linalg.eigvalsh(arr).min()
-    if (definite and eig <= 0) or eig < -1e-12:
-        kind = "positive definite" if definite else "positive semi-definite"
-        raise ValueError(f"OCPProblem.{name} must be {kind}; got {arr.tolist()}")
-    return tuple(tuple(float(v) for v in row) for row in arr)
 
 
 @dataclass(frozen=True)
@@ -176,105 +151,7 @@ class OCPProblem:
     initial_width: float = 1.0
 
     def __post_init__(self) -> None:
-        set_ = object.__setattr__
-        set_(self, "start", _vector("start", self.start))
-        ds = len(self.start)
-        set_(self, "target", _vector("target", self.target, ds))
-        set_(self, "action_low", _vector("action_low", self.action_low))
-        du = len(self.action_low)
-        set_(self, "action_high", _vector("action_high", self.action_high, du))
-        lo, hi = np.array(self.action_low), np.array(self.action_high)
-        if np.any(lo > hi):
-            raise ValueError(
-                f"OCPProblem.action_low {self.action_low} must be <= action_high "
-                f"{self.action_high} element-wise"
-            )
-        if (
-            not is_number(self.horizon)
-            or not math.isfinite(self.horizon)
-            or int(self.horizon) != self.horizon
-            or self.horizon < 1
-        ):
-            raise ValueError(f"OCPProblem.horizon must be an integer >= 1; got {self.horizon!r}")
-        check_horizon(self.horizon)
-        set_(self, "horizon", int(self.horizon))
-        set_(self, "Q", _matrix("Q", 1.0 if self.Q is None else self.Q, ds, definite=False))
-        set_(self, "R", _matrix("R", 1.0 if self.R is None else self.R, du, definite=True))
-        set_(self, "H", _matrix("H", 100.0 if self.H is None else self.H, ds, definite=False))
-        validate_delta(self.delta)
-        if self.terminal_delta is not None:
-            set_(self, "terminal_delta", validate_delta(self.terminal_delta))
-        validate_beta(self.beta)
-        set_(self, "delta", float(self.delta))
-        set_(self, "beta", float(self.beta))
-        if self.strategy not in STRATEGIES:
-            raise ValueError(
-                f"OCPProblem.strategy must be one of {STRATEGIES}; got {self.strategy!r}"
-            )
-        if self.risk not in RISKS:
-            raise ValueError(f"OCPProblem.risk must be one of {RISKS}; got {self.risk!r}")
-        if self.mode_probability not in MODE_PROBABILITY_VARIANTS:
-            raise ValueError(
-                f"OCPProblem.mode_probability must be one of {MODE_PROBABILITY_VARIANTS}; "
-                f"got {self.mode_probability!r}"
-            )
-        if (
-            not is_number(self.desired_mode)
-            or not math.isfinite(self.desired_mode)
-            or int(self.desired_mode) != self.desired_mode
-            or self.desired_mode < 0
-        ):
-            raise ValueError(
-                f"OCPProblem.desired_mode must be an integer >= 0; got {self.desired_mode!r}"
-            )
-        set_(self, "desired_mode", int(self.desired_mode))
-        if (self.state_low is None) != (self.state_high is None):
-            raise ValueError(
-                "OCPProblem.state_low and state_high must be given together or not at all"
-            )
-        if self.state_low is not None:
-            set_(self, "state_low", _vector("state_low", self.state_low, ds))
-            set_(self, "state_high", _vector("state_high", self.state_high, ds))
-            if np.any(np.array(self.state_low) >= np.array(self.state_high)):
-                raise ValueError(
-                    f"OCPProblem.state_low {self.state_low} must be < state_high {self.state_high}"
-                )
-        if self.state_low is not None:  # a start or target outside the domain is a mistake
-            in_box("OCPProblem.start", self.start, self.state_low, self.state_high)
-            in_box("OCPProblem.target", self.target, self.state_low, self.state_high)
-        finite_number("OCPProblem.initial_width", self.initial_width, low=0, low_open=True)
-        set_(self, "initial_width", float(self.initial_width))
-        e0 = np.array(self.start) - np.array(self.target)
-        with np.errstate(over="ignore", invalid="ignore"):
-            cost0 = self.horizon * float(e0 @ np.array(self.Q) @ e0) + float(
-                e0 @ np.array(self.H) @ e0
-            )
-        if not math.isfinite(cost0):
-            raise ValueError(
-                "OCPProblem: the cost of standing still, T·eᵀQe + eᵀHe with e = start − target, "
-                f"overflows float64 (start {list(self.start)}, target {list(self.target)}); "
-                "rescale the states or the weights"
-            )
-        for name in ("state_margin", "state_backoff", "mode_margin"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise TypeError(f"OCPProblem.{name} must be a number >= 0; got {value!r}")
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"OCPProblem.{name} must be a finite number >= 0; got {value!r}")
-            set_(self, name, float(value))
-        if self.mode_margin > 0 and self.mode_probability != "integrated":
-            raise ValueError(
-                f"OCPProblem.mode_margin={self.mode_margin} needs mode_probability='integrated' "
-                f"(the 'paper' variant ignores the state distribution); got {self.mode_probability!r}"
-            )
-        if self.state_low is not None:
-            width = np.array(self.state_high) - np.array(self.state_low)
-            if np.any(2 * self.state_margin >= width):
-                raise ValueError(
-                    f"OCPProblem.state_margin {self.state_margin} leaves no room between "
-                    f"state_low {self.state_low} and state_high {self.state_high}; it must be "
-                    f"< {float(width.min()) / 2}"
-                )
+        check_problem(self)
 
     # ------------------------------------------------------------------ views
     @property
@@ -364,38 +241,6 @@ class OCPProblem:
         )
         fields.update(overrides)
         return cls(**fields)
-
-
-def check_horizon(horizon: int) -> None:
-    """ValueError when the horizon exceeds :data:`moderl_ocp.checks.MAX_HORIZON`."""
-    if horizon > MAX_HORIZON:
-        raise ValueError(
-            f"OCPProblem.horizon must be <= {MAX_HORIZON}; got {horizon}: the NLP's memory and "
-            "derivative cost grow with T (single shooting as T², T = 1000 ran out of memory); "
-            "the paper uses 15"
-        )
-
-
-def validate_delta(delta: Any) -> float:
-    """δ as a float, or a ValueError unless 0 < δ < 1."""
-    try:
-        d = float(delta)
-    except (TypeError, ValueError) as err:
-        raise TypeError(f"delta must be a number in (0, 1); got {delta!r}") from err
-    if not (0.0 < d < 1.0):
-        raise ValueError(f"delta must lie in the open interval (0, 1); got {delta!r}")
-    return d
-
-
-def validate_beta(beta: Any) -> float:
-    """β as a float, or a ValueError unless β ≥ 0 and finite."""
-    try:
-        b = float(beta)
-    except (TypeError, ValueError) as err:
-        raise TypeError(f"beta must be a number >= 0; got {beta!r}") from err
-    if not (math.isfinite(b) and b >= 0.0):
-        raise ValueError(f"beta must be a finite number >= 0; got {beta!r}")
-    return b
 
 
 def constraint_level(delta: float, horizon: int, risk: str) -> float:
