@@ -213,34 +213,37 @@ def check_solver_options(solver: Any, ipopt_options: Any, plugin_options: Any) -
 
 
 def check_solver_scalars(settings: Any) -> None:
-    """Types and ranges of the SolverSettings fields the other checks leave out."""
+    """Types and ranges of the SolverSettings fields that are numbers."""
     from moderl_ocp.checks import finite_number, integer
 
-    integer("SolverSettings.max_iter", settings.max_iter, low=1)
-    integer("SolverSettings.acceptable_iter", settings.acceptable_iter, low=0)
-    integer("SolverSettings.print_level", settings.print_level, low=0, high=12)
-    integer("SolverSettings.warm_start_max_iter", settings.warm_start_max_iter, low=1)
+    name = "SolverSettings"
+    integer(f"{name}.max_iter", settings.max_iter, low=1)
+    integer(f"{name}.acceptable_iter", settings.acceptable_iter, low=0)
+    integer(f"{name}.print_level", settings.print_level, low=0, high=12)
+    integer(f"{name}.warm_start_max_iter", settings.warm_start_max_iter, low=1)
+    integer(f"{name}.small_size", settings.small_size)
+    for field in ("tol", "constr_viol_tol", "acceptable_tol", "feasibility_tol"):
+        finite_number(f"{name}.{field}", getattr(settings, field), low=0, low_open=True)
+    for field in ("initial_width", "objective_scale", "max_wall_time"):
+        if getattr(settings, field) is not None:
+            finite_number(f"{name}.{field}", getattr(settings, field), low=0, low_open=True)
     if settings.warm_start_tol is not None and settings.warm_start_tol != "auto":
-        finite_number(
-            "SolverSettings.warm_start_tol", settings.warm_start_tol, low=0, low_open=True
-        )
-    if settings.objective_scale is not None:
-        finite_number(
-            "SolverSettings.objective_scale", settings.objective_scale, low=0, low_open=True
-        )
-    if settings.max_wall_time is not None:
-        finite_number("SolverSettings.max_wall_time", settings.max_wall_time, low=0, low_open=True)
+        finite_number(f"{name}.warm_start_tol", settings.warm_start_tol, low=0, low_open=True)
+    if settings.lbfgs_history != "auto":
+        integer(f"{name}.lbfgs_history", settings.lbfgs_history, low=1)
     if not isinstance(settings.jit, bool):
-        raise TypeError(f"SolverSettings.jit must be true or false; got {settings.jit!r}")
+        raise TypeError(f"{name}.jit must be true or false; got {settings.jit!r}")
     try:
         fractions = tuple(settings.fake_target_fraction)
     except TypeError:
         raise TypeError(
-            "SolverSettings.fake_target_fraction must be a sequence of numbers in [0, 1]; "
+            f"{name}.fake_target_fraction must be a sequence of numbers in [0, 1]; "
             f"got {settings.fake_target_fraction!r}"
         ) from None
+    if not fractions:
+        raise ValueError(f"{name}.fake_target_fraction must not be empty")
     for f in fractions:
-        finite_number("SolverSettings.fake_target_fraction entries", f, low=0, high=1)
+        finite_number(f"{name}.fake_target_fraction entries", f, low=0, high=1)
 
 
 def check_solve_inputs(

@@ -3,9 +3,17 @@ defaults, every IPOPT option checked before anything is built)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
+
+#: The fields that take one of a few words, and the words each accepts.
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "solver": ("ipopt", "sqpmethod"),
+    "transcription": ("single", "multiple"),
+    "hessian": ("limited-memory", "exact"),
+    "derivatives": ("stagewise", "cached", "casadi"),
+    "propagation": ("exact", "linearized", "mean"),
+}
 
 
 @dataclass(frozen=True)
@@ -106,88 +114,27 @@ class SolverSettings:
         from moderl_ocp.ocp.options import check_solver_options, check_solver_scalars
 
         check_solver_options(self.solver, self.ipopt_options, self.plugin_options)
+        for name, allowed in _CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"SolverSettings.{name} must be one of {list(allowed)}; "
+                    f"got {getattr(self, name)!r}"
+                )
         check_solver_scalars(self)
-        if self.transcription not in ("single", "multiple"):
-            raise ValueError(
-                f"SolverSettings.transcription must be 'single' or 'multiple'; got {self.transcription!r}"
-            )
-        if self.hessian not in ("limited-memory", "exact"):
-            raise ValueError(
-                f"SolverSettings.hessian must be 'limited-memory' or 'exact'; got {self.hessian!r}"
-            )
-        if self.derivatives not in ("stagewise", "cached", "casadi"):
-            raise ValueError(
-                "SolverSettings.derivatives must be 'stagewise', 'cached' or 'casadi'; "
-                f"got {self.derivatives!r}"
-            )
-        if self.derivatives != "casadi" and (self.hessian == "exact" or self.jit):
-            # second derivatives and code generation need the plain CasADi graph
-            object.__setattr__(self, "derivatives", "casadi")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise ValueError(
-                f"SolverSettings.max_iter must be an integer >= 1; got {self.max_iter!r}"
-            )
-        for name in (
-            "tol",
-            "constr_viol_tol",
-            "acceptable_tol",
-            "feasibility_tol",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"SolverSettings.{name} must be a positive number; got {v!r}")
-        if self.initial_width is not None and not (
-            isinstance(self.initial_width, int | float)
-            and math.isfinite(self.initial_width)
-            and self.initial_width > 0
-        ):
-            raise ValueError(
-                f"SolverSettings.initial_width must be None or a positive number; got {self.initial_width!r}"
-            )
-        if self.objective_scale is not None and not (
-            math.isfinite(self.objective_scale) and self.objective_scale > 0
-        ):
-            raise ValueError(
-                f"SolverSettings.objective_scale must be None or > 0; got {self.objective_scale!r}"
-            )
-        wt = self.warm_start_tol
-        if not (
-            wt is None
-            or wt == "auto"
-            or (isinstance(wt, int | float) and math.isfinite(wt) and wt > 0)
-        ):
-            raise ValueError(
-                f"SolverSettings.warm_start_tol must be None, 'auto' or a number > 0; got {wt!r}"
-            )
-        if self.propagation not in ("exact", "linearized", "mean"):
-            raise ValueError(
-                "SolverSettings.propagation must be 'exact', 'linearized' or 'mean'; "
-                f"got {self.propagation!r}"
-            )
-        lh = self.lbfgs_history
-        if lh != "auto" and (isinstance(lh, bool) or not isinstance(lh, int) or lh < 1):
-            raise ValueError(
-                f"SolverSettings.lbfgs_history must be 'auto' or an integer >= 1; got {lh!r}"
-            )
-        if isinstance(self.small_size, bool) or not isinstance(self.small_size, int):
-            raise ValueError(
-                f"SolverSettings.small_size must be an integer; got {self.small_size!r}"
-            )
-        fr = tuple(float(f) for f in self.fake_target_fraction)
-        if not fr or any(not (0.0 <= f <= 1.0) for f in fr):
-            raise ValueError(
-                "SolverSettings.fake_target_fraction must be a non-empty sequence in [0, 1]; "
-                f"got {self.fake_target_fraction!r}"
-            )
-        object.__setattr__(self, "fake_target_fraction", fr)
+        object.__setattr__(
+            self, "fake_target_fraction", tuple(map(float, self.fake_target_fraction))
+        )
         object.__setattr__(self, "ipopt_options", dict(self.ipopt_options))
         object.__setattr__(self, "plugin_options", dict(self.plugin_options))
 
     def resolved(self, horizon: int, state_dim: int) -> SolverSettings:
         """A copy with the ``"auto"`` fields replaced by their values for a problem of
-        ``horizon`` steps and ``state_dim`` states (see ``small_size``)."""
+        ``horizon`` steps and ``state_dim`` states (see ``small_size``), and ``derivatives``
+        set to ``"casadi"`` where ``hessian="exact"`` or ``jit`` need CasADi's own graph."""
         small = int(horizon) * int(state_dim) <= self.small_size
         changes: dict[str, Any] = {}
+        if self.derivatives != "casadi" and (self.hessian == "exact" or self.jit):
+            changes["derivatives"] = "casadi"  # second derivatives and codegen need the graph
         if self.warm_start_tol == "auto":
             changes["warm_start_tol"] = None if small else 1e-2
         if self.lbfgs_history == "auto":
