@@ -106,8 +106,15 @@ def read_snapshot(directory: str | os.PathLike):
     directory = Path(directory)
     read_json(directory / "snapshot.json")
     read_npz(directory / "snapshot.npz")
+    return load_verified(directory, load_snapshot)
+
+
+def load_verified(directory: str | os.PathLike, loader: Any) -> Any:
+    """``loader(directory)``, with what a damaged file raises (ValueError, KeyError,
+    TypeError, BadZipFile, OSError) reported as a DamagedRunError naming the directory;
+    a missing file stays a FileNotFoundError."""
     try:
-        return load_snapshot(directory)
+        return loader(Path(directory))
     except FileNotFoundError:
         raise
     except (ValueError, KeyError, TypeError, zipfile.BadZipFile, OSError) as err:

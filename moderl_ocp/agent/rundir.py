@@ -20,13 +20,13 @@ import fcntl
 import json
 import os
 import shutil
-import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from moderl_ocp.runfiles import (  # the verified reads, re-exported
     DamagedRunError,
+    load_verified,
     read_json,
     read_metrics,
     read_metrics_file,
@@ -213,12 +213,7 @@ def load_model(directory: str | os.PathLike):
 
     directory = Path(directory)
     read_json(directory / "config.json")
-    try:
-        return load(directory)
-    except FileNotFoundError:
-        raise
-    except (ValueError, KeyError, TypeError, zipfile.BadZipFile, OSError) as err:
-        raise DamagedRunError(f"{directory}: {err}") from None
+    return load_verified(directory, load)
 
 
 #: The fields of a checkpoint's state.json and the JSON types each must have.

@@ -79,6 +79,14 @@ def validate_beta(beta: Any) -> float:
     return b
 
 
+def _integer_field(p: Any, name: str, low: int) -> None:
+    """Set ``p.name`` to its value as an int, or a ValueError unless it is a whole number ≥ low."""
+    value = getattr(p, name)
+    if not is_number(value) or not math.isfinite(value) or int(value) != value or value < low:
+        raise ValueError(f"OCPProblem.{name} must be an integer >= {low}; got {value!r}")
+    object.__setattr__(p, name, int(value))
+
+
 def check_problem(p: Any) -> None:
     """Normalise and check every field of the OCPProblem ``p`` (frozen: set in place)."""
     _check_vectors_and_weights(p)
@@ -100,15 +108,8 @@ def _check_vectors_and_weights(p: Any) -> None:
             f"OCPProblem.action_low {p.action_low} must be <= action_high "
             f"{p.action_high} element-wise"
         )
-    if (
-        not is_number(p.horizon)
-        or not math.isfinite(p.horizon)
-        or int(p.horizon) != p.horizon
-        or p.horizon < 1
-    ):
-        raise ValueError(f"OCPProblem.horizon must be an integer >= 1; got {p.horizon!r}")
+    _integer_field(p, "horizon", low=1)
     check_horizon(p.horizon)
-    set_(p, "horizon", int(p.horizon))
     set_(p, "Q", _matrix("Q", 1.0 if p.Q is None else p.Q, ds, definite=False))
     set_(p, "R", _matrix("R", 1.0 if p.R is None else p.R, du, definite=True))
     set_(p, "H", _matrix("H", 100.0 if p.H is None else p.H, ds, definite=False))
@@ -122,23 +123,14 @@ def _check_scalars_and_words(p: Any) -> None:
     validate_beta(p.beta)
     set_(p, "delta", float(p.delta))
     set_(p, "beta", float(p.beta))
-    if p.strategy not in STRATEGIES:
-        raise ValueError(f"OCPProblem.strategy must be one of {STRATEGIES}; got {p.strategy!r}")
-    if p.risk not in RISKS:
-        raise ValueError(f"OCPProblem.risk must be one of {RISKS}; got {p.risk!r}")
-    if p.mode_probability not in MODE_PROBABILITY_VARIANTS:
-        raise ValueError(
-            f"OCPProblem.mode_probability must be one of {MODE_PROBABILITY_VARIANTS}; "
-            f"got {p.mode_probability!r}"
-        )
-    if (
-        not is_number(p.desired_mode)
-        or not math.isfinite(p.desired_mode)
-        or int(p.desired_mode) != p.desired_mode
-        or p.desired_mode < 0
+    for name, words in (
+        ("strategy", STRATEGIES),
+        ("risk", RISKS),
+        ("mode_probability", MODE_PROBABILITY_VARIANTS),
     ):
-        raise ValueError(f"OCPProblem.desired_mode must be an integer >= 0; got {p.desired_mode!r}")
-    set_(p, "desired_mode", int(p.desired_mode))
+        if getattr(p, name) not in words:
+            raise ValueError(f"OCPProblem.{name} must be one of {words}; got {getattr(p, name)!r}")
+    _integer_field(p, "desired_mode", low=0)
 
 
 def _check_domain_and_margins(p: Any) -> None:
