@@ -30,23 +30,41 @@ $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --set delta_rate=0.5 --episodes
 # without leaving the desired mode). The README's table is compare_runs.py of these.
 S9=${S9_SEEDS:-"1 2 3 4 5"}
 SAFE="--episodes 30 --mpc --set stop_after_success=10 --set solved_consecutive=0"
+EXPLOIT="--set terminal_probe=true --set refresh_inducing=true --set exploit_after=reached"
+MARGIN="--set mode_probability=integrated --set mode_margin=0.2"
+for SC in paper obstacle tip; do
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT \
+    --set exploit_delta=0.1 --out runs/s9-$SC-exploit
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT \
+    --set exploit_delta=0.1 $MARGIN --out runs/s9-$SC-exploit-margin
+done
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+  --out runs/s9-paper-exploit-d0.1
+$BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
+  "paper, exploit + margin=runs/s9-paper-exploit-margin" \
+  "obstacle, exploit=runs/s9-obstacle-exploit" \
+  "obstacle, exploit + margin=runs/s9-obstacle-exploit-margin" \
+  "tip, exploit=runs/s9-tip-exploit" "tip, exploit + margin=runs/s9-tip-exploit-margin" \
+  "paper δ = 0.1, exploit=runs/s9-paper-exploit-d0.1" --out runs/s9-compare
+# Screens (SCREEN_SEEDS, 1–3 seeds each in the README): other levers on the paper task
+SCREEN=${SCREEN_SEEDS:-"1 2 3"}
+for K in 0.5 1.0 2.0; do
+  $BIN/moderl-ocp sweep --seeds $SCREEN --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+    --set mode_pessimism=$K --out runs/s9-screen-pessimism-$K
+done
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.4 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+  --out runs/s9-screen-explore-0.4
+$BIN/moderl-ocp sweep --seeds $SCREEN --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+  --set risk_calibration=0.3 --out runs/s9-screen-per-step-calibration
+# The earlier rows (episode risk, joint, the terminal probe), on the planner of their time
 EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
-  --set refresh_inducing=true --set exploit_after=success --set terminal_delta=0.02"
+  --set refresh_inducing=true --set exploit_after=success"
 $BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --out runs/s9-paper-per_step
-$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --set terminal_probe=true \
-  --set refresh_inducing=true --set exploit_after=reached --set exploit_delta=0.1 \
-  --out runs/s9-paper-per_step-exploit
 $BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --set risk=joint --out runs/s9-paper-joint
 $BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE --set risk=joint --set terminal_probe=true \
   --out runs/s9-paper-joint-probe
-for SC in paper obstacle tip; do
-  for D in 0.3 0.1; do
-    $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta $D $SAFE $EPISODE \
-      --out runs/s9-$SC-episode-d$D
-  done
-done
-$BIN/python experiments/compare_runs.py "per_step=runs/s9-paper-per_step" \
-  "per_step, exploit once reached=runs/s9-paper-per_step-exploit" "joint=runs/s9-paper-joint" \
-  "episode=runs/s9-paper-episode-d0.3" --out runs/s9-compare
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE $EPISODE --out runs/s9-paper-episode
+$BIN/moderl-ocp sweep --seeds $S9 --delta 0.3 $SAFE $EPISODE --set terminal_delta=0.02 \
+  --out runs/s9-paper-episode-terminal
 $BIN/python experiments/terminal_violations.py "joint=runs/s9-paper-joint" \
   "joint + probe=runs/s9-paper-joint-probe"
