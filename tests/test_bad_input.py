@@ -121,8 +121,8 @@ def test_cli_setting_errors_exit_2_with_one_line(argv, match, capsys, tmp_path):
         (dict(plugin_options={"no_such": 1}), ValueError, "Unknown option: no_such"),
         (dict(plugin_options={"print_time": "abc"}), ValueError, "print_time"),
         (dict(max_iter=True), TypeError, "max_iter"),
-        (dict(max_wall_time=0.0), ValueError, "max_wall_time"),
-        (dict(max_wall_time=float("nan")), ValueError, "max_wall_time"),
+        (dict(max_cpu_time=0.0), ValueError, "max_cpu_time"),
+        (dict(max_cpu_time=float("nan")), ValueError, "max_cpu_time"),
         (dict(warm_start_tol=float("inf")), ValueError, "warm_start_tol"),
         (dict(ipopt_options=[("tol", 1)]), TypeError, "ipopt_options must be a dict"),
     ],
@@ -138,22 +138,22 @@ def test_documented_ipopt_options_are_accepted():
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
-def test_a_solve_over_its_wall_time_stops_as_a_failure(solver):
-    """No solve runs away: past ``max_wall_time`` it stops with a failure status (sqpmethod
+def test_a_solve_over_its_time_limit_stops_as_a_failure(solver):
+    """No solve runs away: past ``max_cpu_time`` it stops with a failure status (sqpmethod
     has no time option, so an iteration callback stops it)."""
     problem = OCPProblem(start=(0.0, 0.0), target=(2.0, 1.0), horizon=8, strategy="greedy", **BOX)
     model = linear_gaussian_model(boundary_offset=2.0)
     free = TrajectoryOptimizer(model, problem, SolverSettings(solver=solver)).solve()
     assert free.success and free.iterations > 1
-    limited = SolverSettings(solver=solver, max_wall_time=1e-9, warm_start_tol=None)
+    limited = SolverSettings(solver=solver, max_cpu_time=1e-9, warm_start_tol=None)
     res = TrajectoryOptimizer(model, problem, limited).solve()
-    assert res.status == "Maximum_WallTime_Exceeded" and not res.success
+    assert res.status == "Maximum_CpuTime_Exceeded" and not res.success
     assert res.iterations < free.iterations
     # one deadline for the whole solve(): the §5.1 warm-start solves stop at it too
     constrained = problem.with_(strategy="greedy_constrained", target=(2.5, 1.0))
     model = linear_gaussian_model(boundary_offset=1.0)
     res = TrajectoryOptimizer(model, constrained, limited.with_(warm_start_tol=1e-2)).solve()
-    assert res.status == "Maximum_WallTime_Exceeded"
+    assert res.status == "Maximum_CpuTime_Exceeded"
     assert res.stats["fake_target_iterations"] <= res.stats["fake_target_solves"]
 
 

@@ -224,7 +224,7 @@ def check_solver_scalars(settings: Any) -> None:
     integer(f"{name}.small_size", settings.small_size)
     for field in ("tol", "constr_viol_tol", "acceptable_tol", "feasibility_tol"):
         finite_number(f"{name}.{field}", getattr(settings, field), low=0, low_open=True)
-    for field in ("initial_width", "objective_scale", "max_wall_time"):
+    for field in ("initial_width", "objective_scale", "max_cpu_time"):
         if getattr(settings, field) is not None:
             finite_number(f"{name}.{field}", getattr(settings, field), low=0, low_open=True)
     if settings.warm_start_tol is not None and settings.warm_start_tol != "auto":

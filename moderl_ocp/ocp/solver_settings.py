@@ -76,10 +76,12 @@ class SolverSettings:
         small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
             values (default 40).
         jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
-        max_wall_time: seconds after which a ``solve()`` (its §5.1 warm-start solves and
-            the main solve together) stops with status ``Maximum_WallTime_Exceeded`` (a
-            failure; the best iterate is kept), for either solver: an iteration callback
-            checks the deadline after every iteration. Default 30; None: no limit.
+        max_cpu_time: CPU seconds (of this process) after which a ``solve()`` (its §5.1
+            warm-start solves and the main solve together) stops with status
+            ``Maximum_CpuTime_Exceeded`` (a failure; the best iterate is kept), for either
+            solver: an iteration callback checks the deadline after every iteration. CPU
+            time, so that load on a shared machine does not change results. Default 30;
+            None: no limit.
         ipopt_options: further IPOPT options, passed through unchanged (they override
             the fields above), e.g. ``{"mu_strategy": "adaptive"}``.
         plugin_options: options for the CasADi ``nlpsol`` plugin itself (e.g.
@@ -106,7 +108,7 @@ class SolverSettings:
     lbfgs_history: int | Literal["auto"] = "auto"
     small_size: int = 40
     jit: bool = False
-    max_wall_time: float | None = 30.0
+    max_cpu_time: float | None = 30.0
     ipopt_options: dict[str, Any] = field(default_factory=dict)
     plugin_options: dict[str, Any] = field(default_factory=dict)
 

@@ -41,7 +41,7 @@ from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.shooting import transcription_for
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
-from moderl_ocp.ocp.wallclock import WALL_TIME_STATUS, WallClock
+from moderl_ocp.ocp.timelimit import TIME_LIMIT_STATUS, CpuClock
 from moderl_ocp.ocp.warm_start import initial_guess_for
 
 _FAILED = "Solver_Exception"
@@ -119,10 +119,10 @@ class TrajectoryOptimizer:
         if st.jit:
             plugin.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
         plugin.update(st.plugin_options)
-        self._clock: WallClock | None = None
+        self._clock: CpuClock | None = None
         self._deadline: float | None = None  # of the solve() under way
-        if st.max_wall_time is not None:
-            self._clock = WallClock(opti.nx, opti.ng)
+        if st.max_cpu_time is not None:
+            self._clock = CpuClock(opti.nx, opti.ng)
             plugin["iteration_callback"] = self._clock
         if st.solver == "ipopt":
             opti.solver("ipopt", plugin, st.ipopt_dict())
@@ -258,7 +258,7 @@ class TrajectoryOptimizer:
                 actions = guess.copy()
         stats["t_wall_solve"] = time.perf_counter() - t0
         if clock is not None and clock.fired:
-            stats["return_status"], stats["success"] = WALL_TIME_STATUS, False
+            stats["return_status"], stats["success"] = TIME_LIMIT_STATUS, False
         return actions, stats, lam
 
     def solve(
@@ -317,8 +317,8 @@ class TrajectoryOptimizer:
         check_solve_inputs(prob, s0, tg, lam_g, self.opti.ng)
         b = prob.beta if beta is None else validate_beta(beta)
         level, budget = self._levels(s0, delta, probability_level, risk_budget, mode_margin)
-        limit = self.settings.max_wall_time
-        self._deadline = None if limit is None else time.perf_counter() + float(limit)
+        limit = self.settings.max_cpu_time
+        self._deadline = None if limit is None else time.process_time() + float(limit)
         timings: list[float] = []
         guess, source, lam_g, extra = initial_guess_for(
             self, s0, tg, level, initial_guess, lam_g, repair_guess, timings

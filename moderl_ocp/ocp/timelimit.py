@@ -1,6 +1,9 @@
-"""A wall-time limit for a whole ``solve()`` (the §5.1 warm-start solves and the main one
+"""A CPU-time limit for a whole ``solve()`` (the §5.1 warm-start solves and the main one
 together): an iteration callback, for IPOPT and ``sqpmethod`` alike (the latter has no
-time option of its own), that asks the solver to stop once the deadline has passed."""
+time option of its own), that asks the solver to stop once the deadline has passed.
+
+The clock is the process's CPU time (``time.process_time``), not the wall clock, so a solve
+on a busy, shared machine is not cut short where it would finish on an idle one."""
 
 from __future__ import annotations
 
@@ -9,10 +12,10 @@ import time
 import casadi as ca
 
 #: The status of a solve stopped by the limit (IPOPT's name for the same event).
-WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
+TIME_LIMIT_STATUS = "Maximum_CpuTime_Exceeded"
 
 
-class WallClock(ca.Callback):
+class CpuClock(ca.Callback):
     """``iteration_callback`` of an NLP with ``nx`` variables and ``ng`` constraint rows:
     returns 1 (stop) once the deadline given to :meth:`start` has passed."""
 
@@ -21,10 +24,10 @@ class WallClock(ca.Callback):
         self._nx, self._ng = int(nx), int(ng)
         self._deadline = float("inf")
         self.fired = False
-        self.construct("wall_clock", {})
+        self.construct("cpu_clock", {})
 
     def start(self, deadline: float | None) -> None:
-        """Arm the clock for one solver call: stop after ``time.perf_counter()`` passes
+        """Arm the clock for one solver call: stop after ``time.process_time()`` passes
         ``deadline`` (None: never)."""
         self._deadline = float("inf") if deadline is None else float(deadline)
         self.fired = False
@@ -52,5 +55,5 @@ class WallClock(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg: list) -> list:
-        self.fired = time.perf_counter() > self._deadline
+        self.fired = time.process_time() > self._deadline
         return [1 if self.fired else 0]
