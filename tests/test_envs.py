@@ -231,7 +231,7 @@ def test_transitions_validation():
         Transitions(np.zeros(3), np.zeros((3, 2)), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="num_trajectories"):
         collect_initial_dataset(QuadcopterNavigation(), num_trajectories=0)
-    with pytest.raises(TypeError, match="QuadcopterNavigation"):
+    with pytest.raises(TypeError, match="has no moderl_ocp Task"):
         collect_initial_dataset(gym.make("CartPole-v1"))
 
 

@@ -15,10 +15,10 @@ from moderl_ocp.envs.scenario import Scenario, paper_scenario
 class QuadcopterNavigation(gym.Env):
     """Mode-constrained quadcopter navigation (paper App. B).
 
-    State s = (x, y), action a = (v_x, v_y) clipped to the scenario's box, and
+    State s = (x, y), action a = (v_x, v_y) (or any D = dim s = dim a) clipped to the scenario's box, and
     s' = s + a·dt + ε with ε ~ N(μ_k, diag(σ²_k)), k = α(s) the true mode at s.
 
-    * Observation: the state alone, float64 (2,).
+    * Observation: the state alone, float64 (D,).
     * Reward: −(s − s_f)ᵀQ(s − s_f) − aᵀRa for the state s the action is taken in;
       the final step (truncation after ``horizon`` steps, or termination on leaving
       the domain) adds −(s_T − s_f)ᵀH(s_T − s_f).
@@ -83,13 +83,18 @@ class QuadcopterNavigation(gym.Env):
         self._done = False
 
     @property
+    def task(self):
+        """The scenario's :class:`~moderl_ocp.envs.task.Task` (what the agent sees)."""
+        return self.scenario.task
+
+    @property
     def state(self) -> np.ndarray:
-        """(2,) the current state (a copy)."""
+        """(D,) the current state (a copy)."""
         return self._state.copy()
 
     @property
     def trajectory(self) -> np.ndarray:
-        """(t+1, 2) states visited in the current episode."""
+        """(t+1, D) states visited in the current episode."""
         return np.array(self._trajectory)
 
     def reset(
@@ -100,9 +105,10 @@ class QuadcopterNavigation(gym.Env):
         start = np.array(self.scenario.start, dtype=np.float64)
         if options and "state" in options:
             start = np.asarray(options["state"], dtype=np.float64).reshape(-1)
-            if start.shape != (2,) or not self.scenario.in_domain(start):
+            if start.shape != (self.scenario.state_dim,) or not self.scenario.in_domain(start):
                 raise ValueError(
-                    f"options['state'] must be a (2,) state inside the domain; got {options['state']!r}"
+                    f"options['state'] must be a ({self.scenario.state_dim},) state inside the "
+                    f"domain; got {options['state']!r}"
                 )
         self._state = start
         self._t = 0
@@ -118,14 +124,16 @@ class QuadcopterNavigation(gym.Env):
                 f"truncated at t = {self._t}); call reset() before stepping again"
             )
         a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,); got {np.shape(action)}")
+        if a.shape != (self.scenario.action_dim,):
+            raise ValueError(
+                f"action must have shape ({self.scenario.action_dim},); got {np.shape(action)}"
+            )
         if not np.isfinite(a).all():
             raise ValueError(f"action must be finite; got {a}")
         a = np.clip(a, self.action_space.low, self.action_space.high)
         s = self._state
         k = self.scenario.mode_at(s)
-        eps = self._noise_mean[k] + self._noise_std[k] * self.np_random.standard_normal(2)
+        eps = self._noise_mean[k] + self._noise_std[k] * self.np_random.standard_normal(a.size)
         s_next = s + a * self.scenario.dt + eps
         reward = self.scenario.reward(s, a)
         self._t += 1

@@ -1,92 +1,65 @@
-"""Scenarios as data: domain, bounds, start/target, mode regions, noise per mode, weights."""
+"""Scenarios as data: one task (:mod:`~moderl_ocp.envs.task`) plus one world configuration
+(:mod:`~moderl_ocp.envs.world`) of the velocity-controlled quadcopter, s' = s + a·dt + ε."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from moderl_ocp.envs.geometry import is_simple_polygon, points_in_polygon, polygon_area
+from moderl_ocp.envs.regions import ModeRegion, Region, region_to_dict
+from moderl_ocp.envs.task import Task, Vec, check_task_fields
+from moderl_ocp.envs.world import World, check_world_fields
 
-Vec = tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class ModeRegion:
-    """A polygonal region of the state space governed by one dynamic mode.
-
-    Attributes:
-        mode: index of the mode that governs states inside the polygon (≥ 1; mode
-            0 is the operable mode everywhere outside every region).
-        vertices: polygon vertices ((x, y), ...) in order; at least 3, non-degenerate
-            and not self-intersecting.
-    """
-
-    mode: int
-    vertices: tuple[tuple[float, float], ...]
-
-    def __post_init__(self) -> None:
-        verts = tuple((float(x), float(y)) for x, y in self.vertices)
-        object.__setattr__(self, "vertices", verts)
-        if self.mode < 1:
-            raise ValueError(f"ModeRegion.mode must be >= 1 (0 is the background); got {self.mode}")
-        if len(verts) < 3:
-            raise ValueError(f"ModeRegion.vertices needs at least 3 vertices; got {len(verts)}")
-        arr = np.asarray(verts)
-        if abs(polygon_area(arr)) < 1e-12:
-            raise ValueError(f"ModeRegion.vertices is degenerate (zero area): {verts}")
-        if not is_simple_polygon(arr):
-            raise ValueError(f"ModeRegion.vertices is self-intersecting: {verts}")
-
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """(N,) boolean membership of (N, 2) points."""
-        return points_in_polygon(points, np.asarray(self.vertices))
+__all__ = ["ModeRegion", "Scenario", "check_compatible"]
 
 
-def _vec(name: str, value, size: int | None = None) -> Vec:
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    if size is not None and arr.size != size:
-        raise ValueError(f"Scenario.{name} must have {size} entries; got {arr.size}: {value!r}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"Scenario.{name} must be finite; got {value!r}")
-    return tuple(float(v) for v in arr)
-
-
-def _mat(name: str, value, size: int) -> tuple[Vec, ...]:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 1:
-        arr = np.diag(arr)
-    if arr.shape != (size, size):
+def check_compatible(task: Task | Scenario, world: World | Scenario, owner: str) -> None:
+    """Cross-checks of a task and a world: every region fits the state dimension, k* is one
+    of the world's modes, and the start lies in it. ValueErrors name ``owner``."""
+    n = len(task.start)
+    for i, r in enumerate(world.regions):
+        if r.min_state_dim > n:
+            raise ValueError(
+                f"{owner}.regions[{i}] uses state coordinates up to {r.min_state_dim - 1} but the "
+                f"state has {n} (indices 0..{n - 1})"
+            )
+    k = len(world.noise_mean)
+    if not 0 <= task.desired_mode < k:
+        raise ValueError(f"{owner}.desired_mode must be in 0..{k - 1}; got {task.desired_mode}")
+    mode = world.mode_at(np.array(task.start))
+    if mode != task.desired_mode:
         raise ValueError(
-            f"Scenario.{name} must be ({size},{size}) or a diagonal of {size}; got {arr.shape}"
+            f"{owner}.start {task.start} lies in mode {mode}, "
+            f"not the operable/desired mode {task.desired_mode}"
         )
-    if not np.allclose(arr, arr.T):
-        raise ValueError(f"Scenario.{name} must be symmetric; got {arr.tolist()}")
-    if np.linalg.eigvalsh(arr).min() < -1e-12:
-        raise ValueError(f"Scenario.{name} must be positive semi-definite; got {arr.tolist()}")
-    return tuple(tuple(float(v) for v in row) for row in arr)
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A mode-constrained navigation task, as plain data.
+    """A mode-constrained navigation task of the velocity-controlled quadcopter, as plain
+    data: a :class:`Task` (:attr:`task`) and a :class:`World` (:attr:`world`) in one.
+
+    The state s and the action a have the same dimension D (2 in the paper: (x, y) and
+    (v_x, v_y)); s' = s + a·dt + ε with ε ~ N(μ_k, diag σ²_k), k = α(s).
 
     Attributes:
         name: short identifier (used by the CLI, ``--scenario NAME``).
-        domain_low: (2,) lower corner of the state domain; leaving it ends an episode.
-        domain_high: (2,) upper corner of the state domain.
-        action_low: (2,) lower action bounds (actions are clipped to the box).
-        action_high: (2,) upper action bounds.
+        domain_low: (D,) lower corner of the state domain; leaving it ends an episode.
+        domain_high: (D,) upper corner of the state domain.
+        action_low: (D,) lower action bounds (actions are clipped to the box).
+        action_high: (D,) upper action bounds.
         dt: time step; s' = s + a·dt + ε.
         horizon: episode length T (an episode is truncated after T steps).
-        start: (2,) start state s0; must be inside the domain and the operable mode.
-        target: (2,) target state s_f.
-        regions: polygons of the non-operable modes; mode 0 holds everywhere else.
-        noise_mean: per mode, (2,) mean μ_k of the transition noise ε.
-        noise_var: per mode, (2,) variances σ²_k (diagonal) of ε; all > 0.
-        Q: (2,2) state cost weight (or its diagonal).
-        R: (2,2) control cost weight (or its diagonal).
-        H: (2,2) terminal state cost weight (or its diagonal).
+        start: (D,) start state s0; must be inside the domain and the operable mode.
+        target: (D,) target state s_f.
+        regions: regions of the non-operable modes (polygons, boxes, balls or predicates,
+            :mod:`moderl_ocp.envs.regions`); mode 0 holds everywhere else.
+        noise_mean: per mode, (D,) mean μ_k of the transition noise ε.
+        noise_var: per mode, (D,) variances σ²_k (diagonal) of ε; all > 0.
+        Q: (D,D) state cost weight (or its diagonal; default identity).
+        R: (D,D) control cost weight (or its diagonal; default identity).
+        H: (D,D) terminal state cost weight (or its diagonal; default 100·identity).
         initial_width: half-width of the initial region S0 = s0 ± width (D0 lives there).
         desired_mode: the mode the agent must stay in (k*), 0 by convention.
     """
@@ -100,79 +73,52 @@ class Scenario:
     horizon: int
     start: Vec
     target: Vec
-    regions: tuple[ModeRegion, ...]
+    regions: tuple[Region, ...]
     noise_mean: tuple[Vec, ...]
     noise_var: tuple[Vec, ...]
-    Q: tuple[Vec, ...] = field(default=((1.0, 0.0), (0.0, 1.0)))
-    R: tuple[Vec, ...] = field(default=((1.0, 0.0), (0.0, 1.0)))
-    H: tuple[Vec, ...] = field(default=((100.0, 0.0), (0.0, 100.0)))
+    Q: tuple[Vec, ...] | None = None
+    R: tuple[Vec, ...] | None = None
+    H: tuple[Vec, ...] | None = None
     initial_width: float = 1.0
     desired_mode: int = 0
 
     def __post_init__(self) -> None:
-        set_ = object.__setattr__
-        for name in ("domain_low", "domain_high", "action_low", "action_high", "start", "target"):
-            set_(self, name, _vec(name, getattr(self, name), 2))
-        dl, dh = np.array(self.domain_low), np.array(self.domain_high)
-        if np.any(dl >= dh):
+        check_task_fields(self, "Scenario", names_and_axes=False)
+        if len(self.action_low) != len(self.start):
             raise ValueError(
-                f"Scenario.domain_low {self.domain_low} must be < domain_high {self.domain_high}"
+                f"Scenario.action_low must have {len(self.start)} entries (the quadcopter is "
+                f"velocity-controlled, s' = s + a·dt + ε); got {len(self.action_low)}"
             )
-        al, ah = np.array(self.action_low), np.array(self.action_high)
-        if np.any(al > ah):
-            raise ValueError(
-                f"Scenario.action_low {self.action_low} must be <= action_high {self.action_high}"
-            )
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"Scenario.dt must be a positive number; got {self.dt!r}")
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"Scenario.horizon must be an integer >= 1; got {self.horizon!r}")
-        set_(self, "horizon", int(self.horizon))
-        regions = tuple(
-            r if isinstance(r, ModeRegion) else ModeRegion(int(r[0]), tuple(r[1]))
-            for r in self.regions
-        )
-        set_(self, "regions", regions)
-        means = tuple(_vec(f"noise_mean[{k}]", m, 2) for k, m in enumerate(self.noise_mean))
-        variances = tuple(_vec(f"noise_var[{k}]", v, 2) for k, v in enumerate(self.noise_var))
-        set_(self, "noise_mean", means)
-        set_(self, "noise_var", variances)
-        if len(means) != len(variances):
-            raise ValueError(
-                f"Scenario.noise_mean has {len(means)} modes but noise_var has {len(variances)}"
-            )
-        for k, v in enumerate(variances):
-            if min(v) <= 0:
-                raise ValueError(f"Scenario.noise_var[{k}] must be positive; got {v}")
-        num_modes = len(means)
-        if num_modes < 2:
-            raise ValueError(f"Scenario needs noise models for at least 2 modes; got {num_modes}")
-        for r in regions:
-            if r.mode >= num_modes:
-                raise ValueError(
-                    f"Scenario region has mode {r.mode} but noise is given for modes 0..{num_modes - 1}"
-                )
-        for name in ("Q", "R", "H"):
-            set_(self, name, _mat(name, getattr(self, name), 2))
-        if np.linalg.eigvalsh(self.R_matrix).min() <= 0:
-            raise ValueError(f"Scenario.R must be positive definite; got {self.R}")
-        if not (np.isfinite(self.initial_width) and self.initial_width > 0):
-            raise ValueError(f"Scenario.initial_width must be positive; got {self.initial_width!r}")
-        if not 0 <= self.desired_mode < num_modes:
-            raise ValueError(
-                f"Scenario.desired_mode must be in 0..{num_modes - 1}; got {self.desired_mode}"
-            )
-        start = np.array(self.start)
-        if not self.in_domain(start):
-            raise ValueError(
-                f"Scenario.start {self.start} lies outside the domain "
-                f"[{self.domain_low}, {self.domain_high}]"
-            )
-        if self.mode_at(start) != self.desired_mode:
-            raise ValueError(
-                f"Scenario.start {self.start} lies in mode {self.mode_at(start)}, "
-                f"not the operable/desired mode {self.desired_mode}"
-            )
+        check_world_fields(self, "Scenario", noise_dim=len(self.start))
+        check_compatible(self, self, "Scenario")
+
+    # ---------------------------------------------------------------- parts
+    @property
+    def task(self) -> Task:
+        """The task part (what the agent sees)."""
+        return Task(
+            name=self.name, horizon=self.horizon, start=self.start, target=self.target,
+            action_low=self.action_low, action_high=self.action_high,
+            domain_low=self.domain_low, domain_high=self.domain_high, Q=self.Q, R=self.R,
+            H=self.H, initial_width=self.initial_width, desired_mode=self.desired_mode,
+            state_names=("x", "y") if self.state_dim == 2 else None,
+        )  # fmt: skip
+
+    @property
+    def world(self) -> World:
+        """The world part (the environment's configuration, hidden from the agent)."""
+        return World(self.dt, self.regions, self.noise_mean, self.noise_var)
+
+    @classmethod
+    def from_parts(cls, task: Task, world: World) -> Scenario:
+        """The quadcopter scenario of a task and a world (name from the task)."""
+        return cls(
+            name=task.name, domain_low=task.domain_low, domain_high=task.domain_high,
+            action_low=task.action_low, action_high=task.action_high, dt=world.dt,
+            horizon=task.horizon, start=task.start, target=task.target, regions=world.regions,
+            noise_mean=world.noise_mean, noise_var=world.noise_var, Q=task.Q, R=task.R,
+            H=task.H, initial_width=task.initial_width, desired_mode=task.desired_mode,
+        )  # fmt: skip
 
     # ---------------------------------------------------------------- arrays
     @property
@@ -182,11 +128,23 @@ class Scenario:
 
     @property
     def state_dim(self) -> int:
-        return 2
+        """D (2 for the paper's quadcopter)."""
+        return len(self.start)
 
     @property
     def action_dim(self) -> int:
-        return 2
+        """D (the quadcopter is velocity-controlled)."""
+        return len(self.action_low)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the state coordinates (x, y in 2-D)."""
+        return self.task.state_names
+
+    @property
+    def plot_axes(self) -> tuple[int, int]:
+        """The two state indices figures project on."""
+        return (0, 1)
 
     @property
     def Q_matrix(self) -> np.ndarray:
@@ -202,24 +160,24 @@ class Scenario:
 
     # ----------------------------------------------------------------- modes
     def modes_at(self, states: np.ndarray) -> np.ndarray:
-        """(N,) true mode at each of (N, 2) states (later regions win overlaps)."""
+        """(N,) true mode at each of (N, D) states (later regions win overlaps)."""
         pts = np.atleast_2d(np.asarray(states, dtype=np.float64))
-        if pts.shape[-1] != 2:
-            raise ValueError(f"states must have shape (N, 2); got {pts.shape}")
+        if pts.shape[-1] != self.state_dim:
+            raise ValueError(f"states must have shape (N, {self.state_dim}); got {pts.shape}")
         modes = np.zeros(pts.shape[0], dtype=np.int64)
         for region in self.regions:
             modes[region.contains(pts)] = region.mode
         return modes
 
     def mode_at(self, state: np.ndarray) -> int:
-        """The true mode α(s) at one (2,) state."""
+        """The true mode α(s) at one (D,) state."""
         s = np.asarray(state, dtype=np.float64).reshape(-1)
-        if s.shape != (2,):
-            raise ValueError(f"state must have shape (2,); got {np.shape(state)}")
+        if s.shape != (self.state_dim,):
+            raise ValueError(f"state must have shape ({self.state_dim},); got {np.shape(state)}")
         return int(self.modes_at(s[None, :])[0])
 
     def in_domain(self, state: np.ndarray) -> bool:
-        """True when the (2,) state lies inside the closed domain box."""
+        """True when the (D,) state lies inside the closed domain box."""
         s = np.asarray(state, dtype=np.float64).reshape(-1)
         return bool(np.all(s >= self.domain_low) and np.all(s <= self.domain_high))
 
@@ -240,7 +198,7 @@ class Scenario:
         return float(-(e @ self.H_matrix @ e))
 
     def to_dict(self) -> dict:
-        """A JSON-serialisable description."""
+        """A JSON-serialisable description (TypeError if a region is a predicate)."""
         return {
             "name": self.name,
             "domain_low": list(self.domain_low),
@@ -251,9 +209,7 @@ class Scenario:
             "horizon": self.horizon,
             "start": list(self.start),
             "target": list(self.target),
-            "regions": [
-                {"mode": r.mode, "vertices": [list(v) for v in r.vertices]} for r in self.regions
-            ],
+            "regions": [_region_dict(r) for r in self.regions],
             "noise_mean": [list(m) for m in self.noise_mean],
             "noise_var": [list(v) for v in self.noise_var],
             "Q": [list(r) for r in self.Q],
@@ -265,12 +221,17 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: dict) -> Scenario:
-        """Inverse of :meth:`to_dict`."""
-        d = dict(data)
-        d["regions"] = tuple(
-            ModeRegion(r["mode"], tuple(map(tuple, r["vertices"]))) for r in d["regions"]
-        )
-        return cls(**d)
+        """Inverse of :meth:`to_dict` (regions without a ``type`` are polygons)."""
+        return cls(**dict(data))
+
+
+def _region_dict(region: Region) -> dict:
+    """A 2-D polygon on (x, y) keeps the original ``{mode, vertices}`` form (readers of
+    older snapshots expect it); every other region is written with its ``type``."""
+    d = region_to_dict(region)
+    if d["type"] == "polygon" and tuple(d["axes"]) == (0, 1):
+        return {"mode": d["mode"], "vertices": d["vertices"]}
+    return d
 
 
 PAPER_TURBULENT_REGION: tuple[tuple[float, float], ...] = (

@@ -1,0 +1,248 @@
+"""The task: what the user wants from the system (horizon, start, target, weights, bounds).
+
+A :class:`Task` knows nothing about the world's modes or noise (that is the environment's
+business, :mod:`moderl_ocp.envs.world`); it is everything the agent needs to pose its
+trajectory problems, at any state and action dimension.
+"""
+
+from __future__ import annotations
+
+from dataclasses import MISSING, dataclass, fields
+
+import numpy as np
+
+Vec = tuple[float, ...]
+
+
+def vector(owner: str, name: str, value: object, size: int | None = None) -> Vec:
+    """A finite float vector; ValueError naming ``owner.name`` otherwise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be a list of numbers; got {value!r}") from None
+    if size is not None and arr.size != size:
+        raise ValueError(f"{owner}.{name} must have {size} entries; got {arr.size}: {value!r}")
+    if arr.size == 0:
+        raise ValueError(f"{owner}.{name} must not be empty; got {value!r}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{owner}.{name} must be finite; got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+def weight_matrix(owner: str, name: str, value: object, size: int) -> tuple[Vec, ...]:
+    """A symmetric PSD (size, size) matrix given in full or as its diagonal."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be a matrix or a diagonal; got {value!r}") from None
+    if arr.ndim == 1:
+        arr = np.diag(arr)
+    if arr.shape != (size, size):
+        raise ValueError(
+            f"{owner}.{name} must be ({size},{size}) or a diagonal of {size}; got {arr.shape}"
+        )
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{owner}.{name} must be finite; got {arr.tolist()}")
+    if not np.allclose(arr, arr.T):
+        raise ValueError(f"{owner}.{name} must be symmetric; got {arr.tolist()}")
+    if np.linalg.eigvalsh(arr).min() < -1e-12:
+        raise ValueError(f"{owner}.{name} must be positive semi-definite; got {arr.tolist()}")
+    return tuple(tuple(float(v) for v in row) for row in arr)
+
+
+def _identity(n: int, scale: float = 1.0) -> tuple[Vec, ...]:
+    return tuple(tuple(scale if i == j else 0.0 for j in range(n)) for i in range(n))
+
+
+@dataclass(frozen=True)
+class Task:
+    """A mode-constrained reaching task, as plain data (any state/action dimension).
+
+    Attributes:
+        name: short identifier (run directories, figure titles).
+        horizon: episode length T (≥ 1).
+        start: (Ds,) start state s0 (the env's ``reset`` must return it).
+        target: (Ds,) target state s_f.
+        action_low: (Du,) lower action bounds.
+        action_high: (Du,) upper action bounds (≥ action_low).
+        domain_low: (Ds,) lower corner of the state domain (the plan keeps inside it).
+        domain_high: (Ds,) upper corner (> domain_low).
+        Q: (Ds, Ds) state cost weight, or its diagonal (default identity).
+        R: (Du, Du) control cost weight, or its diagonal; positive definite (default I).
+        H: (Ds, Ds) terminal cost weight, or its diagonal (default 100·I).
+        initial_width: half-width of the initial region S0 = s0 ± width (D0 lives there).
+        desired_mode: the mode k* the agent must stay in (0 by convention).
+        state_names: (Ds,) names of the state coordinates (default s0, s1, ...).
+        plot_axes: the two state indices that figures project on (default (0, 1)).
+    """
+
+    name: str
+    horizon: int
+    start: Vec
+    target: Vec
+    action_low: Vec
+    action_high: Vec
+    domain_low: Vec
+    domain_high: Vec
+    Q: tuple[Vec, ...] | None = None
+    R: tuple[Vec, ...] | None = None
+    H: tuple[Vec, ...] | None = None
+    initial_width: float = 1.0
+    desired_mode: int = 0
+    state_names: tuple[str, ...] | None = None
+    plot_axes: tuple[int, int] = (0, 1)
+
+    def __post_init__(self) -> None:
+        check_task_fields(self, "Task")
+
+    # ---------------------------------------------------------------- arrays
+    @property
+    def state_dim(self) -> int:
+        """Ds."""
+        return len(self.start)
+
+    @property
+    def action_dim(self) -> int:
+        """Du."""
+        return len(self.action_low)
+
+    @property
+    def Q_matrix(self) -> np.ndarray:
+        return np.array(self.Q)
+
+    @property
+    def R_matrix(self) -> np.ndarray:
+        return np.array(self.R)
+
+    @property
+    def H_matrix(self) -> np.ndarray:
+        return np.array(self.H)
+
+    # ------------------------------------------------------------- geometry
+    def in_domain(self, state: np.ndarray) -> bool:
+        """True when the (Ds,) state lies inside the closed domain box."""
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        return bool(np.all(s >= self.domain_low) and np.all(s <= self.domain_high))
+
+    def in_initial_region(self, states: np.ndarray) -> np.ndarray:
+        """(N,) membership of the open initial region S0 = s0 ± initial_width."""
+        pts = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        return np.all(np.abs(pts - np.array(self.start)) < self.initial_width, axis=1)
+
+    def reward(self, state: np.ndarray, action: np.ndarray) -> float:
+        """Stage reward −(s − s_f)ᵀQ(s − s_f) − aᵀRa (paper Eq. 33)."""
+        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
+        a = np.asarray(action, dtype=np.float64)
+        return float(-(e @ self.Q_matrix @ e) - a @ self.R_matrix @ a)
+
+    def terminal_reward(self, state: np.ndarray) -> float:
+        """Terminal reward −(s_T − s_f)ᵀH(s_T − s_f)."""
+        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
+        return float(-(e @ self.H_matrix @ e))
+
+    # ---------------------------------------------------------------- JSON
+    def to_dict(self) -> dict:
+        """A JSON-serialisable description (the ``task`` table of a scenario file)."""
+        out: dict = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                v = [list(r) if isinstance(r, tuple) else r for r in v]
+            out[f.name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Task:
+        """Inverse of :meth:`to_dict`; unknown keys are refused by name."""
+        known = {f.name for f in fields(cls)}
+        if not isinstance(data, dict):
+            raise ValueError(f"task must be a table/object; got {data!r}")
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"task has unknown fields {unknown}; accepted: {sorted(known)}")
+        required = {f.name for f in fields(cls) if f.default is MISSING}
+        missing = sorted(required - set(data))
+        if missing:
+            raise ValueError(f"task is missing the required fields {missing}")
+        return cls(**data)
+
+
+def check_task_fields(obj, owner: str, names_and_axes: bool = True) -> None:
+    """Validate and normalise the task fields of ``obj`` (a Task or a Scenario) in place;
+    ValueErrors name ``owner.field``, the value and what is accepted. ``names_and_axes``:
+    ``obj`` has the ``state_names`` and ``plot_axes`` fields too."""
+    set_ = object.__setattr__
+    if not isinstance(obj.name, str) or not obj.name:
+        raise ValueError(f"{owner}.name must be a non-empty string; got {obj.name!r}")
+    h = obj.horizon
+    if isinstance(h, bool) or not isinstance(h, int | float | np.integer) or int(h) != h or h < 1:
+        raise ValueError(f"{owner}.horizon must be an integer >= 1; got {h!r}")
+    set_(obj, "horizon", int(h))
+    start = vector(owner, "start", obj.start)
+    n = len(start)
+    set_(obj, "start", start)
+    for name in ("target", "domain_low", "domain_high"):
+        set_(obj, name, vector(owner, name, getattr(obj, name), n))
+    action_low = vector(owner, "action_low", obj.action_low)
+    set_(obj, "action_low", action_low)
+    set_(obj, "action_high", vector(owner, "action_high", obj.action_high, len(action_low)))
+    dl, dh = np.array(obj.domain_low), np.array(obj.domain_high)
+    if np.any(dl >= dh):
+        raise ValueError(
+            f"{owner}.domain_low {obj.domain_low} must be < domain_high {obj.domain_high}"
+        )
+    if np.any(np.array(obj.action_low) > np.array(obj.action_high)):
+        raise ValueError(
+            f"{owner}.action_low {obj.action_low} must be <= action_high {obj.action_high}"
+        )
+    m = len(action_low)
+    defaults = {"Q": _identity(n), "R": _identity(m), "H": _identity(n, 100.0)}
+    for name, size in (("Q", n), ("R", m), ("H", n)):
+        value = getattr(obj, name)
+        value = defaults[name] if value is None else value
+        set_(obj, name, weight_matrix(owner, name, value, size))
+    if np.linalg.eigvalsh(np.array(obj.R)).min() <= 0:
+        raise ValueError(f"{owner}.R must be positive definite; got {obj.R}")
+    w = obj.initial_width
+    if isinstance(w, bool) or not isinstance(w, int | float) or not (np.isfinite(w) and w > 0):
+        raise ValueError(f"{owner}.initial_width must be a positive number; got {w!r}")
+    k = obj.desired_mode
+    if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
+        raise ValueError(f"{owner}.desired_mode must be an integer >= 0; got {k!r}")
+    set_(obj, "desired_mode", int(k))
+    if not obj.in_domain(np.array(start)):
+        raise ValueError(
+            f"{owner}.start {start} lies outside the domain [{obj.domain_low}, {obj.domain_high}]"
+        )
+    if names_and_axes:
+        names = obj.state_names
+        if names is None:
+            names = tuple(f"s{i}" for i in range(n))
+        if (
+            isinstance(names, str)
+            or not all(isinstance(s, str) and s for s in names)
+            or len(names) != n
+            or len(set(names)) != n
+        ):
+            raise ValueError(
+                f"{owner}.state_names must be {n} distinct non-empty strings; got {names!r}"
+            )
+        set_(obj, "state_names", tuple(names))
+    if names_and_axes:
+        axes = obj.plot_axes
+        try:
+            axes = tuple(int(a) for a in axes)
+            ok = len(axes) == 2 and axes[0] != axes[1] and all(0 <= a < n for a in axes)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ValueError(
+                f"{owner}.plot_axes must be two distinct state indices in 0..{n - 1}; "
+                f"got {obj.plot_axes!r}"
+            )
+        set_(obj, "plot_axes", axes)
+
+
+def task_field_names() -> tuple[str, ...]:
+    """The names of the task's fields, in order."""
+    return tuple(f.name for f in fields(Task))
