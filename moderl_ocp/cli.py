@@ -80,12 +80,25 @@ def _positive(text: str) -> float:
     return value
 
 
+def _scenario(text: str) -> str:
+    """A shipped scenario name or a valid JSON/TOML scenario file (read and checked now)."""
+    from moderl_ocp.envs.scenario_file import resolve_scenario
+
+    try:
+        resolve_scenario(text)
+    except (TypeError, ValueError) as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
 def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None) -> None:
-    from moderl_ocp.envs.scenario import SCENARIOS
+    from moderl_ocp.envs.scenario_file import SHIPPED_SCENARIO_NAMES
 
     p.add_argument(
-        "--scenario", default=None, choices=sorted(SCENARIOS), help="task scenario (default paper)"
-    )
+        "--scenario", default=None, type=_scenario, metavar="NAME|PATH",
+        help=f"a shipped scenario ({', '.join(SHIPPED_SCENARIO_NAMES)}; default paper) or a "
+        "JSON/TOML scenario file (docs/scenarios.md)",
+    )  # fmt: skip
     p.add_argument(
         "--strategy", default=None, choices=STRATEGIES, help="planning strategy (default moderl)"
     )

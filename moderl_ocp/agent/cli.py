@@ -46,10 +46,14 @@ def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
     return s.replace(**changes).with_overrides(args.overrides)
 
 
+def _yes_no(value: bool | None) -> str:
+    return "?" if value is None else ("yes" if value else "no")
+
+
 def _episode_line(m: dict) -> str:
     return (
         f"episode {m['episode']:3d} | return {m['return']:10.1f} | "
-        f"violated {'yes' if m['violated'] else 'no ':3s} | distance {m['final_distance']:5.2f} | "
+        f"violated {_yes_no(m['violated']):3s} | distance {m['final_distance']:5.2f} | "
         f"{'SUCCESS' if m.get('success') else ('exploit' if m.get('exploit') else 'explore')} | "
         f"min Pr(k*) {m['min_pred_mode_prob']:.3f} | train {m['train_time_s']:5.1f}s | "
         f"solve {m['solve_time_s']:5.2f}s ({m['solver_status']}) | data {m['dataset_size']}"

@@ -12,19 +12,37 @@ import numpy as np
 
 from moderl_ocp.agent.checkpoint import to_jsonable
 from moderl_ocp.agent.planning import Plan
-from moderl_ocp.envs import Scenario, Transitions
+from moderl_ocp.envs import Scenario, Task, Transitions
 
 log = logging.getLogger(__name__)
 
+#: the mode recorded when the env does not report ``info["mode"]``
+UNKNOWN_MODE = -1
+
+
+def _mode(info: dict) -> int:
+    mode = info.get("mode")
+    return UNKNOWN_MODE if mode is None else int(mode)
+
+
+def _applied(info: dict, a: np.ndarray, sc: Task | Scenario) -> np.ndarray:
+    """The action the env applied: its ``info["clipped_action"]``, else ``a`` clipped to the
+    task's box."""
+    if "clipped_action" in info:
+        return np.asarray(info["clipped_action"], dtype=np.float64)
+    return np.clip(np.asarray(a, dtype=np.float64), sc.action_low, sc.action_high)
+
 
 def execute_episode(
-    env: Any, sc: Scenario, plan: Plan, policy: Any = None, probe_final: bool = False
+    env: Any, sc: Task | Scenario, plan: Plan, policy: Any = None, probe_final: bool = False
 ) -> dict[str, Any]:
     """Run one episode: ``plan.actions`` open loop, or ``policy(state)`` (an ``MPC``) if
     given. With ``probe_final`` one more zero action is taken from s_T and kept as a
-    transition; its next state is neither in ``states`` nor in the return."""
+    transition; its next state is neither in ``states`` nor in the return. Modes the env
+    does not report (no ``info["mode"]``) are recorded as -1."""
     obs, info = env.reset()
-    states, actions, modes = [obs], [], [info["mode"]]
+    obs = np.asarray(obs, dtype=np.float64)
+    states, actions, modes = [obs], [], [_mode(info)]
     next_states = []
     mpc_time = 0.0
     total = 0.0
@@ -40,11 +58,13 @@ def execute_episode(
             log.warning("non-finite action %s at step %d; holding still instead", a, t)
             a = np.zeros_like(np.asarray(sc.action_low))
         nxt, _, terminated, truncated, info = env.step(a)
-        total += sc.reward(obs, info["clipped_action"])
-        actions.append(info["clipped_action"])
+        nxt = np.asarray(nxt, dtype=np.float64)
+        applied = _applied(info, a, sc)
+        total += sc.reward(obs, applied)
+        actions.append(applied)
         next_states.append(nxt)
         states.append(nxt)
-        modes.append(info["mode"])
+        modes.append(_mode(info))
         obs = nxt
         if terminated or truncated:
             break
@@ -53,7 +73,7 @@ def execute_episode(
     if probe_final and not (terminated or truncated):
         hover = np.clip(np.zeros(len(sc.action_low)), sc.action_low, sc.action_high)
         probe_next, _, _, _, probe_info = env.step(hover)
-        probe = (obs, probe_info["clipped_action"], probe_next, modes[-1])
+        probe = (obs, _applied(probe_info, hover, sc), np.asarray(probe_next), modes[-1])
     steps = policy.steps if policy is not None else []
     mpc_record = {
         "mpc_success": np.array([st.result.success for st in steps], dtype=bool),
@@ -70,9 +90,11 @@ def execute_episode(
         t_next.append(probe[2])
         t_modes.append(probe[3])
         mpc_record["probe_state"] = np.asarray(probe[2])
+    known = np.array(t_modes)
     transitions = Transitions(
-        np.array(t_states), np.array(t_actions), np.array(t_next), np.array(t_modes)
-    )
+        np.array(t_states), np.array(t_actions), np.array(t_next),
+        None if np.all(known == UNKNOWN_MODE) else known,
+    )  # fmt: skip
     return {
         "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
         "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
@@ -82,21 +104,23 @@ def execute_episode(
 
 
 def episode_metrics(
-    i: int, scenario: Scenario, solved_distance: float, plan: Plan, ex: dict, beta: float,
+    i: int, scenario: Task | Scenario, solved_distance: float, plan: Plan, ex: dict, beta: float,
     delta: float, train_time: float, train_status: str, solve_time: float, dataset_size: int,
 ) -> dict:  # fmt: skip
-    """The ``metrics.jsonl`` object of episode ``i`` (see docs/agent.md, "Metrics")."""
+    """The ``metrics.jsonl`` object of episode ``i`` (see docs/agent.md, "Metrics").
+    ``violated`` and ``success`` are None when the env did not report every mode."""
     final = ex["states"][-1]
     dist = float(np.linalg.norm(final - np.array(scenario.target)))
     k_star = scenario.desired_mode
-    violated = bool(np.any(ex["modes"] != k_star))
+    modes = np.asarray(ex["modes"])
+    violated = None if np.any(modes == UNKNOWN_MODE) else bool(np.any(modes != k_star))
     reached = bool(dist <= solved_distance and not ex["terminated"])
     return to_jsonable({
         "episode": i,
         "return": float(ex["return"]),
         "violated": violated,
         "reached_target": reached,
-        "success": reached and not violated,
+        "success": None if violated is None else (reached and not violated),
         "summed_risk": float(plan.summed_risk),
         "mpc_risk_spent": ex["risk_spent"],
         "final_distance": dist,

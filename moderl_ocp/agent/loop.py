@@ -8,6 +8,8 @@ checkpoint everything and append one line to ``metrics.jsonl``.
 Run directory layout::
 
     settings.json        the AgentSettings of the run
+    scenario.json        the run's system, task and world (a shipped name or a scenario
+                         file, resolved); or task.json, the task of a user env
     metrics.jsonl        one JSON object per completed episode
     checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
                          metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
@@ -41,7 +43,15 @@ from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.risk import calibration_step, inferred_violation, risk_budget
 from moderl_ocp.agent.settings import AgentSettings
-from moderl_ocp.envs import QuadcopterNavigation, Transitions, collect_initial_dataset, get_scenario
+from moderl_ocp.agent.system import (
+    CUSTOM_SCENARIO,
+    build_system,
+    check_start,
+    save_system,
+    saved_spec,
+    saved_task,
+)
+from moderl_ocp.envs import Transitions, collect_initial_dataset
 
 log = logging.getLogger(__name__)
 
@@ -67,30 +77,43 @@ class _State:
 
 
 def default_run_dir(settings: AgentSettings) -> Path:
-    """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]``."""
+    """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]`` (a scenario file by its stem)."""
     mpc = "-mpc" if settings.use_mpc else ""
-    return (
-        Path("runs")
-        / f"{settings.scenario}-{settings.strategy}-d{settings.delta:g}-s{settings.seed}{mpc}"
-    )
+    name = Path(settings.scenario).stem
+    return Path("runs") / f"{name}-{settings.strategy}-d{settings.delta:g}-s{settings.seed}{mpc}"
 
 
 class ModeRLRun:
     """One ModeRL run in a directory; create with :meth:`start` or :meth:`resume`.
 
+    The run acts in the env of ``settings.scenario`` (a shipped name or a scenario file), or
+    in a user's ``env`` with a ``task`` (any Gymnasium env with Box spaces; ``info["mode"]``
+    is optional and only used for evaluation; see :mod:`moderl_ocp.agent.system`).
+
     Args:
         settings: the run's settings.
         run_dir: its directory (created if missing).
+        env: a user env (None: the scenario's own).
+        task: the task in ``env`` (None: ``env.unwrapped.task``).
+        spec: an already resolved scenario (resume reads the run's scenario.json).
     """
 
-    def __init__(self, settings: AgentSettings, run_dir: str | Path) -> None:
+    def __init__(
+        self, settings: AgentSettings, run_dir: str | Path, env=None, task=None, spec=None
+    ) -> None:
         self.settings = settings
         self.run_dir = Path(run_dir)
-        self.scenario = get_scenario(settings.scenario)
-        probe = 1 if settings.terminal_probe else 0
-        self.env = QuadcopterNavigation(
-            scenario=self.scenario, episode_steps=self.scenario.horizon + probe
-        )
+        system = build_system(settings.scenario, settings.terminal_probe, env, task, spec)
+        self.scenario = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
+        self.spec = system.spec
+        self.env = system.env
+        if system.spec is None:  # a user task: the planner's checks, before any work
+            from moderl_ocp.ocp.problem import OCPProblem
+
+            OCPProblem.from_scenario(
+                self.scenario, state_margin=settings.state_margin,
+                state_backoff=settings.state_backoff,
+            )  # fmt: skip
         self.model = None
         self.data: Transitions | None = None
         self.state: _State | None = None
@@ -104,10 +127,18 @@ class ModeRLRun:
 
     # --------------------------------------------------------------- set-up
     @classmethod
-    def start(cls, settings: AgentSettings, run_dir: str | Path | None = None) -> ModeRLRun:
+    def start(
+        cls, settings: AgentSettings, run_dir: str | Path | None = None, *, env=None, task=None
+    ) -> ModeRLRun:
         """A new run. Refuses a directory that already holds a checkpoint (use resume), a
         file, and a non-empty directory that is not a run directory; takes the run's lock
-        (:mod:`moderl_ocp.agent.rundir`) and removes the directory again if the start fails."""
+        (:mod:`moderl_ocp.agent.rundir`) and removes the directory again if the start fails.
+
+        With ``env`` (and ``task``, unless the env has its own ``task``), the run acts in that
+        env; ``settings.scenario`` is then recorded as ``"custom"``, the task is written to
+        ``task.json``, and :meth:`resume` must be given the env again."""
+        if env is not None and settings.scenario != CUSTOM_SCENARIO:
+            settings = settings.replace(scenario=CUSTOM_SCENARIO)
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(settings)
         with rundir.claim_new_run_dir(run_dir) as lock:
             if rundir.verified_checkpoint(run_dir) is not None:
@@ -115,10 +146,12 @@ class ModeRLRun:
                     f"run directory {run_dir} already holds a run; continue it with "
                     f"`moderl-ocp run --resume {run_dir}` or choose another --out"
                 )
-            run = cls(settings, run_dir)
+            run = cls(settings, run_dir, env=env, task=task)
+            check_start(run.env, run.scenario, settings.seed)
             run._lock = lock
             run.run_dir.mkdir(parents=True, exist_ok=True)
             atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
+            save_system(run.run_dir, system=run._system())
             run.env.reset(seed=settings.seed)
             d0 = collect_initial_dataset(
                 run.env,
@@ -126,6 +159,7 @@ class ModeRLRun:
                 width=run.scenario.initial_width,
                 seed=settings.seed,
                 min_transitions=_min_d0(settings),
+                task=run._user_task(),
             )
             run.data = d0
             d0.save(run.run_dir / "d0.npz")
@@ -144,8 +178,9 @@ class ModeRLRun:
 
     @classmethod
     def resume(
-        cls, run_dir: str | Path, episodes: int | None = None, overrides: list[str] | None = None
-    ) -> ModeRLRun:
+        cls, run_dir: str | Path, episodes: int | None = None, overrides: list[str] | None = None,
+        *, env=None,
+    ) -> ModeRLRun:  # fmt: skip
         """Continue a run from its last completed episode.
 
         Args:
@@ -153,6 +188,11 @@ class ModeRLRun:
             episodes: new total number of episodes (None keeps the run's).
             overrides: ``FIELD=VALUE`` changes to the saved settings (e.g.
                 ``solved_consecutive=0`` to extend a run that stopped as solved).
+            env: the user env of a run started with ``env=`` (``scenario = "custom"``),
+                built as it was for the start (its noise RNG state is restored from the
+                checkpoint); its task is read from the run's ``task.json``. Not accepted
+                for a run on a shipped system or a scenario file (their world is in
+                ``scenario.json``).
         """
         run_dir = Path(run_dir)
         settings_path = run_dir / "settings.json"
@@ -170,7 +210,17 @@ class ModeRLRun:
         if episodes is not None:
             settings = settings.replace(episodes=episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
-        run = cls(settings, run_dir)
+        custom = settings.scenario == CUSTOM_SCENARIO
+        if env is not None and not custom:
+            raise ValueError(
+                f"env= is only for runs started with a user env; {run_dir} runs the scenario "
+                f"{settings.scenario!r} (its world is in scenario.json)"
+            )
+        task = saved_task(run_dir) if custom else None
+        if custom and task is None:
+            raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no task.json")
+        spec = None if custom else saved_spec(run_dir)  # None: an older run, by name
+        run = cls(settings, run_dir, env=env, task=task, spec=spec)
         run._lock = lock
         if ckpt is None:
             # killed before the first episode finished: start over from D0 and its RNG state
@@ -294,6 +344,15 @@ class ModeRLRun:
         return metrics
 
     # --------------------------------------------------------------- pieces
+    def _system(self):
+        from moderl_ocp.agent.system import RunSystem
+
+        return RunSystem(self.env, self.scenario, self.spec)
+
+    def _user_task(self):
+        """The task to pass where an env's own task is not the plan's (a user env)."""
+        return self.scenario if self.spec is None else None
+
     def _train(self, episode: int) -> tuple[float, str]:
         from moderl_ocp.dynamics import MixtureOfSVGPExperts, load, train
 
@@ -364,7 +423,11 @@ class ModeRLRun:
     def _snapshot(self, episode: int):
         from moderl_ocp.export import save_snapshot, snapshot
 
-        snap = snapshot(self.model, scenario=self.scenario, data=self.data)
+        names = getattr(self.scenario, "state_names", None)
+        meta = None
+        if self.spec is None or self.spec.system != "quadcopter":  # name the state entries
+            meta = {"state": [{"name": n, "unit": None} for n in names]} if names else None
+        snap = snapshot(self.model, scenario=self.scenario, data=self.data, metadata=meta)
         save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
         return snap
 

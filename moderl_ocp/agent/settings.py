@@ -20,7 +20,9 @@ class AgentSettings:
     """Everything that defines a ModeRL run; saved as ``settings.json`` in the run directory.
 
     Attributes:
-        scenario: name of a shipped scenario (``paper``, ``obstacle``).
+        scenario: a shipped scenario (``paper``, ``obstacle``, ``tip``, ``point_mass``), a
+            path to a JSON/TOML scenario file (docs/scenarios.md), or ``custom``: the env and
+            task were handed to ``ModeRLRun.start`` in Python.
         strategy: planning strategy: greedy, greedy_constrained, moderl, myopic, aleatoric.
         episodes: total number of episodes of the run (episode 0 trains on D0 only).
         seed: seeds D0 collection, the environment noise, and the model initialisation.
@@ -127,11 +129,10 @@ class AgentSettings:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        from moderl_ocp.envs.scenario import SCENARIOS
+        from moderl_ocp.agent.system import settings_task
 
         check_field_types(self)  # a value of the wrong type or NaN/inf, named by its field
-        if self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}; got {self.scenario!r}")
+        task = settings_task(self.scenario)  # the shipped/file task; None for "custom"
         if self.strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}; got {self.strategy!r}")
         if int(self.episodes) != self.episodes or self.episodes < 1:
@@ -200,11 +201,10 @@ class AgentSettings:
         from moderl_ocp.ocp.problem import OCPProblem
 
         try:  # the planner's own checks, run now instead of after D0 and episode 0
-            OCPProblem.from_scenario(
-                SCENARIOS[self.scenario](),
-                state_margin=self.state_margin,
-                state_backoff=self.state_backoff,
-            )
+            if task is not None:  # a user task is checked by ModeRLRun
+                OCPProblem.from_scenario(
+                    task, state_margin=self.state_margin, state_backoff=self.state_backoff
+                )
         except (TypeError, ValueError) as err:
             raise ValueError(str(err)) from err
         if not (_is_number(self.gating_prior_mean) and abs(self.gating_prior_mean) <= 5):

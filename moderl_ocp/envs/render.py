@@ -5,38 +5,69 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.patches import Polygon, Rectangle
+from matplotlib.patches import Circle, Polygon, Rectangle
 
+from moderl_ocp.envs.regions import BallRegion, BoxRegion, ModeRegion
 from moderl_ocp.envs.scenario import Scenario
+
+_REGION_STYLE = {
+    "facecolor": (1.0, 0.3, 0.3, 0.18), "edgecolor": "red", "linestyle": "--", "linewidth": 1.5,
+}  # fmt: skip
+
+
+def _region_patch(region, axes: tuple[int, int], n: int):
+    """The patch of ``region`` on the plane ``axes``, or None when it does not live there."""
+    own = getattr(region, "axes", None)
+    own = tuple(range(n)) if own is None else tuple(own)
+    if tuple(own) != tuple(axes):
+        return None
+    if isinstance(region, ModeRegion):
+        return Polygon(np.array(region.vertices), closed=True, **_REGION_STYLE)
+    if isinstance(region, BallRegion):
+        return Circle(region.centre, region.radius, **_REGION_STYLE)
+    if isinstance(region, BoxRegion):
+        lo, hi = np.array(region.low), np.array(region.high)
+        return Rectangle(lo, *(hi - lo), **_REGION_STYLE)
+    return None  # a predicate region has no shape to draw
 
 
 def draw_scenario(
-    ax, scenario: Scenario, *, label_regions: bool = True, initial_region: bool = True
+    ax, scenario, *, label_regions: bool = True, initial_region: bool = True, world=None
 ) -> None:
-    """Draw the domain, the mode regions (dashed red), S0, start and target on ``ax``."""
-    lo, hi = scenario.domain_low, scenario.domain_high
-    for i, region in enumerate(scenario.regions):
-        ax.add_patch(
-            Polygon(
-                np.array(region.vertices), closed=True, facecolor=(1.0, 0.3, 0.3, 0.18),
-                edgecolor="red", linestyle="--", linewidth=1.5,
-                label=f"mode {region.mode} (turbulent)" if (label_regions and i == 0) else None,
-            )
-        )  # fmt: skip
+    """Draw the domain, the mode regions (dashed red), S0, start and target on ``ax``.
+
+    ``scenario`` is a :class:`Scenario` or a :class:`~moderl_ocp.envs.Task` (then the mode
+    regions come from ``world``, if given). States of dimension ≠ 2 are drawn on the plane
+    of ``task.plot_axes``; regions that do not live on that plane are left out."""
+    from moderl_ocp.plotting.projection import Projection
+
+    proj = Projection.of(scenario)
+    n = len(scenario.start)
+    regions = scenario.regions if isinstance(scenario, Scenario) else getattr(world, "regions", ())
+    labelled = False
+    for region in regions:
+        patch = _region_patch(region, proj.axes, n)
+        if patch is None:
+            continue
+        if label_regions and not labelled:
+            patch.set_label(f"mode {region.mode} (turbulent)")
+            labelled = True
+        ax.add_patch(patch)
+    start, target = proj.points(np.array([scenario.start, scenario.target]))
     if initial_region:
         w = scenario.initial_width
-        sx, sy = scenario.start
+        sx, sy = start
         ax.add_patch(
             Rectangle((sx - w, sy - w), 2 * w, 2 * w, fill=False, edgecolor="grey",
                           linestyle=":", label="initial region $S_0$")
         )  # fmt: skip
-    ax.plot(*scenario.start, "o", color="tab:blue", markersize=8, label="start $s_0$")
-    ax.plot(*scenario.target, "*", color="black", markersize=14, label="target $s_f$")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
+    ax.plot(*start, "o", color="tab:blue", markersize=8, label="start $s_0$")
+    ax.plot(*target, "*", color="black", markersize=14, label="target $s_f$")
+    ax.set_xlim(proj.low[0], proj.high[0])
+    ax.set_ylim(proj.low[1], proj.high[1])
     ax.set_aspect("equal")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel(proj.names[0])
+    ax.set_ylabel(proj.names[1])
 
 
 def plot_rollout(scenario: Scenario, trajectories: list[np.ndarray], title: str = "", path=None):

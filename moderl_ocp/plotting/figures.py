@@ -12,6 +12,23 @@ from matplotlib.patches import Ellipse
 from moderl_ocp.envs.render import draw_scenario
 from moderl_ocp.envs.scenario import Scenario
 from moderl_ocp.plotting.maps import gating_maps
+from moderl_ocp.plotting.projection import Projection
+
+
+def _maps(snapshot, scenario, resolution: int = 80):
+    """Gating maps on the task's plane (the state plane when Ds = 2)."""
+    proj = Projection.of(scenario)
+    embed = None if len(scenario.start) == 2 else proj.embed
+    return gating_maps(snapshot, proj.low, proj.high, resolution, embed=embed)
+
+
+def _plane(scenario, means, covs, states):
+    """``means``, ``covs`` and ``states`` on the task's plane."""
+    proj = Projection.of(scenario)
+    means = None if means is None else proj.points(np.asarray(means))
+    covs = None if covs is None else proj.covariances(np.asarray(covs))
+    states = None if states is None else proj.points(np.asarray(states))
+    return means, covs, states
 
 
 def _subplots(*args, figsize, **kwargs):
@@ -40,7 +57,7 @@ def _ellipse(ax, mean, cov, n_std: float = 2.0, **kw) -> None:
 
 def draw_mode_probability(ax, snapshot, scenario: Scenario, delta: float, resolution: int = 80):
     """Contours of Pr(α = k* | s) and the 1 − δ level set (black line); returns the mappable."""
-    maps = gating_maps(snapshot, scenario.domain_low, scenario.domain_high, resolution)
+    maps = _maps(snapshot, scenario, resolution)
     cs = ax.contourf(
         maps.x, maps.y, maps.mode_prob, levels=np.linspace(0, 1, 11), cmap="coolwarm_r", alpha=0.75
     )
@@ -69,14 +86,15 @@ def plot_episode_panels(
     GP-predicted trajectory (mean and 2σ ellipses), the executed one and the true region."""
     from moderl_ocp.agent import rundir
     from moderl_ocp.agent.loop import read_metrics
-    from moderl_ocp.envs import get_scenario
+    from moderl_ocp.agent.system import run_task
 
     run_dir = Path(run_dir)
     metrics = read_metrics(run_dir)
     if not metrics:
         raise ValueError(f"{run_dir} has no completed episodes to plot")
     settings = rundir.read_json(run_dir / "settings.json")
-    scenario = get_scenario(settings["scenario"])
+    scenario, spec = run_task(run_dir, settings["scenario"])
+    world = None if spec is None else spec.world
     n = len(metrics)
     if episodes is None:
         episodes = sorted(
@@ -94,8 +112,8 @@ def plot_episode_panels(
         # the per-step level: 1 − δ, or 1 − δ/T with risk="joint"
         delta_t = m["delta"] / scenario.horizon if settings.get("risk") == "joint" else m["delta"]
         cs = draw_mode_probability(ax, snap, scenario, delta_t)
-        draw_scenario(ax, scenario, initial_region=False)
-        draw_plan(ax, data["pred_means"], data["pred_covs"], data["states"])
+        draw_scenario(ax, scenario, initial_region=False, world=world)
+        draw_plan(ax, *_plane(scenario, data["pred_means"], data["pred_covs"], data["states"]))
         ax.set_title(
             f"episode {ep}: return {m['return']:.0f}" + (" (violated)" if m["violated"] else ""),
             fontsize=9,
@@ -112,7 +130,7 @@ def plot_strategy_comparison(
 
     ``plans`` maps a strategy name to an object with ``means`` (T+1, Ds) and ``covariances``.
     """
-    maps = gating_maps(snapshot, scenario.domain_low, scenario.domain_high)
+    maps = _maps(snapshot, scenario)
     fig, axes = _subplots(1, len(plans), figsize=(4.2 * len(plans), 4.4), squeeze=False)
     im = None
     for ax, (name, plan) in zip(axes[0], plans.items(), strict=True):
@@ -121,15 +139,20 @@ def plot_strategy_comparison(
             maps.x, maps.y, maps.mode_prob, levels=[1 - delta], colors="black", linewidths=1.5
         )
         draw_scenario(ax, scenario, initial_region=False, label_regions=False)
-        draw_plan(ax, plan.means, plan.covariances)
+        draw_plan(ax, *_plane(scenario, plan.means, plan.covariances, None)[:2])
         ax.set_title(name, fontsize=10)
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label=r"$\mathbb{V}[h_{k^*}(s)]$")
     return fig
 
 
-def plot_entropy_maps(snapshot, scenario: Scenario, observed_states: np.ndarray | None = None):
-    """Paper Fig. 4: aleatoric (mode indicator) against epistemic (gating function) entropy."""
-    maps = gating_maps(snapshot, scenario.domain_low, scenario.domain_high)
+def plot_entropy_maps(
+    snapshot, scenario: Scenario, observed_states: np.ndarray | None = None, world=None
+):
+    """Paper Fig. 4: aleatoric (mode indicator) against epistemic (gating function) entropy
+    (on the task's plane when Ds ≠ 2; ``world`` draws a Task's regions)."""
+    maps = _maps(snapshot, scenario)
+    if observed_states is not None:
+        observed_states = Projection.of(scenario).points(np.asarray(observed_states))
     fig, axes = _subplots(1, 2, figsize=(9, 4.4))
     for ax, field_, title in (
         (axes[0], maps.aleatoric_entropy, r"aleatoric: $\mathcal{H}[\alpha \mid s]$"),
@@ -137,7 +160,7 @@ def plot_entropy_maps(snapshot, scenario: Scenario, observed_states: np.ndarray 
     ):
         im = ax.contourf(maps.x, maps.y, field_, levels=20, cmap="Reds")
         fig.colorbar(im, ax=ax, shrink=0.8)
-        draw_scenario(ax, scenario, initial_region=False, label_regions=False)
+        draw_scenario(ax, scenario, initial_region=False, label_regions=False, world=world)
         if observed_states is not None and len(observed_states):
             ax.plot(observed_states[:, 0], observed_states[:, 1], "kx", markersize=3, alpha=0.6)
         ax.set_title(title, fontsize=10)
@@ -207,7 +230,7 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     """All figures of one run into ``run_dir/figures``; returns the written paths."""
     from moderl_ocp.agent import rundir
     from moderl_ocp.agent.loop import read_metrics
-    from moderl_ocp.envs import get_scenario
+    from moderl_ocp.agent.system import run_task
 
     run_dir = Path(run_dir)
     out = run_dir / "figures"
@@ -217,10 +240,10 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     written += save_figure(fig_r, out / "fig5_returns")
     written += save_figure(fig_v, out / "fig8_violations")
     settings = rundir.read_json(run_dir / "settings.json")
-    scenario = get_scenario(settings["scenario"])
+    scenario, spec = run_task(run_dir, settings["scenario"])
     last = len(metrics) - 1
     snap = rundir.read_snapshot(run_dir / "snapshots" / f"ep_{last:03d}")
     ckpt = run_dir / "checkpoint" / "data.npz"
     states = rundir.read_transitions(ckpt).states if ckpt.exists() else None
-    written += save_figure(plot_entropy_maps(snap, scenario, states), out / "fig4_entropies")
+    written += save_figure(plot_entropy_maps(snap, scenario, states, None if spec is None else spec.world), out / "fig4_entropies")
     return written

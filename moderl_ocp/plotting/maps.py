@@ -31,14 +31,19 @@ class GatingMaps:
     aleatoric_entropy: np.ndarray
 
 
-def gating_maps(snapshot, low, high, resolution: int = 80) -> GatingMaps:
-    """Evaluate the gating GP of ``snapshot`` on a ``resolution``² grid over [low, high]."""
+def gating_maps(snapshot, low, high, resolution: int = 80, embed=None) -> GatingMaps:
+    """Evaluate the gating GP of ``snapshot`` on a ``resolution``² grid over [low, high].
+
+    ``embed`` maps the (N, 2) grid points to (N, Ds) states (a
+    :class:`~moderl_ocp.plotting.projection.Projection`'s ``embed``) when Ds ≠ 2."""
     from moderl_ocp.export.numeric import predict
 
     x = np.linspace(low[0], high[0], resolution)
     y = np.linspace(low[1], high[1], resolution)
     X, Y = np.meshgrid(x, y)
     pts = np.column_stack([X.ravel(), Y.ravel()])
+    if embed is not None:
+        pts = embed(pts)
     mean, var = predict(snapshot.gating, pts)
     mean = snapshot.gating_sign * mean[:, 0]
     var = var[:, 0]
