@@ -30,7 +30,10 @@ def check_box_env(env: gym.Env, task: Task) -> None:
     """TypeError/ValueError unless ``env`` has Box observation and action spaces of the
     task's state and action dimensions."""
     obs, act = env.observation_space, env.action_space
-    for name, space, dim in (("observation", obs, task.state_dim), ("action", act, task.action_dim)):
+    for name, space, dim in (
+        ("observation", obs, task.state_dim),
+        ("action", act, task.action_dim),
+    ):
         if not isinstance(space, gym.spaces.Box):
             raise TypeError(
                 f"env.{name}_space must be a gymnasium.spaces.Box; got {type(space).__name__}"
@@ -100,7 +103,9 @@ def collect_initial_dataset(
             nxt, _, terminated, truncated, info = env.step(a)
             nxt = np.asarray(nxt, dtype=np.float64)
             states.append(obs)
-            actions.append(info.get("clipped_action", np.clip(a, task.action_low, task.action_high)))
+            actions.append(
+                info.get("clipped_action", np.clip(a, task.action_low, task.action_high))
+            )
             next_states.append(nxt)
             modes.append(mode)
             obs = nxt

@@ -34,7 +34,7 @@ def point_mass_task() -> Task:
         Q=(1.0, 1.0, 0.1, 0.1),
         R=(0.1, 0.1),
         H=(100.0, 100.0, 10.0, 10.0),
-        initial_width=0.5,
+        initial_width=1.0,
         state_names=POINT_MASS_STATES,
         plot_axes=(0, 1),
     )

@@ -100,7 +100,9 @@ class ModeRegion:
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(N,) boolean membership of (N, Ds) states."""
-        return points_in_polygon(_points("ModeRegion", points, self.axes), np.asarray(self.vertices))
+        return points_in_polygon(
+            _points("ModeRegion", points, self.axes), np.asarray(self.vertices)
+        )
 
 
 def _finite_vector(kind: str, name: str, value: object) -> tuple[float, ...]:
@@ -243,6 +245,10 @@ def region_to_dict(region: Region) -> dict:
             "vertices": [list(v) for v in region.vertices],
             "axes": list(region.axes),
         }
+    if not isinstance(region, BoxRegion | BallRegion):
+        raise TypeError(
+            f"a {type(region).__name__} cannot be written to JSON; use a polygon, box or ball"
+        )
     axes = None if region.axes is None else list(region.axes)
     if isinstance(region, BoxRegion):
         return {
@@ -252,17 +258,13 @@ def region_to_dict(region: Region) -> dict:
             "high": list(region.high),
             "axes": axes,
         }
-    if isinstance(region, BallRegion):
-        return {
-            "type": "ball",
-            "mode": region.mode,
-            "centre": list(region.centre),
-            "radius": region.radius,
-            "axes": axes,
-        }
-    raise TypeError(
-        f"a {type(region).__name__} cannot be written to JSON; use a polygon, box or ball"
-    )
+    return {
+        "type": "ball",
+        "mode": region.mode,
+        "centre": list(region.centre),
+        "radius": region.radius,
+        "axes": axes,
+    }
 
 
 _KEYS = {
@@ -286,7 +288,9 @@ def region_from_dict(data: object, where: str = "region") -> Region:
     missing = sorted(required - set(data))
     unknown = sorted(set(data) - required - optional - {"type"})
     if missing:
-        raise ValueError(f"{where} ({kind}) is missing {missing}; a {kind} needs {sorted(required)}")
+        raise ValueError(
+            f"{where} ({kind}) is missing {missing}; a {kind} needs {sorted(required)}"
+        )
     if unknown:
         raise ValueError(
             f"{where} ({kind}) has unknown keys {unknown}; accepted: "

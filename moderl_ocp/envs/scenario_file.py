@@ -92,7 +92,9 @@ class ScenarioSpec:
         known = {"system", "task", "world"}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"{where}: unknown top-level keys {unknown}; accepted: {sorted(known)}")
+            raise ValueError(
+                f"{where}: unknown top-level keys {unknown}; accepted: {sorted(known)}"
+            )
         missing = sorted({"task", "world"} - set(data))
         if missing:
             raise ValueError(f"{where}: missing the top-level tables {missing}")
@@ -151,7 +153,9 @@ def load_scenario_file(path: str | os.PathLike) -> ScenarioSpec:
         else:
             data = tomllib.loads(p.read_text())
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"scenario file {str(path)!r} is not valid {suffix[1:].upper()}: {err}")
+        raise ValueError(
+            f"scenario file {str(path)!r} is not valid {suffix[1:].upper()}: {err}"
+        ) from None
     return ScenarioSpec.from_dict(data, where=f"scenario file {str(path)!r}")
 
 

@@ -125,9 +125,7 @@ def check_world_fields(obj, owner: str, noise_dim: int | None = None) -> None:
         vector(owner, f"noise_mean[{k}]", m, noise_dim) for k, m in enumerate(obj.noise_mean)
     )
     dim = noise_dim if noise_dim is not None else (len(means[0]) if means else None)
-    variances = tuple(
-        vector(owner, f"noise_var[{k}]", v, dim) for k, v in enumerate(obj.noise_var)
-    )
+    variances = tuple(vector(owner, f"noise_var[{k}]", v, dim) for k, v in enumerate(obj.noise_var))
     for k, m in enumerate(means):
         if len(m) != dim:
             raise ValueError(f"{owner}.noise_mean[{k}] must have {dim} entries; got {len(m)}")

@@ -245,5 +245,8 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     snap = rundir.read_snapshot(run_dir / "snapshots" / f"ep_{last:03d}")
     ckpt = run_dir / "checkpoint" / "data.npz"
     states = rundir.read_transitions(ckpt).states if ckpt.exists() else None
-    written += save_figure(plot_entropy_maps(snap, scenario, states, None if spec is None else spec.world), out / "fig4_entropies")
+    written += save_figure(
+        plot_entropy_maps(snap, scenario, states, None if spec is None else spec.world),
+        out / "fig4_entropies",
+    )
     return written
