@@ -216,6 +216,11 @@ class ModeRLRun:
                 f"env= is only for runs started with a user env; {run_dir} runs the scenario "
                 f"{settings.scenario!r} (its world is in scenario.json)"
             )
+        if custom and env is None:
+            raise ValueError(
+                f"{run_dir} runs a user environment (AgentSettings.scenario = 'custom'); pass "
+                "it again: ModeRLRun.resume(run_dir, env=your_env)"
+            )
         task = saved_task(run_dir) if custom else None
         if custom and task is None:
             raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no task.json")

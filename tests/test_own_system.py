@@ -1,0 +1,103 @@
+"""The ModeRL loop on a user's system: a 4-state Gymnasium env handed to ModeRLRun with a
+task, two episodes with a resume in between; an env without ``info["mode"]``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from moderl_ocp.agent.episode import episode_metrics, execute_episode
+from moderl_ocp.agent.planning import Plan
+from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.envs import POINT_MASS_ID, Task, point_mass_task, point_mass_world
+
+TINY = AgentSettings(
+    progress=False, solved_consecutive=0, num_initial_trajectories=3, num_inducing_experts=12,
+    num_inducing_gating=12, max_epochs=30, episodes=1, state_backoff=0.5,
+)  # fmt: skip
+
+
+def _short_task() -> Task:
+    return dataclasses.replace(point_mass_task(), name="pm_short", horizon=8)
+
+
+def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
+    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.envs import Transitions
+
+    task = _short_task()
+    run_dir = tmp_path / "run"
+    run = ModeRLRun.start(TINY, run_dir, env=gym.make(POINT_MASS_ID, task=task), task=task)
+    assert run.settings.scenario == "custom"
+    assert run.data.state_dim == 4 and run.data.action_dim == 2
+    first = run.run()
+    assert [m["episode"] for m in first] == [0]
+    ckpt_data = Transitions.load(run_dir / "checkpoint" / "data.npz")
+    rng = json.loads((run_dir / "checkpoint" / "state.json").read_text())["env_rng"]
+
+    with pytest.raises(ValueError, match="pass it again"):
+        ModeRLRun.resume(run_dir, episodes=2)  # the user env must be handed back
+    again = ModeRLRun.resume(run_dir, episodes=2, env=gym.make(POINT_MASS_ID, task=task))
+    assert again.scenario == task  # read back from task.json
+    np.testing.assert_array_equal(again.data.states, ckpt_data.states)
+    assert again.env.np_random.bit_generator.state == rng
+    metrics = again.run()
+    assert [m["episode"] for m in metrics] == [0, 1]
+    assert metrics[1]["dataset_size"] == metrics[0]["dataset_size"] + metrics[1]["steps"]
+
+    # what was recorded is what the point mass did: p' = p + v·dt + ε_p, |ε_p| ~ 1e-3 (mode
+    # 0) or 1e-2 (mode 1); actions within the task's box; the true modes match the world
+    world, dt = point_mass_world(), point_mass_world().dt
+    for ep in (0, 1):
+        rec = np.load(run_dir / "episodes" / f"ep_{ep:03d}.npz")
+        s, a = rec["states"], rec["executed_actions"]
+        assert s.shape[1] == 4 and rec["pred_means"].shape == (task.horizon + 1, 4)
+        np.testing.assert_allclose(s[1:, :2], s[:-1, :2] + s[:-1, 2:] * dt, atol=0.06)
+        np.testing.assert_allclose(s[1:, 2:] - s[:-1, 2:] - a * dt, 0.0, atol=1.0)
+        assert np.all(a >= -2) and np.all(a <= 2)
+        np.testing.assert_array_equal(rec["modes"], world.modes_at(s))
+        assert isinstance(metrics[ep]["violated"], bool)
+    model_json = json.loads((run_dir / "snapshots" / "ep_001" / "snapshot.json").read_text())
+    names = [e["name"] for e in model_json["metadata"]["state"]]
+    assert names == ["x", "y", "vx", "vy"]
+
+    from moderl_ocp.plotting import plot_run
+
+    written = plot_run(run_dir)  # figures on the (x, y) plane
+    assert any(p.name == "fig2_episodes.png" for p in written)
+
+
+class _NoModes(gym.Wrapper):
+    """A user env that reports no mode and no applied action."""
+
+    def reset(self, **kwargs):
+        obs, _ = self.env.reset(**kwargs)
+        return obs, {}
+
+    def step(self, action):
+        obs, r, term, trunc, _ = self.env.step(action)
+        return obs, r, term, trunc, {}
+
+
+def test_an_env_without_modes_gives_no_violation_metrics():
+    task = _short_task()
+    env = _NoModes(gym.make(POINT_MASS_ID, task=task))
+    env.reset(seed=0)
+    actions = np.tile([[3.0, 1.0]], (task.horizon, 1))  # beyond the box: clipped to 2
+    plan = Plan(
+        actions=actions, means=np.zeros((9, 4)), covariances=np.zeros((9, 4, 4)),
+        mode_probs=np.ones(9), status="x", success=True, usable=True, iterations=1,
+        entropy=0.0, max_violation=0.0,
+    )  # fmt: skip
+    ex = execute_episode(env, task, plan)
+    assert ex["transitions"].modes is None
+    np.testing.assert_array_equal(ex["actions"], np.tile([[2.0, 1.0]], (task.horizon, 1)))
+    expect = sum(task.reward(s, a) for s, a in zip(ex["states"][:-1], ex["actions"], strict=True))
+    assert ex["return"] == pytest.approx(expect + task.terminal_reward(ex["states"][-1]))
+    m = episode_metrics(0, task, 0.25, plan, ex, 1.0, 0.3, 0.0, "ok", 0.0, 8)
+    assert m["violated"] is None and m["success"] is None
+    assert m["final_distance"] == pytest.approx(np.linalg.norm(ex["states"][-1] - task.target))
