@@ -1,5 +1,6 @@
 """The ModeRL loop on a user's system: a 4-state Gymnasium env handed to ModeRLRun with a
-task, two episodes with a resume in between; an env without ``info["mode"]``."""
+task, two episodes (open loop, then MPC) with a resume in between; an env without
+``info["mode"]``."""
 
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import POINT_MASS_ID, Task, point_mass_task, point_mass_world
 
 TINY = AgentSettings(
-    progress=False, solved_consecutive=0, num_initial_trajectories=3, num_inducing_experts=12,
-    num_inducing_gating=12, max_epochs=30, episodes=1, state_backoff=0.5,
+    progress=False, solved_consecutive=0, num_initial_trajectories=5, num_inducing_experts=15,
+    num_inducing_gating=15, max_epochs=200, episodes=1, state_backoff=0.5,
 )  # fmt: skip
 
 
@@ -41,13 +42,16 @@ def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
 
     with pytest.raises(ValueError, match="pass it again"):
         ModeRLRun.resume(run_dir, episodes=2)  # the user env must be handed back
-    again = ModeRLRun.resume(run_dir, episodes=2, env=gym.make(POINT_MASS_ID, task=task))
+    env = gym.make(POINT_MASS_ID, task=task)
+    again = ModeRLRun.resume(run_dir, episodes=2, overrides=["use_mpc=true"], env=env)
     assert again.scenario == task  # read back from task.json
     np.testing.assert_array_equal(again.data.states, ckpt_data.states)
     assert again.env.np_random.bit_generator.state == rng
     metrics = again.run()
     assert [m["episode"] for m in metrics] == [0, 1]
     assert metrics[1]["dataset_size"] == metrics[0]["dataset_size"] + metrics[1]["steps"]
+    mpc = np.load(run_dir / "episodes" / "ep_001.npz")["mpc_success"]
+    assert len(mpc) == metrics[1]["steps"]  # episode 1 ran closed loop: one solve per step
 
     # what was recorded is what the point mass did: p' = p + v·dt + ε_p, |ε_p| ~ 1e-3 (mode
     # 0) or 1e-2 (mode 1); actions within the task's box; the true modes match the world
