@@ -37,6 +37,8 @@ def gating_entropy(
     * ``myopic``: (1/N) Σ_t ½ log(2πe σ²_h(s_t)).
     * ``aleatoric``: (1/N) Σ_t H_Bernoulli(Pr(α_t = k* | s_t)), with the paper's probit
       probability Φ(sign μ_h / √(1 + σ²_h)).
+
+    K ≥ 3 (softmax gating): :func:`moderl_ocp.export.multimode.softmax_gating_entropy`.
     """
     snapshot = _check_snapshot(snapshot)
     if kind not in ENTROPY_KINDS:
@@ -47,6 +49,10 @@ def gating_entropy(
         raise ValueError(f"num_points must be >= 1 (T + 1); got {num_points}")
     if not (np.isfinite(jitter) and jitter >= 0):
         raise ValueError(f"jitter must be a non-negative number; got {jitter!r}")
+    if snapshot.num_experts > 2:
+        from moderl_ocp.export.multimode import softmax_gating_entropy
+
+        return softmax_gating_entropy(snapshot, kind, int(num_points), jitter, name)
     N = int(num_points)
     gp = snapshot.gating
     X = ca.MX.sym("means", snapshot.state_dim, N)

@@ -41,10 +41,16 @@ def mode_probability(
       symmetric PSD; other inputs are guarded by :func:`~moderl_ocp.export.spd.psd_guard`.
 
     ``sign`` = ``snapshot.gating_sign`` (+1 when k* = 0, as Pr(α = 0 | h) = Φ(h)).
+
+    K ≥ 3 (softmax gating): :func:`moderl_ocp.export.multimode.softmax_mode_probability`.
     """
     snapshot = _check_snapshot(snapshot)
     if variant not in MODE_PROBABILITY_VARIANTS:
         raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
+    if snapshot.num_experts > 2:
+        from moderl_ocp.export.multimode import softmax_mode_probability
+
+        return softmax_mode_probability(snapshot, variant, name)
     require_binary_gating(snapshot)
     Ds = snapshot.state_dim
     mu = ca.MX.sym("mean", Ds, 1)
