@@ -34,7 +34,7 @@ BOX = dict(action_low=(-1.0, -1.0), action_high=(1.0, 1.0))
         (dict(delta_steps=0), "delta_steps must be an integer >= 1"),
         (dict(beta_steps=0), "beta_steps must be an integer >= 1"),
         (dict(beta_rate=1e6, episodes=30), "β schedule exceed"),
-        (dict(num_experts=3), "num_experts must be 2; got 3: the planner"),
+        (dict(num_experts=6), r"num_experts must be in 2..5; got 6: K = 2"),
         (dict(num_inducing_gating=1_000_000), r"num_inducing_gating .* \[1, 1000\] .*O\(M³\)"),
         (dict(num_inducing_experts=5000), r"num_inducing_experts .*limit is 1000"),
         (dict(num_initial_trajectories=10**7), "num_initial_trajectories"),
@@ -87,7 +87,7 @@ def test_cli_argument_errors(argv, match, capsys):
     [
         (["run", "--delta-schedule", "1e6", "--episodes", "2"], "reach 1.194 >= 1"),
         (["run", "--set", "delta_steps=0"], "delta_steps must be an integer >= 1"),
-        (["run", "--set", "num_experts=3"], "num_experts must be 2"),
+        (["run", "--set", "num_experts=6"], "num_experts must be in 2..5"),
         (["run", "--set", "num_inducing_gating=1000000"], "limit is 1000"),
         (["run", "--set", "beta=nan"], "beta must be a finite number"),
         (["solve", "--model", MODEL, "--target", "1e300", "0"], "target .* outside the domain"),

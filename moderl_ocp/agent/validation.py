@@ -2,7 +2,7 @@
 
 Everything a run will use is checked when the settings are made, before D0 is collected:
 each field's type and range, the values the δ and β schedules reach over the run's
-episodes, the sizes whose cost would explode, and what the planner supports (K = 2).
+episodes, the sizes whose cost would explode, and what the planner supports (2 ≤ K ≤ 5).
 """
 
 from __future__ import annotations
@@ -19,6 +19,9 @@ from moderl_ocp.checks import (
     integer,
     is_number,
 )
+
+#: the most modes the planner exports (the softmax rule has n^K nodes)
+MAX_MODES = 5
 
 
 def check_field_types(settings: Any) -> None:
@@ -89,11 +92,11 @@ def check_agent_settings(s: Any) -> None:
                 f"AgentSettings.beta_rate={s.beta_rate!r} makes the β schedule exceed 1e12 "
                 f"within {s.episodes} episodes; use a beta_rate <= 1 or fewer episodes"
             )
-    if s.num_experts != 2:
+    if not 2 <= s.num_experts <= MAX_MODES:
         raise ValueError(
-            f"AgentSettings.num_experts must be 2; got {s.num_experts!r}: the planner exports "
-            "the probit gating of K = 2 modes only (the K > 2 softmax gating has no "
-            "mode-probability or entropy export)"
+            f"AgentSettings.num_experts must be in 2..{MAX_MODES}; got {s.num_experts!r}: K = 2 "
+            "uses the probit gating, K >= 3 the softmax gating, whose mode probability is a "
+            f"Gauss-Hermite rule with n^K nodes (export/multimode.py), limited to K <= {MAX_MODES}"
         )
     for name in ("num_inducing_experts", "num_inducing_gating"):
         integer(

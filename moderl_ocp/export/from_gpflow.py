@@ -146,10 +146,13 @@ def from_gpflow_svgp(svgp: Any) -> SparseGPSnapshot:
         if lik.invlink is not gpflow.likelihoods.utils.inv_probit:
             raise TypeError("a Bernoulli likelihood must use the probit link (inv_probit)")
         name = "bernoulli_probit"
+    elif isinstance(lik, gpflow.likelihoods.Softmax):
+        name = "softmax"  # the K >= 3 gating (export/multimode.py)
     else:
         raise TypeError(
             f"likelihood {type(lik).__name__} is not supported; use gpflow.likelihoods.Gaussian "
-            "(scalar or per-output variance) or gpflow.likelihoods.Bernoulli (probit link)"
+            "(scalar or per-output variance), gpflow.likelihoods.Bernoulli (probit link) or "
+            "gpflow.likelihoods.Softmax"
         )
     jitter = float(gpflow.config.default_jitter())
     whiten = bool(svgp.whiten)

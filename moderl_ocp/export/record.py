@@ -27,7 +27,7 @@ __all__ = ["SUPPORTED_KERNELS", "SUPPORTED_LIKELIHOODS", "ModelSnapshot", "Spars
 #: kernels with closed-form moments that the export supports
 SUPPORTED_KERNELS = ("SquaredExponential (RBF), ARD or isotropic",)
 #: likelihood names a snapshot may carry
-SUPPORTED_LIKELIHOODS = ("gaussian", "bernoulli_probit", "none")
+SUPPORTED_LIKELIHOODS = ("gaussian", "bernoulli_probit", "softmax", "none")
 
 
 def _array(name: str, value: Any, ndim: int) -> np.ndarray:
@@ -54,7 +54,7 @@ class SparseGPSnapshot:
         q_mu: (M, P) variational mean as stored by GPflow (whitened if ``whiten``).
         q_sqrt: (P, M, M) lower-triangular variational Cholesky factors (as stored).
         likelihood_variance: (P,) Gaussian noise variance, or None for other likelihoods.
-        likelihood: "gaussian", "bernoulli_probit" or "none".
+        likelihood: "gaussian", "bernoulli_probit", "softmax" (K ≥ 3 gating) or "none".
         whiten: whether q_mu / q_sqrt are whitened.
         jitter: the jitter added to the diagonal of Kzz.
     """
