@@ -272,8 +272,8 @@ def test_bad_arguments():
         experts=snap.experts + (snap.experts[0],), gating=snap.gating, desired_mode=0,
         state_dim=2, action_dim=2,
     )  # fmt: skip
-    with pytest.raises(ValueError, match="K = 2"):
-        mode_probability(three)
+    with pytest.raises(ValueError, match="K gating outputs; got K = 3 and 1 gating outputs"):
+        mode_probability(three)  # K = 3 needs the softmax gating's K outputs
 
 
 def test_numeric_wrappers_reject_bad_covariances():
