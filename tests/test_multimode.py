@@ -145,3 +145,14 @@ def test_three_mode_ocp_keeps_the_constraint(snap3):
         m, v = predict(snap.gating, result.means[t][None, :])
         ref = _softmax_mc(m[0], v[0], rng)[snap.desired_mode]
         assert result.mode_probs[t] == pytest.approx(ref, abs=4e-3)
+
+
+def test_three_mode_gating_maps_match_the_export(snap3):
+    from moderl_ocp.plotting.maps import gating_maps
+
+    sc, snap = snap3
+    maps = gating_maps(snap, sc.domain_low, sc.domain_high, resolution=5)
+    fn = mode_probability(snap, "paper")
+    for i, j in ((0, 0), (2, 3), (4, 1)):
+        s = np.array([maps.x[j], maps.y[i]])
+        assert maps.mode_prob[i, j] == pytest.approx(float(fn(s, np.zeros((2, 2)))), abs=1e-9)
