@@ -105,3 +105,31 @@ def test_an_env_without_modes_gives_no_violation_metrics():
     m = episode_metrics(0, task, 0.25, plan, ex, 1.0, 0.3, 0.0, "ok", 0.0, 8)
     assert m["violated"] is None and m["success"] is None
     assert m["final_distance"] == pytest.approx(np.linalg.norm(ex["states"][-1] - task.target))
+
+
+def test_a_run_from_a_scenario_file_keeps_its_own_copy(tmp_path):
+    """D0 comes from the file's world; the run resumes after the file is gone."""
+    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.envs import BoxRegion, ScenarioSpec, World, save_scenario_file
+
+    world = World(
+        dt=0.2, regions=(BoxRegion(1, (-1.0, -2.6), (1.0, -1.4), axes=(0, 1)),),
+        noise_mean=((0.0,) * 4, (0.0, 0.0, 0.5, 0.0)), noise_var=((1e-6,) * 4, (1e-3,) * 4),
+    )  # fmt: skip
+    task = dataclasses.replace(_short_task(), start=(2.0, -2.0, 0.0, 0.0))
+    path = save_scenario_file(ScenarioSpec("point_mass", task, world), tmp_path / "mine.toml")
+    settings = TINY.replace(scenario=str(path))
+    run = ModeRLRun.start(settings, tmp_path / "run")
+    run.close()
+    assert run.spec.world == world and run.scenario == task
+    d0 = run.data
+    assert np.all(np.abs(d0.states - task.start) < task.initial_width)
+    # the hidden modes D0 recorded are the file world's (the box is next to s0)
+    np.testing.assert_array_equal(d0.modes, world.modes_at(d0.states))
+    path.unlink()
+    again = ModeRLRun.resume(tmp_path / "run")
+    assert again.spec.world == world and again.scenario == task
+    np.testing.assert_array_equal(again.data.states, d0.states)
+    again.close()
+    with pytest.raises(ValueError, match="only for runs started with a user env"):
+        ModeRLRun.resume(tmp_path / "run", env=gym.make(POINT_MASS_ID))
