@@ -156,3 +156,22 @@ def test_three_mode_gating_maps_match_the_export(snap3):
     for i, j in ((0, 0), (2, 3), (4, 1)):
         s = np.array([maps.x[j], maps.y[i]])
         assert maps.mode_prob[i, j] == pytest.approx(float(fn(s, np.zeros((2, 2)))), abs=1e-9)
+
+
+def test_three_mode_export_files_and_contract(snap3, tmp_path):
+    import casadi as ca
+    import jsonschema
+
+    from moderl_ocp.export import export_model
+    from moderl_ocp.export.contract import model_schema
+
+    _, snap = snap3
+    out = export_model(snap, tmp_path / "m3", c_code=False)
+    meta = __import__("json").loads((out / "model.json").read_text())
+    jsonschema.validate(meta, model_schema())
+    assert meta["num_experts"] == 3 and "softmax" in meta["mode_probability"]["formula"]
+    saved = ca.Function.load(str(out / "mode_probability_paper.casadi"))
+    s = np.array([-0.8, 0.9])
+    ref = float(mode_probability(snap, "paper")(s, np.zeros((2, 2))))
+    assert float(saved(s, np.zeros((2, 2)))) == pytest.approx(ref, abs=1e-12)
+    assert "categorical" in meta["functions"]["gating_entropy_aleatoric"]["meaning"]

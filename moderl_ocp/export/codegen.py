@@ -68,7 +68,8 @@ def model_functions(
     """Every exported Function of a model, by name.
 
     ``state_step_mode{k}``, ``moment_matching_expert{k}``, ``sparse_gp_expert{k}`` for each
-    expert k; ``sparse_gp_gating``, ``sparse_gp_joint_gating`` (N points); for K = 2 also
+    expert k; ``sparse_gp_gating``, ``sparse_gp_joint_gating`` (N points, output 0); for K = 2 (probit) and
+    K ≥ 3 (softmax, :mod:`~moderl_ocp.export.multimode`) also
     ``mode_probability_{paper,integrated}`` and ``gating_entropy_{joint,myopic,aleatoric}``
     (N points). N = ``num_points``, default scenario horizon + 1 (or 16).
     """
@@ -85,7 +86,8 @@ def model_functions(
     fns["sparse_gp_joint_gating"] = sparse_gp_joint_function(
         snapshot.gating, num_points=N, output=0, name="sparse_gp_joint_gating"
     )
-    if snapshot.num_experts == 2 and snapshot.gating.output_dim == 1:
+    K = snapshot.num_experts
+    if (K == 2 and snapshot.gating.output_dim == 1) or (K > 2 and snapshot.gating.output_dim == K):
         for variant in MODE_PROBABILITY_VARIANTS:
             fns[f"mode_probability_{variant}"] = mode_probability(snapshot, variant)
         for kind in ENTROPY_KINDS:

@@ -217,6 +217,16 @@ def model_contract(
     functions = {}
     for name, f in fns.items():
         functions[name] = {"file": f"{name}.casadi", **function_description(name, f)}
+    formula = "Pr(alpha = k* | h) = Phi(gating_sign * h), Phi the standard normal CDF"
+    variants = dict(MODE_PROBABILITY_MEANINGS) if K == 2 else {}
+    if K > 2:  # the softmax gating (export/multimode.py)
+        from moderl_ocp.export.multimode import SOFTMAX_FORMULA, SOFTMAX_MEANINGS
+
+        formula = SOFTMAX_FORMULA
+        variants = {v: SOFTMAX_MEANINGS[f"mode_probability_{v}"] for v in ("paper", "integrated")}
+        for name, text in SOFTMAX_MEANINGS.items():
+            if name in functions:
+                functions[name]["meaning"] = text
     return {
         "format": EXPORT_FORMAT,
         "version": EXPORT_VERSION,
@@ -243,8 +253,8 @@ def model_contract(
         "desired_mode": snapshot.desired_mode,
         "gating_sign": snapshot.gating_sign,
         "mode_probability": {
-            "formula": "Pr(alpha = k* | h) = Phi(gating_sign * h), Phi the standard normal CDF",
-            "variants": dict(MODE_PROBABILITY_MEANINGS) if K == 2 else {},
+            "formula": formula,
+            "variants": variants,
         },
         "noise_variance": [e.likelihood_variance.tolist() for e in snapshot.experts],
         "parameters": parameters,

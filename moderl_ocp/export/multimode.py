@@ -163,3 +163,28 @@ def softmax_gating_entropy(
     return ca.Function(
         name or f"gating_entropy_softmax_{kind}", [X], [value], ["means"], ["entropy"]
     )
+
+
+#: the model.json meanings of the K >= 3 functions (contract.py uses them for K >= 3)
+SOFTMAX_FORMULA = (
+    "Pr(alpha = k | h) = softmax(h)_k over K latent gating GPs h_0..h_{K-1}; the expectation "
+    "over a Gaussian h is a tensor-product Gauss-Hermite rule (n^K <= 1000 nodes)"
+)
+SOFTMAX_MEANINGS = {
+    "mode_probability_paper": (
+        "Pr(alpha = k* | state distribution) = E[softmax(h)_k*] for h ~ N(mu_h(mean), "
+        "diag var_h(mean)), the K gating GPs at the state mean; cov is unused"
+    ),
+    "mode_probability_integrated": (
+        "Pr(alpha = k* | state distribution) = E[softmax(h)_k*] for h(s), s ~ N(mean, cov), "
+        "moment matched to a Gaussian (exact mean, full K x K covariance)"
+    ),
+    "gating_entropy_joint": (
+        "sum over the K gating GPs of log det(2 pi e (Sigma_hk(S, S) + jitter I)) over the "
+        "trajectory of state means (no factor 1/2)"
+    ),
+    "gating_entropy_myopic": "mean over t of sum_k 0.5 log(2 pi e var_hk(s_t))",
+    "gating_entropy_aleatoric": (
+        "mean over t of the categorical entropy of Pr(alpha_t = . | s_t) (paper variant)"
+    ),
+}
