@@ -14,7 +14,7 @@ import moderl_ocp  # noqa: F401  (registers the environments)
 from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, train
 from moderl_ocp.envs import POINT_MASS_ID, Task, Transitions
 from moderl_ocp.export import snapshot
-from moderl_ocp.ocp import MPC, MPCSettings, ModelFunctions, OCPProblem
+from moderl_ocp.ocp import MPC, ModelFunctions, MPCSettings, OCPProblem
 
 env = gym.make(POINT_MASS_ID)
 
