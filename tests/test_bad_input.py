@@ -121,6 +121,8 @@ def test_cli_setting_errors_exit_2_with_one_line(argv, match, capsys, tmp_path):
         (dict(plugin_options={"no_such": 1}), ValueError, "Unknown option: no_such"),
         (dict(plugin_options={"print_time": "abc"}), ValueError, "print_time"),
         (dict(max_iter=True), TypeError, "max_iter"),
+        (dict(max_wall_time=0.0), ValueError, "max_wall_time"),
+        (dict(max_wall_time=float("nan")), ValueError, "max_wall_time"),
         (dict(warm_start_tol=float("inf")), ValueError, "warm_start_tol"),
         (dict(ipopt_options=[("tol", 1)]), TypeError, "ipopt_options must be a dict"),
     ],
@@ -133,6 +135,26 @@ def test_solver_settings_refused_before_building(kwargs, error, match):
 def test_documented_ipopt_options_are_accepted():
     SolverSettings(ipopt_options={"mu_strategy": "adaptive", "tol": 1, "sb": "yes"})
     SolverSettings(solver="sqpmethod", ipopt_options={"max_iter": 5, "qpsol": "qrqp"})
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_a_solve_over_its_wall_time_stops_as_a_failure(solver):
+    """No solve runs away: past ``max_wall_time`` it stops with a failure status (sqpmethod
+    has no time option, so an iteration callback stops it)."""
+    problem = OCPProblem(start=(0.0, 0.0), target=(2.0, 1.0), horizon=8, strategy="greedy", **BOX)
+    model = linear_gaussian_model(boundary_offset=2.0)
+    free = TrajectoryOptimizer(model, problem, SolverSettings(solver=solver)).solve()
+    assert free.success and free.iterations > 1
+    limited = SolverSettings(solver=solver, max_wall_time=1e-9, warm_start_tol=None)
+    res = TrajectoryOptimizer(model, problem, limited).solve()
+    assert res.status == "Maximum_WallTime_Exceeded" and not res.success
+    assert res.iterations < free.iterations
+    # one deadline for the whole solve(): the §5.1 warm-start solves stop at it too
+    constrained = problem.with_(strategy="greedy_constrained", target=(2.5, 1.0))
+    model = linear_gaussian_model(boundary_offset=1.0)
+    res = TrajectoryOptimizer(model, constrained, limited.with_(warm_start_tol=1e-2)).solve()
+    assert res.status == "Maximum_WallTime_Exceeded"
+    assert res.stats["fake_target_iterations"] <= res.stats["fake_target_solves"]
 
 
 @pytest.fixture(scope="module")
@@ -169,6 +191,9 @@ def test_lam_g_checked(optimizer, lam_g, match):
         (dict(delta=np.nan), "delta"),
         (dict(state_margin=np.nan), "state_margin"),
         (dict(desired_mode=np.nan), "desired_mode"),
+        (dict(start=(1e300, 0.0), state_low=None, state_high=None), "overflows float64"),
+        (dict(Q=1e200), r"OCPProblem.Q entries must be at most 1e\+12 in magnitude"),
+        (dict(H=(1.0, -1e15)), r"OCPProblem.H entries must be at most 1e\+12"),
     ],
 )
 def test_problem_fields_refused(changes, match):
@@ -191,8 +216,13 @@ def test_start_and_target_of_solve_must_lie_in_the_domain():
 
 @pytest.mark.parametrize("target", [(1e300, 0.0), (0.0, -1e200), (1e170, 1e170)])
 def test_a_non_finite_objective_is_never_a_success(target):
-    problem = OCPProblem(start=(0.0, 0.0), target=target, horizon=3, strategy="greedy", **BOX)
-    result = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem).solve()
+    """A problem whose cost overflows is refused when it is made; a solve-time target that
+    makes it overflow gives a failure status, never a success."""
+    with pytest.raises(ValueError, match="overflows float64"):
+        OCPProblem(start=(0.0, 0.0), target=target, horizon=3, strategy="greedy", **BOX)
+    problem = OCPProblem(start=(0.0, 0.0), target=(1.0, 0.0), horizon=3, strategy="greedy", **BOX)
+    opt = TrajectoryOptimizer(linear_gaussian_model(boundary_offset=2.0), problem)
+    result = opt.solve(target=target)
     assert not np.isfinite(result.objective)
     assert result.success is False and result.status != "Solve_Succeeded"
 

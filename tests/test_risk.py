@@ -144,3 +144,79 @@ def test_terminal_delta_does_not_hold_the_start_state_to_it():
     assert 0.7 < opt.start_probability(start) < 0.99
     res = opt.solve(start=start)
     assert res.mode_probs[-1] >= 0.99 - 1e-6
+
+
+def test_mode_margin_keeps_the_plan_its_closed_form_distance_from_the_boundary():
+    """With the ``integrated`` probability and margin r, the binding final state sits where
+    Φ((b − x_T)/√(1 + v + Σ_xx + r²)) = 1 − δ: r further back than without the margin."""
+    import dataclasses
+
+    from scipy.stats import norm
+
+    base = linear_gaussian_model(boundary_offset=1.0)
+    model = dataclasses.replace(base, mode_probability_variant="integrated")
+    model._cache.update(base._cache)
+    prob = PROB.with_(mode_probability="integrated")
+    finals = {}
+    for r in (0.0, 0.5):
+        res = TrajectoryOptimizer(model, prob.with_(mode_margin=r)).solve()
+        assert res.success
+        var_x = np.asarray(res.covariances)[-1][0, 0]
+        expected = 1.0 - norm.ppf(0.7) * np.sqrt(1.0 + 0.5 + var_x + r * r)
+        finals[r] = np.asarray(res.means)[-1][0]
+        assert finals[r] == pytest.approx(expected, abs=1e-4)
+    assert finals[0.5] < finals[0.0] - 0.04
+    with pytest.raises(ValueError, match="mode_margin"):
+        PROB.with_(mode_margin=0.5)  # the 'paper' variant has no state distribution to widen
+
+
+def test_agent_settings_hand_the_mode_margin_to_every_plan():
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs.scenario import SCENARIOS
+
+    with pytest.raises(ValueError, match=r"mode_margin=0.2 needs mode_probability='integrated'"):
+        AgentSettings(mode_margin=0.2)
+    with pytest.raises(ValueError, match=r"mode_margin must be a number in \[0, 10\]; got -1"):
+        AgentSettings(mode_margin=-1.0, mode_probability="integrated")
+    settings = AgentSettings(mode_margin=0.2, mode_probability="integrated")
+    planner = Planner(SCENARIOS["paper"](), settings)
+    assert planner._problem(beta=1.0, delta=0.3).mode_margin == 0.2
+
+
+def test_agent_settings_hand_the_pessimism_to_every_plan():
+    """``mode_pessimism`` κ reaches the planner's mode probability: at a state the
+    snapshot's gating has not pinned down, the plan's probability is the closed-form LCB."""
+    from scipy.stats import norm
+
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs.scenario import SCENARIOS
+    from moderl_ocp.export import sparse_gp_function
+    from moderl_ocp.ocp.testing import synthetic_snapshot
+
+    with pytest.raises(ValueError, match=r"mode_pessimism must be a number in \[0, 10\]"):
+        AgentSettings(mode_pessimism=-0.5)
+    snap = synthetic_snapshot()
+    s = np.array([0.4, -0.3])
+    plain = Planner(SCENARIOS["paper"](), AgentSettings())._optimizer(snap, 0.0, 0.3)
+    lcb = Planner(SCENARIOS["paper"](), AgentSettings(mode_pessimism=1.5))._optimizer(
+        snap, 0.0, 0.3
+    )
+    m, v = (float(x) for x in sparse_gp_function(snap.gating)(s))
+    sign = snap.gating_sign
+    p0 = float(plain.model.mode_probability(s, np.zeros((2, 2))))
+    p1 = float(lcb.model.mode_probability(s, np.zeros((2, 2))))
+    assert p0 == pytest.approx(norm.cdf(sign * m / np.sqrt(1 + v)), abs=1e-12)
+    assert p1 == pytest.approx(norm.cdf((sign * m - 1.5 * np.sqrt(v)) / np.sqrt(1 + v)), abs=1e-12)
+    assert p1 < p0 - 0.01  # the state is not pinned down: σ_h > 0 there
+
+
+def test_calibrated_delta_moves_per_step_levels_only():
+    from moderl_ocp.agent.risk import MAX_CALIBRATED_DELTA, calibrated_delta
+
+    assert calibrated_delta("per_step", 0.3, np.log(0.5), False) == pytest.approx(0.15)
+    assert calibrated_delta("joint", 0.1, np.log(2.0), False) == pytest.approx(0.2)
+    assert calibrated_delta("per_step", 0.3, 5.0, False) == MAX_CALIBRATED_DELTA  # capped
+    assert calibrated_delta("per_step", 0.3, -1.0, True) == 0.3  # exploiting: as set
+    assert calibrated_delta("episode", 0.3, -1.0, False) == 0.3  # the budget carries it

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, fields
 
 from moderl_ocp.agent.schedules import ExponentialSchedule
 from moderl_ocp.agent.validation import check_agent_settings, check_field_types
+from moderl_ocp.ocp.problem import SCENARIO_STATE_BACKOFF, SCENARIO_STATE_MARGIN
 
 
 def _is_number(value: object) -> bool:
@@ -61,10 +62,20 @@ class AgentSettings:
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
+        mode_margin: a margin r ≥ 0 (state units) around the learned mode boundary
+            (``OCPProblem.mode_margin``; needs ``mode_probability="integrated"``): the mode
+            probability integrates over N(μ_t, Σ_t + r² I), so a plan keeps about r away
+            from where the gating falls steeply, and flat (unexplored) regions are hardly
+            affected. 0 (the paper) plans right on the learned 1 − δ contour.
+        mode_pessimism: κ ≥ 0: every plan's mode probability uses the lower confidence bound
+            μ_h − κσ_h of the gating latent (``export.mode_probability``), so a state the
+            data have not pinned down counts as risky while a well-observed one keeps its
+            probability. 0 (the paper) trusts the posterior mean.
         risk: ``per_step`` (paper), ``joint`` (Bonferroni δ/T per step) or ``episode``
             (one summed-risk budget per episode, kept across MPC re-plans; docs/agent.md).
-        risk_calibration: ``episode`` only: the rate η of the closed-loop calibration of
-            the summed-risk budget, b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j) / δ_j), where
+        risk_calibration: the rate η of the closed-loop calibration: with ``episode`` of
+            the summed-risk budget, with ``per_step``/``joint`` of the δ of the levels
+            (capped at ½), b_i = δ_i · exp(η Σ_{j<i} (δ_j − v̂_j) / δ_j), where
             v̂_j ∈ {0, 1} says whether the agent *inferred* from episode j's transitions
             (the model's responsibilities) that it left the desired mode. The budget grows
             after safe episodes and shrinks after violating ones; over N episodes the
@@ -117,6 +128,8 @@ class AgentSettings:
     max_epochs: int = 20000
     patience: int = 50
     mode_probability: str = "paper"
+    mode_margin: float = 0.0
+    mode_pessimism: float = 0.0
     risk: str = "per_step"
     risk_calibration: float = 0.0
     terminal_delta: float | None = None
@@ -124,8 +137,8 @@ class AgentSettings:
     terminal_probe: bool = False
     exploit_after: str | None = None
     exploit_delta: float | None = None
-    state_margin: float = 0.1
-    state_backoff: float = 2.0
+    state_margin: float = SCENARIO_STATE_MARGIN
+    state_backoff: float = SCENARIO_STATE_BACKOFF
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -157,6 +170,21 @@ class AgentSettings:
                 f"mode_probability must be one of {MODE_PROBABILITY_VARIANTS}; "
                 f"got {self.mode_probability!r}"
             )
+        if not (_is_number(self.mode_margin) and 0 <= self.mode_margin <= 10):
+            raise ValueError(f"mode_margin must be a number in [0, 10]; got {self.mode_margin!r}")
+        if self.mode_margin > 0 and self.mode_probability != "integrated":
+            raise ValueError(
+                f"mode_margin={self.mode_margin} needs mode_probability='integrated'; "
+                f"got mode_probability={self.mode_probability!r}"
+            )
+        if not (_is_number(self.mode_pessimism) and 0 <= self.mode_pessimism <= 10):
+            raise ValueError(
+                f"mode_pessimism must be a number in [0, 10]; got {self.mode_pessimism!r}"
+            )
+        if self.mode_pessimism != 0 and self.num_experts != 2:
+            raise ValueError(
+                f"mode_pessimism={self.mode_pessimism} needs num_experts=2 (probit gating)"
+            )
         if self.mpc_horizon not in HORIZON_MODES:
             raise ValueError(
                 f"mpc_horizon must be one of {HORIZON_MODES}; got {self.mpc_horizon!r}"
@@ -166,10 +194,6 @@ class AgentSettings:
         if not (_is_number(self.risk_calibration) and 0 <= self.risk_calibration < 100):
             raise ValueError(
                 f"risk_calibration must be a number in [0, 100); got {self.risk_calibration!r}"
-            )
-        if self.risk_calibration > 0 and self.risk != "episode":
-            raise ValueError(
-                f"risk_calibration={self.risk_calibration} needs risk='episode'; got risk={self.risk!r}"
             )
         if self.exploit_after not in (None, "success", "reached"):
             raise ValueError(

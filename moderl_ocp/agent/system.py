@@ -18,15 +18,16 @@ import numpy as np
 
 from moderl_ocp.envs import Scenario, ScenarioSpec, Task, resolve_scenario
 from moderl_ocp.envs.collect import check_box_env, task_of
+from moderl_ocp.runfiles import (  # noqa: F401  (re-exported: the run's system files)
+    CUSTOM_SCENARIO,
+    SCENARIO_FILE,
+    TASK_FILE,
+    run_task,
+    saved_spec,
+    saved_task,
+)
 
 log = logging.getLogger(__name__)
-
-#: ``AgentSettings.scenario`` of a run whose env and task were passed in Python
-CUSTOM_SCENARIO = "custom"
-#: the resolved scenario (system, task, world) of a run from a name or file
-SCENARIO_FILE = "scenario.json"
-#: the task of a run on a user env
-TASK_FILE = "task.json"
 
 
 @dataclass
@@ -89,46 +90,6 @@ def save_system(run_dir: Path, system: RunSystem) -> None:
         atomic_write_json(run_dir / SCENARIO_FILE, system.spec.to_dict())
     else:
         atomic_write_json(run_dir / TASK_FILE, _task(system.task).to_dict())
-
-
-def saved_spec(run_dir: Path) -> ScenarioSpec | None:
-    """The run's ``scenario.json``, or None (a user env, or a run from before the file)."""
-    from moderl_ocp.agent import rundir
-
-    path = Path(run_dir) / SCENARIO_FILE
-    if not path.exists():
-        return None
-    try:
-        return ScenarioSpec.from_dict(rundir.read_json(path), where=str(path))
-    except ValueError as err:
-        raise rundir.DamagedRunError(str(err)) from None
-
-
-def saved_task(run_dir: Path) -> Task | None:
-    """The run's ``task.json`` (a user env's task), or None."""
-    from moderl_ocp.agent import rundir
-
-    path = Path(run_dir) / TASK_FILE
-    if not path.exists():
-        return None
-    try:
-        return Task.from_dict(rundir.read_json(path))
-    except (TypeError, ValueError) as err:
-        raise rundir.DamagedRunError(f"{path}: {err}") from None
-
-
-def run_task(run_dir: Path, scenario: str) -> tuple[Any, ScenarioSpec | None]:
-    """(task, spec) of a run directory, for figures: scenario.json, task.json, or the
-    shipped name of an older run. The task is a quadcopter Scenario when it is one."""
-    spec = saved_spec(run_dir)
-    if spec is None and scenario != CUSTOM_SCENARIO:
-        spec = resolve_scenario(scenario)
-    if spec is not None:
-        return (spec.scenario if spec.system == "quadcopter" else spec.task), spec
-    task = saved_task(run_dir)
-    if task is None:
-        raise FileNotFoundError(f"{run_dir} has neither {SCENARIO_FILE} nor {TASK_FILE}")
-    return task, None
 
 
 def _task(task: Any) -> Task:

@@ -39,7 +39,7 @@ def draw_scenario(
     ``scenario`` is a :class:`Scenario` or a :class:`~moderl_ocp.envs.Task` (then the mode
     regions come from ``world``, if given). States of dimension ≠ 2 are drawn on the plane
     of ``task.plot_axes``; regions that do not live on that plane are left out."""
-    from moderl_ocp.plotting.projection import Projection
+    from moderl_ocp.envs.projection import Projection
 
     proj = Projection.of(scenario)
     n = len(scenario.start)

@@ -91,14 +91,17 @@ def _expected_softmax(m: ca.MX, L: ca.MX, k: int, nodes: np.ndarray, w: np.ndarr
 
 def softmax_mode_probability(
     snapshot: ModelSnapshot, variant: str = "paper", name: str | None = None,
-    num_nodes: int | None = None,
+    num_nodes: int | None = None, pessimism: float = 0.0,
 ) -> ca.Function:  # fmt: skip
     """Pr(α = k* | state distribution) under a K ≥ 3 softmax gating, as a CasADi Function.
 
     Inputs: ``mean`` (Ds, 1), ``cov`` (Ds, Ds; used by ``integrated`` only, PSD-guarded).
     Output: ``prob`` (1, 1). ``num_nodes``: Gauss–Hermite nodes per latent (default
-    :func:`default_num_nodes`).
+    :func:`default_num_nodes`). ``pessimism`` κ ≥ 0 lowers the mean of h_{k*} by κ of its
+    standard deviations (a lower confidence bound, as for K = 2); 0 is the probability.
     """
+    if isinstance(pessimism, bool) or not (np.isfinite(pessimism) and pessimism >= 0):
+        raise ValueError(f"pessimism must be a finite number >= 0; got {pessimism!r}")
     snapshot = _check_snapshot(snapshot)
     if variant not in MODE_PROBABILITY_VARIANTS:
         raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
@@ -113,7 +116,12 @@ def softmax_mode_probability(
     else:
         m, C, _ = moment_matching_expr(snapshot.gating, mu, psd_guard(Ds)(S_in))
         L = _chol(0.5 * (C + C.T), K)
-    prob = _expected_softmax(m, L, snapshot.desired_mode, nodes, w)
+    k = snapshot.desired_mode
+    if pessimism > 0:
+        shift = np.zeros((K, 1))
+        shift[k] = float(pessimism)
+        m = m - ca.DM(shift) * ca.sqrt(ca.sumsqr(L[k, :]))
+    prob = _expected_softmax(m, L, k, nodes, w)
     return ca.Function(
         name or f"mode_probability_softmax_{variant}", [mu, S_in], [prob], ["mean", "cov"],
         ["prob"],

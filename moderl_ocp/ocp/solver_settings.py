@@ -31,13 +31,12 @@ class SolverSettings:
             to ``casadi`` when ``hessian="exact"`` or ``jit=True``.
         max_iter: IPOPT iteration limit.
         tol: IPOPT ``tol`` (overall optimality tolerance of the scaled NLP; with the
-            objective scaled to O(1), 1e-4 ends within ~0.05 % of the 1e-6 objective at half
-            the iterations, see docs/ocp.md).
+            objective scaled to O(1); docs/ocp.md measures 1e-4 against 1e-6).
         constr_viol_tol: IPOPT ``constr_viol_tol`` (absolute constraint violation at
             convergence); tight so that the mode constraint holds to ≤ 1e-6.
         acceptable_tol: IPOPT ``acceptable_tol``.
         acceptable_iter: IPOPT ``acceptable_iter`` (0, the default, disables the
-            "acceptable level" stop, which ended moderl solves at visibly worse objectives).
+            "acceptable level" stop, which ends moderl solves at worse objectives).
         print_level: IPOPT ``print_level`` (0 = silent).
         objective_scale: the objective is multiplied by this before it is handed to the
             solver. None = automatic: 1 / max(1, cost of the start state held for the
@@ -54,8 +53,9 @@ class SolverSettings:
         warm_start_max_iter: iteration limit of the fake-target solves.
         feasibility_tol: a guess (or solution) counts as satisfying the mode constraint
             when its largest violation is at most this.
-        initial_width: half-width of the initial region S0 = s0 ± width for the fake
-            target (the scenario's ``initial_width``; paper: 1).
+        initial_width: if set, overrides ``OCPProblem.initial_width`` (the half-width of
+            the initial region S0 = s0 ± width in which the §5.1 fake targets lie); None
+            (default) uses the problem's.
         propagation: how the state distribution is propagated: ``exact`` (moment
             matching, the paper; default), ``linearized`` (first-order Taylor of the GP
             mean) or ``mean`` (no uncertainty propagation through the dynamics); see
@@ -63,11 +63,15 @@ class SolverSettings:
             against Monte Carlo. The approximations need a model built from a snapshot.
         lbfgs_history: IPOPT ``limited_memory_max_history`` (the number of L-BFGS pairs).
             ``"auto"`` (default): IPOPT's 6 for small problems (T·Ds ≤ ``small_size``), 50
-            above (moderl at T = 60: 77 instead of 150 iterations; the 4-state point mass
-            39 instead of 61).
+            above (fewer iterations on long horizons, docs/ocp.md "Defaults and how cost
+            grows").
         small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
             values (default 40).
         jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
+        max_wall_time: seconds after which a ``solve()`` (its §5.1 warm-start solves and
+            the main solve together) stops with status ``Maximum_WallTime_Exceeded`` (a
+            failure; the best iterate is kept), for either solver: an iteration callback
+            checks the deadline after every iteration. Default 30; None: no limit.
         ipopt_options: further IPOPT options, passed through unchanged (they override
             the fields above), e.g. ``{"mu_strategy": "adaptive"}``.
         plugin_options: options for the CasADi ``nlpsol`` plugin itself (e.g.
@@ -89,11 +93,12 @@ class SolverSettings:
     warm_start_tol: float | None | Literal["auto"] = "auto"
     warm_start_max_iter: int = 30
     feasibility_tol: float = 1e-6
-    initial_width: float = 1.0
+    initial_width: float | None = None
     propagation: Literal["exact", "linearized", "mean"] = "exact"
     lbfgs_history: int | Literal["auto"] = "auto"
     small_size: int = 40
     jit: bool = False
+    max_wall_time: float | None = 30.0
     ipopt_options: dict[str, Any] = field(default_factory=dict)
     plugin_options: dict[str, Any] = field(default_factory=dict)
 
@@ -127,11 +132,18 @@ class SolverSettings:
             "constr_viol_tol",
             "acceptable_tol",
             "feasibility_tol",
-            "initial_width",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SolverSettings.{name} must be a positive number; got {v!r}")
+        if self.initial_width is not None and not (
+            isinstance(self.initial_width, int | float)
+            and math.isfinite(self.initial_width)
+            and self.initial_width > 0
+        ):
+            raise ValueError(
+                f"SolverSettings.initial_width must be None or a positive number; got {self.initial_width!r}"
+            )
         if self.objective_scale is not None and not (
             math.isfinite(self.objective_scale) and self.objective_scale > 0
         ):

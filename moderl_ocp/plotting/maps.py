@@ -36,7 +36,7 @@ def gating_maps(snapshot, low, high, resolution: int = 80, embed=None) -> Gating
     """Evaluate the gating GP of ``snapshot`` on a ``resolution``² grid over [low, high].
 
     ``embed`` maps the (N, 2) grid points to (N, Ds) states (a
-    :class:`~moderl_ocp.plotting.projection.Projection`'s ``embed``) when Ds ≠ 2."""
+    :class:`~moderl_ocp.envs.projection.Projection`'s ``embed``) when Ds ≠ 2."""
     from moderl_ocp.export.numeric import predict
 
     x = np.linspace(low[0], high[0], resolution)
