@@ -175,3 +175,16 @@ def test_three_mode_export_files_and_contract(snap3, tmp_path):
     ref = float(mode_probability(snap, "paper")(s, np.zeros((2, 2))))
     assert float(saved(s, np.zeros((2, 2)))) == pytest.approx(ref, abs=1e-12)
     assert "categorical" in meta["functions"]["gating_entropy_aleatoric"]["meaning"]
+
+
+def test_three_mode_pessimism_lowers_the_desired_latent(snap3):
+    _, snap = snap3
+    s = np.array(STATES[3])
+    m, v = predict(snap.gating, s[None, :])
+    k = snap.desired_mode
+    shifted = m[0].copy()
+    shifted[k] -= 1.5 * np.sqrt(v[0, k])  # κ = 1.5 epistemic standard deviations
+    ref = _softmax_mc(shifted, v[0], np.random.default_rng(3))[k]
+    got = float(mode_probability(snap, "paper", pessimism=1.5)(s, np.zeros((2, 2))))
+    assert got == pytest.approx(ref, abs=2e-3)
+    assert got < float(mode_probability(snap, "paper")(s, np.zeros((2, 2)))) - 0.05
