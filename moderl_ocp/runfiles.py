@@ -124,3 +124,55 @@ def load_verified(directory: str | os.PathLike, loader: Any) -> Any:
 def read_metrics(run_dir: str | os.PathLike) -> list[dict]:
     """The metrics of a run directory (one dict per completed episode)."""
     return read_metrics_file(Path(run_dir) / METRICS_FILE)
+
+
+# ------------------------------------------------------------ the run's system (issue 13)
+#: ``AgentSettings.scenario`` of a run whose env and task were passed in Python
+CUSTOM_SCENARIO = "custom"
+#: the resolved scenario (system, task, world) of a run from a name or a file
+SCENARIO_FILE = "scenario.json"
+#: the task of a run on a user env
+TASK_FILE = "task.json"
+
+
+def saved_spec(run_dir: str | os.PathLike):
+    """The run's ``scenario.json`` as a ScenarioSpec, or None (a user env, or an older run)."""
+    from moderl_ocp.envs import ScenarioSpec
+
+    path = Path(run_dir) / SCENARIO_FILE
+    if not path.exists():
+        return None
+    try:
+        return ScenarioSpec.from_dict(read_json(path), where=str(path))
+    except ValueError as err:
+        raise DamagedRunError(str(err)) from None
+
+
+def saved_task(run_dir: str | os.PathLike):
+    """The run's ``task.json`` (a user env's Task), or None."""
+    from moderl_ocp.envs import Task
+
+    path = Path(run_dir) / TASK_FILE
+    if not path.exists():
+        return None
+    try:
+        return Task.from_dict(read_json(path))
+    except (TypeError, ValueError) as err:
+        raise DamagedRunError(f"{path}: {err}") from None
+
+
+def run_task(run_dir: str | os.PathLike, scenario: str) -> tuple[Any, Any]:
+    """(task, spec) of a run directory, for figures: scenario.json, task.json, or the
+    shipped name of an older run. The task is the quadcopter Scenario when it is one; spec
+    is None for a user env."""
+    from moderl_ocp.envs import resolve_scenario
+
+    spec = saved_spec(run_dir)
+    if spec is None and scenario != CUSTOM_SCENARIO:
+        spec = resolve_scenario(scenario)
+    if spec is not None:
+        return (spec.scenario if spec.system == "quadcopter" else spec.task), spec
+    task = saved_task(run_dir)
+    if task is None:
+        raise FileNotFoundError(f"{run_dir} has neither {SCENARIO_FILE} nor {TASK_FILE}")
+    return task, None

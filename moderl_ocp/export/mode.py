@@ -50,11 +50,18 @@ def mode_probability(
     Φ((sign · μ_h − κ σ_h) / √(1 + σ²_h)), a lower confidence bound that leaves states the
     data pin down alone (σ_h ≈ 0) and pulls unexplored ones (σ_h ≈ 1) towards 0. κ = 0 is
     the probability itself.
+
+    K ≥ 3 (softmax gating): :func:`moderl_ocp.export.multimode.softmax_mode_probability`
+    (``pessimism`` lowers the desired mode's latent h_{k*} there).
     """
     finite_number("pessimism", pessimism, low=0)
     snapshot = _check_snapshot(snapshot)
     if variant not in MODE_PROBABILITY_VARIANTS:
         raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
+    if snapshot.num_experts > 2:
+        from moderl_ocp.export.multimode import softmax_mode_probability
+
+        return softmax_mode_probability(snapshot, variant, name, pessimism=pessimism)
     require_binary_gating(snapshot)
     Ds = snapshot.state_dim
     mu = ca.MX.sym("mean", Ds, 1)
