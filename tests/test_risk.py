@@ -220,3 +220,25 @@ def test_calibrated_delta_moves_per_step_levels_only():
     assert calibrated_delta("per_step", 0.3, 5.0, False) == MAX_CALIBRATED_DELTA  # capped
     assert calibrated_delta("per_step", 0.3, -1.0, True) == 0.3  # exploiting: as set
     assert calibrated_delta("episode", 0.3, -1.0, False) == 0.3  # the budget carries it
+
+
+def test_a_start_state_below_the_level_is_planned_with_the_recovery_level(caplog):
+    """When the retrained model puts s0 itself below 1 − δ, the episode is planned at
+    Pr(s0) − 10⁻³ (as the MPC recovers) instead of aborting the run."""
+    import dataclasses
+
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.ocp.testing import synthetic_snapshot
+
+    snap = synthetic_snapshot()  # Pr(k*) is high near D0 around (2, −2.5), ½ far away
+    far = dataclasses.replace(paper_scenario(), start=(-2.5, 2.0))
+    planner = Planner(far, AgentSettings(strategy="greedy_constrained"))
+    opt = planner._optimizer(snap, 0.0, 0.3)
+    p0 = opt.start_probability(far.start)
+    assert 0.0 < p0 < 0.7  # the plain solve would refuse this start
+    with caplog.at_level("WARNING", logger="moderl_ocp.agent.planning"):
+        plan = planner.plan(snap, beta=0.0, delta=0.3)
+    assert "below the level" in caplog.text
+    assert plan.mode_probs[1:].min() >= p0 - 1e-3 - 1e-6

@@ -87,20 +87,21 @@ class Planner:
         opt = self._optimizer(snapshot, beta, delta)
         self._last = (snapshot, opt)
         tol = 1e-4
+        kw = {"risk_budget": risk_budget, "probability_level": self._recovery_level(opt, delta)}
 
         def rank(r) -> tuple:
             return (r.max_violation > tol, not r.success, r.objective)
 
         if warm_start is None:
-            result = opt.solve(risk_budget=risk_budget)
+            result = opt.solve(**kw)
         else:
             guess = np.asarray(warm_start, dtype=float)
-            result = opt.solve(initial_guess=guess, repair_guess=False, risk_budget=risk_budget)
+            result = opt.solve(initial_guess=guess, repair_guess=False, **kw)
             if not result.success:
                 log.info("solve from the previous plan ended %s; trying the §5.1 warm start",
                          result.status)  # fmt: skip
                 opt.reset()
-                result = min(result, opt.solve(risk_budget=risk_budget), key=rank)
+                result = min(result, opt.solve(**kw), key=rank)
         usable = bool(result.success)
         if not usable:
             log.warning(
@@ -115,6 +116,27 @@ class Planner:
             iterations=int(result.iterations), entropy=float(result.entropy),
             max_violation=float(result.max_violation), summed_risk=float(result.summed_risk),
         )  # fmt: skip
+
+    @staticmethod
+    def _recovery_level(opt, delta: float) -> np.ndarray | None:
+        """None, or the lowered per-step levels when the retrained model already puts the
+        start state below the episode's level (the MPC's recovery, for the open-loop plan):
+        Pr(α = k* | s0) − 10⁻³ at every step, so that the episode is planned, not aborted."""
+        from moderl_ocp.ocp.problem import constraint_level
+
+        prob = opt.problem
+        if not prob.constrained:
+            return None
+        full = constraint_level(delta, prob.horizon, prob.risk)
+        p0 = opt.start_probability(prob.start)
+        if p0 >= full:
+            return None
+        log.warning(
+            "the retrained model puts the start state at Pr(mode %d) = %.3f, below the level "
+            "%.3f: this episode is planned at %.3f (the MPC's recovery)",
+            prob.desired_mode, p0, full, max(p0 - 1e-3, 0.0),
+        )  # fmt: skip
+        return np.full(prob.horizon, max(p0 - 1e-3, 0.0))
 
     def mpc_policy(self, snapshot, plan: Plan, *, beta: float, delta: float, risk_budget=None):
         """A closed-loop policy state → action that re-solves every step, warm-started by
