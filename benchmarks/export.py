@@ -27,7 +27,7 @@ from moderl_ocp.export import (
     mode_probability,
     state_propagation_step,
 )
-from moderl_ocp.export.synthetic import random_model_snapshot
+from moderl_ocp.testing.sparse_gps import random_model_snapshot
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -12,7 +12,7 @@ Sections:
   state back-off and with the bare domain bound.
 * formulation: single vs multiple shooting × limited-memory vs exact Hessian.
 * scaling: T ∈ {10, 15, 30, 60} on paper_d0; M_f ∈ {50, 100, 200} on synthetic snapshots
-  (moderl_ocp.ocp.testing.synthetic_snapshot: closed-form optimal q(u) for fixed
+  (moderl_ocp.testing.models.synthetic_snapshot: closed-form optimal q(u) for fixed
   hyperparameters on the paper's D0, M_h = 90) — the real models have M_f = 50 only.
 * slsqp: SciPy SLSQP on the same NLP through the same CasADi functions (exact gradients
   and constraint Jacobians from CasADi AD), from the same initial guess as IPOPT.
@@ -154,7 +154,7 @@ def section_formulation(repeats: int) -> None:
 
 
 def section_scaling(repeats: int) -> None:
-    from moderl_ocp.ocp.testing import synthetic_snapshot
+    from moderl_ocp.testing.models import synthetic_snapshot
 
     model = load_model(ROOT / "models" / "paper_d0")
     _row("\n## horizon scaling, models/paper_d0 (median cold s / final-solve iters / build s)")

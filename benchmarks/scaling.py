@@ -16,9 +16,9 @@ Rows:
 * horizon: T ∈ {15, 30, 60, 120} on models/paper_d0 (M_f = 50, M_h = 90), greedy_constrained
   and moderl (β = 10), the paper scenario's back-off.
 * inducing: M_f ∈ {50, 100, 200, 400} per expert on synthetic snapshots
-  (moderl_ocp.ocp.testing.synthetic_snapshot: closed-form optimal q(u) on the paper's D0,
+  (moderl_ocp.testing.models.synthetic_snapshot: closed-form optimal q(u) on the paper's D0,
   M_h = 90), T = 15, greedy_constrained.
-* state: the point mass with a hidden high-drag disc (moderl_ocp.ocp.testing.point_mass_*:
+* state: the point mass with a hidden high-drag disc (moderl_ocp.testing.models.point_mass_*:
   600 random transitions, closed-form snapshot, M_f = 50, M_h = 90), Ds = 4 / Du = 2 and
   Ds = 6 / Du = 3, T = 20, greedy_constrained; plus its MPC step (receding, T = 20).
 * mpc: warm-started MPC steps at paper sizes (models/paper_full, shrinking horizon from
@@ -44,7 +44,7 @@ from moderl_ocp.ocp import (
     TrajectoryOptimizer,
     load_model,
 )
-from moderl_ocp.ocp.testing import (
+from moderl_ocp.testing.models import (
     point_mass_problem,
     point_mass_snapshot,
     synthetic_snapshot,
@@ -146,8 +146,8 @@ def paper_episode(prob: OCPProblem, seed: int):
 
 
 def point_mass_episode(prob: OCPProblem, steps: int, seed: int):
-    """Closed loop on the true point-mass dynamics of moderl_ocp.ocp.testing."""
-    from moderl_ocp.ocp.testing import POINT_MASS_DT
+    """Closed loop on the true point-mass dynamics of moderl_ocp.testing.models."""
+    from moderl_ocp.testing.models import POINT_MASS_DT
 
     d = prob.action_dim
     rng = np.random.default_rng(seed)

@@ -1,7 +1,7 @@
 """How far the gating variance σ²_h shrinks at the data, against an exact probit classifier.
 
 Issue 3 asks for σ²_h far from data ≥ 5× its value at the data. This prints, on the
-synthetic two-mode data set (``moderl_ocp.envs.synthetic``) for several sizes N, the
+synthetic two-mode data set (``moderl_ocp.testing.data``) for several sizes N, the
 "far / at data" ratio of the trained mixture (median over 1000 held-out points, for a few
 model seeds) next to the same ratio of GPflow's probit GP classifier fitted to the *true*
 labels with the same fixed gating kernel (the reference: the best a probit gating with
@@ -20,8 +20,8 @@ import numpy as np
 
 import moderl_ocp  # noqa: F401  (sets TF_USE_LEGACY_KERAS before TensorFlow loads)
 from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, train
-from moderl_ocp.dynamics.reference import exact_probit_classifier_variance
-from moderl_ocp.envs.synthetic import SYNTHETIC_BOUNDARY, synthetic_two_mode
+from moderl_ocp.testing.data import SYNTHETIC_BOUNDARY, synthetic_two_mode
+from moderl_ocp.testing.gating_reference import exact_probit_classifier_variance
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,7 +21,7 @@ LAYERS: list[set[str]] = [
     {"dynamics"},
     {"export"},
     {"ocp", "rollout"},
-    {"runfiles"},
+    {"runfiles", "testing"},
     {"plotting"},
     {"agent"},
     {"cli"},

@@ -17,7 +17,7 @@ import pytest
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.cli import main
 from moderl_ocp.ocp import OCPProblem, SolverSettings, TrajectoryOptimizer
-from moderl_ocp.ocp.testing import linear_gaussian_model
+from moderl_ocp.testing.models import linear_gaussian_model
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "moderl_ocp.cli"]

@@ -14,7 +14,7 @@ from moderl_ocp.dynamics import (
     train,
 )
 from moderl_ocp.dynamics.inducing import farthest_point_subset, move_inducing_inputs
-from moderl_ocp.envs.synthetic import synthetic_two_mode
+from moderl_ocp.testing.data import synthetic_two_mode
 
 
 @pytest.fixture(scope="module")

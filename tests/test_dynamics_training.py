@@ -7,14 +7,14 @@ import pytest
 
 import moderl_ocp  # noqa: F401  (sets TF_USE_LEGACY_KERAS before TensorFlow loads)
 from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, load, save, train
-from moderl_ocp.dynamics.reference import exact_probit_classifier_variance
 from moderl_ocp.envs import (
     QuadcopterNavigation,
     Transitions,
     collect_initial_dataset,
     paper_scenario,
 )
-from moderl_ocp.envs.synthetic import SYNTHETIC_NOISE, synthetic_two_mode
+from moderl_ocp.testing.data import SYNTHETIC_NOISE, synthetic_two_mode
+from moderl_ocp.testing.gating_reference import exact_probit_classifier_variance
 
 QUIET = TrainingSettings(progress_bar=False)
 

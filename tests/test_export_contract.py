@@ -22,7 +22,7 @@ from moderl_ocp.export import (
 from moderl_ocp.export import codegen as codegen_module
 from moderl_ocp.export.cli import run_export
 from moderl_ocp.export.contract import model_schema
-from moderl_ocp.export.synthetic import random_model_snapshot
+from moderl_ocp.testing.sparse_gps import random_model_snapshot
 
 jsonschema = pytest.importorskip("jsonschema")
 

@@ -14,7 +14,7 @@ from moderl_ocp.export import (
 )
 from moderl_ocp.export.moments import moment_matching_expr
 from moderl_ocp.export.spd import psd_guard
-from moderl_ocp.export.synthetic import random_model_snapshot
+from moderl_ocp.testing.sparse_gps import random_model_snapshot
 
 INDEFINITE = [
     np.array([[1.0, 2.0], [2.0, 1.0]]),

@@ -24,7 +24,7 @@ from moderl_ocp.export import (
     state_propagation_step,
 )
 from moderl_ocp.export.cli import run_export
-from moderl_ocp.export.synthetic import random_model_snapshot
+from moderl_ocp.testing.sparse_gps import random_model_snapshot
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 

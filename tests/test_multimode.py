@@ -36,7 +36,7 @@ def three_mode_snapshot():
 
     from moderl_ocp.export.from_gpflow import precompute_posterior
     from moderl_ocp.export.record import SparseGPSnapshot
-    from moderl_ocp.ocp.testing import _titsias_posterior, synthetic_snapshot
+    from moderl_ocp.testing.models import _titsias_posterior, synthetic_snapshot
 
     sc = _three_mode_scenario()
     base = synthetic_snapshot(sc, num_inducing=20, num_gating_inducing=40, coverage="full")

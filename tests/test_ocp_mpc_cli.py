@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from moderl_ocp.ocp import MPC, MPCSettings, OCPProblem, TrajectoryOptimizer
-from moderl_ocp.ocp.testing import linear_gaussian_model
+from moderl_ocp.testing.models import linear_gaussian_model
 
 PROB = OCPProblem(start=(-1.0, -1.0), target=(2.0, 2.0), action_low=(-5, -5),
                   action_high=(5, 5), horizon=6, strategy="greedy_constrained", delta=0.3)  # fmt: skip
@@ -86,7 +86,7 @@ def test_ocp_does_not_import_tensorflow():
     import sys
 
     code = (
-        "import sys, moderl_ocp.ocp as o; from moderl_ocp.ocp import testing; "
+        "import sys, moderl_ocp.ocp as o; from moderl_ocp.testing import models as testing; "
         "testing.linear_gaussian_model(); print('tensorflow' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -10,7 +10,7 @@ import pytest
 
 from moderl_ocp.envs import paper_scenario
 from moderl_ocp.ocp import OCPProblem, SolverSettings, TrajectoryOptimizer
-from moderl_ocp.ocp.testing import linear_gaussian_model
+from moderl_ocp.testing.models import linear_gaussian_model
 
 BOX = dict(action_low=(-5, -5), action_high=(5, 5))
 

@@ -17,7 +17,7 @@ from scipy.optimize import minimize
 from scipy.stats import norm
 
 from moderl_ocp.ocp import OCPProblem, SolverSettings, TrajectoryOptimizer
-from moderl_ocp.ocp.testing import linear_gaussian_model
+from moderl_ocp.testing.models import linear_gaussian_model
 
 A = np.array([[1.0, 0.1], [0.0, 0.95]])
 B = np.array([[0.2, 0.0], [0.05, 0.2]])

@@ -8,7 +8,7 @@ import pytest
 
 from moderl_ocp.ocp import ModelFunctions, OCPProblem, SolverSettings, TrajectoryOptimizer
 from moderl_ocp.ocp.cached import CachedRollout
-from moderl_ocp.ocp.testing import synthetic_snapshot
+from moderl_ocp.testing.models import synthetic_snapshot
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +137,7 @@ def test_cheaper_propagation_plans_cost_little_more(model, kind, cost_error):
 
 
 def test_propagation_settings_are_checked(model):
-    from moderl_ocp.ocp.testing import linear_gaussian_model
+    from moderl_ocp.testing.models import linear_gaussian_model
 
     with pytest.raises(ValueError, match="propagation"):
         SolverSettings(propagation="unscented")
@@ -164,7 +164,7 @@ def test_four_state_round_trip_train_export_solve_mpc():
     from moderl_ocp.dynamics import MixtureOfSVGPExperts, TrainingSettings, train
     from moderl_ocp.envs import Transitions
     from moderl_ocp.ocp import MPC, MPCSettings
-    from moderl_ocp.ocp.testing import POINT_MASS_DT, point_mass_problem, point_mass_transitions
+    from moderl_ocp.testing.models import POINT_MASS_DT, point_mass_problem, point_mass_transitions
 
     d = point_mass_transitions(2, 300, seed=0)
     data = Transitions(d["states"], d["actions"], d["next_states"], d["modes"])

@@ -8,7 +8,7 @@ import pytest
 
 from moderl_ocp.ocp import MPC, MPCSettings, OCPProblem, TrajectoryOptimizer
 from moderl_ocp.ocp.problem import RISKS, constraint_level
-from moderl_ocp.ocp.testing import linear_gaussian_model
+from moderl_ocp.testing.models import linear_gaussian_model
 
 # the target lies beyond the boundary x = 1 of the desired half-plane: the constraint binds
 PROB = OCPProblem(start=(-2.0, -1.0), target=(2.5, 2.0), action_low=(-5, -5),
@@ -193,7 +193,7 @@ def test_agent_settings_hand_the_pessimism_to_every_plan():
     from moderl_ocp.agent.planning import Planner
     from moderl_ocp.envs.scenario import SCENARIOS
     from moderl_ocp.export import sparse_gp_function
-    from moderl_ocp.ocp.testing import synthetic_snapshot
+    from moderl_ocp.testing.models import synthetic_snapshot
 
     with pytest.raises(ValueError, match=r"mode_pessimism must be a number in \[0, 10\]"):
         AgentSettings(mode_pessimism=-0.5)
@@ -230,7 +230,7 @@ def test_a_start_state_below_the_level_is_planned_with_the_recovery_level(caplog
     from moderl_ocp.agent import AgentSettings
     from moderl_ocp.agent.planning import Planner
     from moderl_ocp.envs import paper_scenario
-    from moderl_ocp.ocp.testing import synthetic_snapshot
+    from moderl_ocp.testing.models import synthetic_snapshot
 
     snap = synthetic_snapshot()  # Pr(k*) is high near D0 around (2, −2.5), ½ far away
     far = dataclasses.replace(paper_scenario(), start=(-2.5, 2.0))

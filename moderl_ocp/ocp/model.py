@@ -5,7 +5,7 @@ function, a mode-probability function and (for the exploring strategies) an entr
 function over the trajectory's state means. :class:`ModelFunctions` bundles them. Build
 one from an exported model with :func:`ModelFunctions.from_snapshot` (or
 :func:`load_model` for a ``models/<name>`` directory), or from hand-written CasADi
-functions (see :mod:`moderl_ocp.ocp.testing`).
+functions (see :mod:`moderl_ocp.testing.models`).
 """
 
 from __future__ import annotations
