@@ -142,6 +142,8 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``moderl-ocp``."""
+    from moderl_ocp.envs.scenario import SCENARIOS
+
     parser = argparse.ArgumentParser(
         prog="moderl-ocp",
         description="Mode-constrained model-based RL (ModeRL) with GP dynamics exported to CasADi.",
@@ -171,7 +173,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_seed, nargs="+", default=[1, 2, 3, 4, 5])
     p.add_argument("--delta", type=_unit_interval, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5])
     p.add_argument("--strategy", nargs="+", default=["moderl"], choices=STRATEGIES)
-    p.add_argument("--scenario", default="paper")
+    p.add_argument(
+        "--scenario", default="paper", type=_scenario, metavar="NAME|PATH",
+        help="a shipped scenario or a JSON/TOML scenario file (docs/scenarios.md)",
+    )  # fmt: skip
     p.add_argument("--episodes", type=_positive_int, default=20)
     p.add_argument("--mpc", action="store_true")
     p.add_argument(
@@ -216,7 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
 
     p = sub.add_parser("rollout", help="collect D0 and draw a naive rollout (no learning)")
-    p.add_argument("--scenario", default="paper")
+    p.add_argument(
+        "--scenario", default="paper", choices=sorted(SCENARIOS),
+        help="a shipped quadcopter scenario (the rollout drives the quadcopter env)",
+    )  # fmt: skip
     p.add_argument("--out", default="runs/rollout")
     p.add_argument("--seed", type=_seed, default=0)
     return parser

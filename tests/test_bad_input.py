@@ -71,6 +71,11 @@ def test_a_tightening_delta_schedule_is_accepted():
         (["run", "--episodes", "x"], "--episodes: must be an integer >= 1; got 'x'"),
         (["solve", "--model", MODEL, "--horizon", "1000"], r"--horizon: must be .*\[1, 200\]"),
         (["solve", "--model", MODEL, "--start", "nan", "0"], "--start: must be a finite number"),
+        (
+            ["sweep", "--scenario", "nope.toml"],
+            "--scenario: scenario file 'nope.toml' does not exist",
+        ),
+        (["rollout", "--scenario", "point_mass"], "--scenario: invalid choice: 'point_mass'"),
     ],
 )
 def test_cli_argument_errors(argv, match, capsys):
