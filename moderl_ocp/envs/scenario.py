@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moderl_ocp.envs.regions import ModeRegion, Region, region_to_dict
-from moderl_ocp.envs.task import Task, Vec, check_task_fields
+from moderl_ocp.envs.task import Task, TaskViews, Vec, check_task_fields
 from moderl_ocp.envs.world import World, check_world_fields
 
 __all__ = ["ModeRegion", "Scenario", "check_compatible"]
@@ -36,7 +36,7 @@ def check_compatible(task: Task | Scenario, world: World | Scenario, owner: str)
 
 
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(TaskViews):
     """A mode-constrained navigation task of the velocity-controlled quadcopter, as plain
     data: a :class:`Task` (:attr:`task`) and a :class:`World` (:attr:`world`) in one.
 
@@ -127,16 +127,6 @@ class Scenario:
         return len(self.noise_mean)
 
     @property
-    def state_dim(self) -> int:
-        """D (2 for the paper's quadcopter)."""
-        return len(self.start)
-
-    @property
-    def action_dim(self) -> int:
-        """D (the quadcopter is velocity-controlled)."""
-        return len(self.action_low)
-
-    @property
     def state_names(self) -> tuple[str, ...]:
         """Names of the state coordinates (x, y in 2-D)."""
         return self.task.state_names
@@ -145,18 +135,6 @@ class Scenario:
     def plot_axes(self) -> tuple[int, int]:
         """The two state indices figures project on."""
         return (0, 1)
-
-    @property
-    def Q_matrix(self) -> np.ndarray:
-        return np.array(self.Q)
-
-    @property
-    def R_matrix(self) -> np.ndarray:
-        return np.array(self.R)
-
-    @property
-    def H_matrix(self) -> np.ndarray:
-        return np.array(self.H)
 
     # ----------------------------------------------------------------- modes
     def modes_at(self, states: np.ndarray) -> np.ndarray:
@@ -175,27 +153,6 @@ class Scenario:
         if s.shape != (self.state_dim,):
             raise ValueError(f"state must have shape ({self.state_dim},); got {np.shape(state)}")
         return int(self.modes_at(s[None, :])[0])
-
-    def in_domain(self, state: np.ndarray) -> bool:
-        """True when the (D,) state lies inside the closed domain box."""
-        s = np.asarray(state, dtype=np.float64).reshape(-1)
-        return bool(np.all(s >= self.domain_low) and np.all(s <= self.domain_high))
-
-    def in_initial_region(self, states: np.ndarray) -> np.ndarray:
-        """(N,) membership of the open initial region S0 = s0 ± initial_width."""
-        pts = np.atleast_2d(np.asarray(states, dtype=np.float64))
-        return np.all(np.abs(pts - np.array(self.start)) < self.initial_width, axis=1)
-
-    def reward(self, state: np.ndarray, action: np.ndarray) -> float:
-        """Stage reward −(s − s_f)ᵀQ(s − s_f) − aᵀRa (paper Eq. 33)."""
-        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
-        a = np.asarray(action, dtype=np.float64)
-        return float(-(e @ self.Q_matrix @ e) - a @ self.R_matrix @ a)
-
-    def terminal_reward(self, state: np.ndarray) -> float:
-        """Terminal reward −(s_T − s_f)ᵀH(s_T − s_f)."""
-        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
-        return float(-(e @ self.H_matrix @ e))
 
     def to_dict(self) -> dict:
         """A JSON-serialisable description (TypeError if a region is a predicate)."""

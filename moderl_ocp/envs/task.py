@@ -54,8 +54,76 @@ def _identity(n: int, scale: float = 1.0) -> tuple[Vec, ...]:
     return tuple(tuple(scale if i == j else 0.0 for j in range(n)) for i in range(n))
 
 
+class ArrayViews:
+    """The dimensions and weight matrices of anything with ``start``, ``action_low`` and
+    Q/R/H fields (a :class:`Task`, a ``Scenario``, an ``OCPProblem``)."""
+
+    start: tuple[float, ...]
+    action_low: tuple[float, ...]
+    Q: tuple
+    R: tuple
+    H: tuple
+
+    @property
+    def state_dim(self) -> int:
+        """Ds."""
+        return len(self.start)
+
+    @property
+    def action_dim(self) -> int:
+        """Du."""
+        return len(self.action_low)
+
+    @property
+    def Q_matrix(self) -> np.ndarray:
+        """(Ds, Ds) state weight."""
+        return np.array(self.Q)
+
+    @property
+    def R_matrix(self) -> np.ndarray:
+        """(Du, Du) control weight."""
+        return np.array(self.R)
+
+    @property
+    def H_matrix(self) -> np.ndarray:
+        """(Ds, Ds) terminal weight."""
+        return np.array(self.H)
+
+
+class TaskViews(ArrayViews):
+    """What a task's fields give (shared by :class:`Task` and ``Scenario``): on top of the
+    arrays, the domain and S0 tests and the paper's rewards (Eq. 33)."""
+
+    target: tuple[float, ...]
+    domain_low: tuple[float, ...]
+    domain_high: tuple[float, ...]
+    initial_width: float
+
+    # ------------------------------------------------------------- geometry
+    def in_domain(self, state: np.ndarray) -> bool:
+        """True when the (Ds,) state lies inside the closed domain box."""
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        return bool(np.all(s >= self.domain_low) and np.all(s <= self.domain_high))
+
+    def in_initial_region(self, states: np.ndarray) -> np.ndarray:
+        """(N,) membership of the open initial region S0 = s0 ± initial_width."""
+        pts = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        return np.all(np.abs(pts - np.array(self.start)) < self.initial_width, axis=1)
+
+    def reward(self, state: np.ndarray, action: np.ndarray) -> float:
+        """Stage reward −(s − s_f)ᵀQ(s − s_f) − aᵀRa (paper Eq. 33)."""
+        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
+        a = np.asarray(action, dtype=np.float64)
+        return float(-(e @ self.Q_matrix @ e) - a @ self.R_matrix @ a)
+
+    def terminal_reward(self, state: np.ndarray) -> float:
+        """Terminal reward −(s_T − s_f)ᵀH(s_T − s_f)."""
+        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
+        return float(-(e @ self.H_matrix @ e))
+
+
 @dataclass(frozen=True)
-class Task:
+class Task(TaskViews):
     """A mode-constrained reaching task, as plain data (any state/action dimension).
 
     Attributes:
@@ -94,51 +162,6 @@ class Task:
 
     def __post_init__(self) -> None:
         check_task_fields(self, "Task")
-
-    # ---------------------------------------------------------------- arrays
-    @property
-    def state_dim(self) -> int:
-        """Ds."""
-        return len(self.start)
-
-    @property
-    def action_dim(self) -> int:
-        """Du."""
-        return len(self.action_low)
-
-    @property
-    def Q_matrix(self) -> np.ndarray:
-        return np.array(self.Q)
-
-    @property
-    def R_matrix(self) -> np.ndarray:
-        return np.array(self.R)
-
-    @property
-    def H_matrix(self) -> np.ndarray:
-        return np.array(self.H)
-
-    # ------------------------------------------------------------- geometry
-    def in_domain(self, state: np.ndarray) -> bool:
-        """True when the (Ds,) state lies inside the closed domain box."""
-        s = np.asarray(state, dtype=np.float64).reshape(-1)
-        return bool(np.all(s >= self.domain_low) and np.all(s <= self.domain_high))
-
-    def in_initial_region(self, states: np.ndarray) -> np.ndarray:
-        """(N,) membership of the open initial region S0 = s0 ± initial_width."""
-        pts = np.atleast_2d(np.asarray(states, dtype=np.float64))
-        return np.all(np.abs(pts - np.array(self.start)) < self.initial_width, axis=1)
-
-    def reward(self, state: np.ndarray, action: np.ndarray) -> float:
-        """Stage reward −(s − s_f)ᵀQ(s − s_f) − aᵀRa (paper Eq. 33)."""
-        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
-        a = np.asarray(action, dtype=np.float64)
-        return float(-(e @ self.Q_matrix @ e) - a @ self.R_matrix @ a)
-
-    def terminal_reward(self, state: np.ndarray) -> float:
-        """Terminal reward −(s_T − s_f)ᵀH(s_T − s_f)."""
-        e = np.asarray(state, dtype=np.float64) - np.array(self.target)
-        return float(-(e @ self.H_matrix @ e))
 
     # ---------------------------------------------------------------- JSON
     def to_dict(self) -> dict:

@@ -11,8 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
-import numpy as np
-
+from moderl_ocp.envs.task import ArrayViews
 from moderl_ocp.ocp.problem_checks import (  # noqa: F401  (check_horizon, validate_*: re-exported)
     check_horizon,
     check_problem,
@@ -57,7 +56,7 @@ SCENARIO_STATE_BACKOFF = 2.0
 
 
 @dataclass(frozen=True)
-class OCPProblem:
+class OCPProblem(ArrayViews):
     """One mode-constrained trajectory optimisation problem (paper Eq. 18).
 
     Minimise over the actions a_0..a_{T-1} (all expectations under the moment-matched
@@ -154,31 +153,7 @@ class OCPProblem:
         check_problem(self)
 
     # ------------------------------------------------------------------ views
-    @property
-    def state_dim(self) -> int:
-        """Ds."""
-        return len(self.start)
-
-    @property
-    def action_dim(self) -> int:
-        """Du."""
-        return len(self.action_low)
-
-    @property
-    def Q_matrix(self) -> np.ndarray:
-        """(Ds, Ds) state weight."""
-        return np.array(self.Q)
-
-    @property
-    def R_matrix(self) -> np.ndarray:
-        """(Du, Du) control weight."""
-        return np.array(self.R)
-
-    @property
-    def H_matrix(self) -> np.ndarray:
-        """(Ds, Ds) terminal weight."""
-        return np.array(self.H)
-
+    # state_dim, action_dim and Q/R/H_matrix come from ArrayViews
     @property
     def constrained(self) -> bool:
         """Whether the strategy imposes the δ-mode constraint."""
