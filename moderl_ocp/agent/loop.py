@@ -22,9 +22,7 @@ Run directory layout::
 
 from __future__ import annotations
 
-import json
 import logging
-import shutil
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -35,12 +33,11 @@ from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import (
     atomic_write_json,
     atomic_write_npz,
-    atomic_write_text,
-    replace_directory,
     to_jsonable,
 )
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.planning import Planner
+from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
 from moderl_ocp.agent.risk import (
     calibrated_delta,
     calibration_step,
@@ -59,8 +56,6 @@ from moderl_ocp.agent.system import (
 from moderl_ocp.envs import Transitions, collect_initial_dataset
 
 log = logging.getLogger(__name__)
-
-OPTIMIZER_FILE = "optimizer.npz"
 
 
 @dataclass
@@ -366,71 +361,14 @@ class ModeRLRun:
         return self.scenario if self.spec is None else None
 
     def _train(self, episode: int) -> tuple[float, str]:
-        from moderl_ocp.dynamics import MixtureOfSVGPExperts, load, train
-
-        s = self.settings
-        t0 = time.perf_counter()
-
-        def new_model(desired_mode: int | None = None) -> MixtureOfSVGPExperts:
-            return MixtureOfSVGPExperts.from_transitions(
-                self.data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
-                num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
-                gating_lengthscale=s.gating_lengthscale, gating_prior_mean=s.gating_prior_mean,
-            )  # fmt: skip
-
-        if self.model is None:
-            self.model = new_model()  # k* is found on D0 by the first training
-        elif s.refresh_inducing:
-            from moderl_ocp.dynamics import refresh_gating_inducing, reset_optimizer_state
-
-            visited = np.vstack([self.data.states, self.data.next_states])
-            refresh_gating_inducing(self.model, visited, seed=s.seed + episode)
-            reset_optimizer_state(self.model)
-        settings = self._training_settings(episode)
-        status = "ok"
-        try:
-            history = np.asarray(train(self.model, self.data, settings), dtype=float)
-            if history.size and not np.isfinite(history[-1]):
-                raise FloatingPointError(f"training loss became {history[-1]}")
-        except Exception as err:  # NaN loss, tf.errors.OpError (e.g. a failed Cholesky), ...
-            log.warning(
-                "episode %d: training failed (%s: %s); keeping the previous model",
-                episode, type(err).__name__, err,
-            )  # fmt: skip
-            status = f"failed: {type(err).__name__}: {err}"
-            ckpt = rundir.checkpoint_dir(self.run_dir)
-            if ckpt is not None:
-                self.model = load(ckpt / "model")
-                self._restore_optimizer(ckpt)
-            else:  # nothing trained yet: start again from an untrained model
-                self.model = new_model(desired_mode=self.scenario.desired_mode)
-        return time.perf_counter() - t0, status
-
-    def _training_settings(self, episode: int):
-        from moderl_ocp.dynamics import TrainingSettings
-
-        s = self.settings
-        return TrainingSettings(
-            max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
-            progress_bar=False,  # the per-episode line is the progress
+        self.model, seconds, status = retrain(
+            self.model, self.data, self.settings, episode, self.run_dir,
+            self.scenario.desired_mode,
         )  # fmt: skip
+        return seconds, status
 
     def _restore_optimizer(self, ckpt: Path) -> None:
-        """Give the loaded model its Adam state back, so training continues as without the
-        reload (checkpoints written before the state was saved have none: fresh Adam)."""
-        from moderl_ocp.dynamics import restore_optimizer_state
-
-        path = ckpt / OPTIMIZER_FILE
-        if not path.exists():
-            log.warning("%s has no %s: training continues with a fresh Adam", ckpt, OPTIMIZER_FILE)
-            return
-        state = rundir.read_npz(path)
-        if not state:  # the model was never trained, or its trainer was stale: fresh Adam
-            return
-        try:
-            restore_optimizer_state(self.model, state, self._training_settings(0))
-        except ValueError as err:
-            log.warning("%s: %s; training continues with a fresh Adam", path, err)
+        restore_optimizer(self.model, ckpt, self.settings)
 
     def _snapshot(self, episode: int):
         from moderl_ocp.export import save_snapshot, snapshot
@@ -444,22 +382,11 @@ class ModeRLRun:
         return snap
 
     def _checkpoint(self) -> None:
-        from moderl_ocp.dynamics import optimizer_state, save
-
-        tmp = self.run_dir / f".{rundir.CHECKPOINT}.tmp"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
-        self.data.save(tmp / "data.npz")
-        save(self.model, tmp / "model")
-        np.savez(tmp / OPTIMIZER_FILE, **optimizer_state(self.model))
-        atomic_write_json(tmp / "state.json", self.state.to_dict())
-        replace_directory(tmp, self.run_dir / rundir.CHECKPOINT)
+        write_checkpoint(self.run_dir, self.data, self.model, self.state.to_dict())
         self._write_metrics()
 
     def _write_metrics(self) -> None:
-        lines = "".join(json.dumps(m) + "\n" for m in self.state.metrics)
-        atomic_write_text(self.run_dir / "metrics.jsonl", lines)
+        write_metrics(self.run_dir, self.state.metrics)
 
 
 def _min_d0(settings: AgentSettings) -> int:

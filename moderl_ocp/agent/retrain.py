@@ -1,0 +1,124 @@
+"""The per-episode retraining of a ModeRL run (Algorithm 1, line 3) and the checkpoint it
+continues from: the model is built on D0 in the first episode; later ones (optionally) move
+the gating's inducing inputs onto the visited states and continue training with Adam's
+state; a failed training falls back to the last checkpoint's model and Adam state."""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moderl_ocp.agent import rundir
+from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
+from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.atomic import atomic_write_text
+
+log = logging.getLogger("moderl_ocp.agent.loop")
+
+#: The Adam state of the checkpoint's model (``dynamics.optimizer_state``).
+OPTIMIZER_FILE = "optimizer.npz"
+
+
+def new_model(settings: AgentSettings, data: Any, desired_mode: int | None = None) -> Any:
+    """An untrained mixture on ``data`` with the run's sizes and gating settings."""
+    from moderl_ocp.dynamics import MixtureOfSVGPExperts
+
+    s = settings
+    return MixtureOfSVGPExperts.from_transitions(
+        data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
+        num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
+        gating_lengthscale=s.gating_lengthscale, gating_prior_mean=s.gating_prior_mean,
+    )  # fmt: skip
+
+
+def training_settings(settings: AgentSettings, episode: int) -> Any:
+    """The ``TrainingSettings`` of one episode's retraining (seeded by seed and episode)."""
+    from moderl_ocp.dynamics import TrainingSettings
+
+    s = settings
+    return TrainingSettings(
+        max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
+        progress_bar=False,  # the per-episode line is the progress
+    )  # fmt: skip
+
+
+def restore_optimizer(model: Any, ckpt: Path, settings: AgentSettings) -> None:
+    """Give a loaded model its Adam state back, so training continues as without the
+    reload (checkpoints written before the state was saved have none: fresh Adam)."""
+    from moderl_ocp.dynamics import restore_optimizer_state
+
+    path = ckpt / OPTIMIZER_FILE
+    if not path.exists():
+        log.warning("%s has no %s: training continues with a fresh Adam", ckpt, OPTIMIZER_FILE)
+        return
+    state = rundir.read_npz(path)
+    if not state:  # the model was never trained, or its trainer was stale: fresh Adam
+        return
+    try:
+        restore_optimizer_state(model, state, training_settings(settings, 0))
+    except ValueError as err:
+        log.warning("%s: %s; training continues with a fresh Adam", path, err)
+
+
+def retrain(
+    model: Any, data: Any, settings: AgentSettings, episode: int, run_dir: Path,
+    desired_mode: int,
+) -> tuple[Any, float, str]:  # fmt: skip
+    """(model, seconds, status) after episode ``episode``'s training on ``data``: status
+    ``ok``, or ``failed: …`` with the checkpoint's model (or, before any checkpoint, an
+    untrained one for mode ``desired_mode``) kept instead."""
+    from moderl_ocp.dynamics import load, train
+
+    t0 = time.perf_counter()
+    if model is None:
+        model = new_model(settings, data)  # k* is found on D0 by the first training
+    elif settings.refresh_inducing:
+        from moderl_ocp.dynamics import refresh_gating_inducing, reset_optimizer_state
+
+        visited = np.vstack([data.states, data.next_states])
+        refresh_gating_inducing(model, visited, seed=settings.seed + episode)
+        reset_optimizer_state(model)
+    status = "ok"
+    try:
+        history = np.asarray(train(model, data, training_settings(settings, episode)), dtype=float)
+        if history.size and not np.isfinite(history[-1]):
+            raise FloatingPointError(f"training loss became {history[-1]}")
+    except Exception as err:  # NaN loss, tf.errors.OpError (e.g. a failed Cholesky), ...
+        log.warning(
+            "episode %d: training failed (%s: %s); keeping the previous model",
+            episode, type(err).__name__, err,
+        )  # fmt: skip
+        status = f"failed: {type(err).__name__}: {err}"
+        ckpt = rundir.checkpoint_dir(run_dir)
+        if ckpt is not None:
+            model = load(ckpt / "model")
+            restore_optimizer(model, ckpt, settings)
+        else:  # nothing trained yet: start again from an untrained model
+            model = new_model(settings, data, desired_mode=desired_mode)
+    return model, time.perf_counter() - t0, status
+
+
+def write_checkpoint(run_dir: Path, data: Any, model: Any, state: dict) -> None:
+    """The run's checkpoint (data, model, Adam state, loop state), swapped in at once."""
+    from moderl_ocp.dynamics import optimizer_state, save
+
+    tmp = run_dir / f".{rundir.CHECKPOINT}.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    data.save(tmp / "data.npz")
+    save(model, tmp / "model")
+    np.savez(tmp / OPTIMIZER_FILE, **optimizer_state(model))
+    atomic_write_json(tmp / "state.json", state)
+    replace_directory(tmp, run_dir / rundir.CHECKPOINT)
+
+
+def write_metrics(run_dir: Path, metrics: list[dict]) -> None:
+    """``metrics.jsonl``: one JSON object per completed episode, written atomically."""
+    atomic_write_text(run_dir / "metrics.jsonl", "".join(json.dumps(m) + "\n" for m in metrics))
