@@ -13,7 +13,7 @@ from moderl_ocp.export import (
     state_propagation_step,
 )
 from moderl_ocp.export.moments import moment_matching_expr
-from moderl_ocp.export.spd import psd_guard
+from moderl_ocp.export.psd import psd_guard
 from moderl_ocp.testing.sparse_gps import random_model_snapshot
 
 INDEFINITE = [

@@ -22,7 +22,7 @@ from moderl_ocp.export import (
     state_propagation_step,
 )
 from moderl_ocp.export.io import load_snapshot
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.testing.sparse_gps import random_model_snapshot, random_sparse_gp
 
 MODELS = Path(__file__).resolve().parents[1] / "models"

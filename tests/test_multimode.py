@@ -35,7 +35,7 @@ def three_mode_snapshot():
     from dataclasses import replace
 
     from moderl_ocp.export.from_gpflow import precompute_posterior
-    from moderl_ocp.export.record import SparseGPSnapshot
+    from moderl_ocp.export.snapshots import SparseGPSnapshot
     from moderl_ocp.testing.models import _titsias_posterior, synthetic_snapshot
 
     sc = _three_mode_scenario()

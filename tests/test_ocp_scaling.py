@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from moderl_ocp.ocp import ModelFunctions, OCPProblem, SolverSettings, TrajectoryOptimizer
-from moderl_ocp.ocp.cached import CachedRollout
+from moderl_ocp.ocp.rollout_callback import CachedRollout
 from moderl_ocp.testing.models import synthetic_snapshot
 
 

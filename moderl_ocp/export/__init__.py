@@ -19,7 +19,7 @@ from moderl_ocp.export.from_gpflow import from_gpflow_svgp, snapshot
 from moderl_ocp.export.io import ExportFormatError, load_snapshot, save_snapshot
 from moderl_ocp.export.mode import MODE_PROBABILITY_VARIANTS, mode_probability
 from moderl_ocp.export.moments import moment_matching_function, state_propagation_step
-from moderl_ocp.export.record import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.snapshots import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_function, sparse_gp_joint_function
 
 __all__ = [

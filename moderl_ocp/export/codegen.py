@@ -34,7 +34,7 @@ from moderl_ocp.export.moments import (
     moment_matching_function,
     state_propagation_step,
 )
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_function, sparse_gp_joint_function
 
 __all__ = [

@@ -14,7 +14,7 @@ from typing import Any
 
 import casadi as ca
 
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot
 
 __all__ = [
     "EXPORT_FORMAT",

@@ -7,9 +7,9 @@ import numpy as np
 
 from moderl_ocp.export.mode import normal_cdf, require_binary_gating
 from moderl_ocp.export.moments import _check_snapshot
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.psd import spd_logdet
+from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.export.sparse_gp import kernel_columns, sparse_gp_joint_expr
-from moderl_ocp.export.spd import spd_logdet
 
 __all__ = ["ENTROPY_KINDS", "gating_entropy"]
 

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from moderl_ocp.export.kernels import se_kernel
-from moderl_ocp.export.record import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.snapshots import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
 
 __all__ = [
     "from_gpflow_svgp",

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot, SparseGPSnapshot
 
 __all__ = [
     "SNAPSHOT_ARRAYS",

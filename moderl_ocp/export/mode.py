@@ -6,9 +6,9 @@ import casadi as ca
 
 from moderl_ocp.checks import finite_number
 from moderl_ocp.export.moments import _check_snapshot, moment_matching_expr
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.psd import psd_guard
+from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_expr
-from moderl_ocp.export.spd import psd_guard
 
 __all__ = ["MODE_PROBABILITY_VARIANTS", "mode_probability", "normal_cdf"]
 
@@ -42,7 +42,7 @@ def mode_probability(
     * ``paper`` (Eq. 18b): Φ(sign · μ_h(mean) / √(1 + σ²_h(mean))); ``cov`` is unused.
     * ``integrated`` (Eq. 15): the gating GP h(s) for s ~ N(mean, cov) is moment matched
       (exact mean and variance of h), then Φ(sign · E[h] / √(1 + Var[h])). ``cov`` must be
-      symmetric PSD; other inputs are guarded by :func:`~moderl_ocp.export.spd.psd_guard`.
+      symmetric PSD; other inputs are guarded by :func:`~moderl_ocp.export.psd.psd_guard`.
 
     ``sign`` = ``snapshot.gating_sign`` (+1 when k* = 0, as Pr(α = 0 | h) = Φ(h)).
 

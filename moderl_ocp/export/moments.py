@@ -23,9 +23,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.psd import psd_guard, spd_inverse_logdet
+from moderl_ocp.export.snapshots import ModelSnapshot, SparseGPSnapshot
 from moderl_ocp.export.sparse_gp import as_sparse_gp
-from moderl_ocp.export.spd import psd_guard, spd_inverse_logdet
 
 __all__ = ["moment_matching_expr", "moment_matching_function", "state_propagation_step"]
 
@@ -99,7 +99,7 @@ def moment_matching_function(gp: Any, name: str = "moment_matching") -> ca.Funct
     """Exact moments of f(x) for x ~ N(mean, cov), as a CasADi Function.
 
     Inputs: ``mean`` (D, 1), ``cov`` (D, D): a covariance, symmetric PSD (may be singular).
-    Other inputs are guarded (:func:`~moderl_ocp.export.spd.psd_guard`: symmetrised, and an
+    Other inputs are guarded (:func:`~moderl_ocp.export.psd.psd_guard`: symmetrised, and an
     indefinite matrix is clipped to a PSD one), so the outputs stay finite; PD inputs pass
     through unchanged, with unchanged derivatives.
     Outputs: ``mean`` (P, 1) = E[f] (with the mean constant), ``cov`` (P, P) = Cov[f] of
@@ -140,7 +140,7 @@ def state_propagation_step(
     """One moment-matched step of the delta dynamics s' = s + f_k(s, a) + ε (App. A.3).
 
     Inputs: ``mean`` (Ds, 1), ``cov`` (Ds, Ds) of the state (symmetric PSD; other inputs are
-    guarded by :func:`~moderl_ocp.export.spd.psd_guard`), ``action`` (Du, 1) (deterministic:
+    guarded by :func:`~moderl_ocp.export.psd.psd_guard`), ``action`` (Du, 1) (deterministic:
     the GP input covariance is blkdiag(cov, 0)).
     Outputs: ``mean_next`` (Ds, 1) = mean + E[Δ]; ``cov_next`` (Ds, Ds) =
     cov + Cov[Δ] + C + Cᵀ + diag(noise_k), with C = Cov(s, Δ) (Eqs. 30–32).

@@ -24,9 +24,9 @@ import casadi as ca
 import numpy as np
 
 from moderl_ocp.export.moments import _check_snapshot, moment_matching_expr
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.psd import psd_guard, spd_logdet
+from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.export.sparse_gp import kernel_columns, sparse_gp_expr, sparse_gp_joint_expr
-from moderl_ocp.export.spd import psd_guard, spd_logdet
 from moderl_ocp.words import ENTROPY_KINDS, MODE_PROBABILITY_VARIANTS
 
 __all__ = [

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from moderl_ocp.export.kernels import se_kernel
-from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot, SparseGPSnapshot
 
 __all__ = [
     "check_covariance",

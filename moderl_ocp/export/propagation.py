@@ -27,7 +27,7 @@ from __future__ import annotations
 import casadi as ca
 
 from moderl_ocp.export.moments import _check_snapshot
-from moderl_ocp.export.record import ModelSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_expr
 
 __all__ = ["PROPAGATIONS", "approximate_propagation_step"]

@@ -11,7 +11,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.export.record import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.snapshots import SUPPORTED_KERNELS, ModelSnapshot, SparseGPSnapshot
 
 __all__ = ["as_sparse_gp", "sparse_gp_function", "sparse_gp_joint_function"]
 

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.ocp.cached import CachedRollout
 from moderl_ocp.ocp.nlp_parts import NLPParts, constraint_rows
+from moderl_ocp.ocp.rollout_callback import CachedRollout
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
 

@@ -31,7 +31,7 @@ class SolverSettings:
             ``exact`` (second derivatives by CasADi AD). Chosen by measurement.
         derivatives: single shooting only: ``stagewise`` (the default: one rollout and
             one Jacobian per point, shared by f, g, ∇f and ∂g via
-            :class:`moderl_ocp.ocp.cached.CachedRollout`; the Jacobian is built from the T
+            :class:`moderl_ocp.ocp.rollout_callback.CachedRollout`; the Jacobian is built from the T
             per-stage Jacobians of the step, chained in numpy, so its cost is linear in T),
             ``cached`` (the same cache, but the Jacobian is CasADi's forward mode through
             the whole rollout, cost ∝ T²: the default before issue 12) or ``casadi``

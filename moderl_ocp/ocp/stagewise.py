@@ -11,7 +11,7 @@ hand instead:
     ∂g/∂A = (∂g/∂y) (∂y/∂A) + ∂g/∂A|_y,      ∇f = (∂f/∂y) (∂y/∂A) + ∂f/∂A|_y
 
 * ∂y/∂A from the T per-stage Jacobians of the step (one mapped CasADi call, see
-  :class:`~moderl_ocp.ocp.cached.CachedRollout` with ``jacobian="stagewise"``);
+  :class:`~moderl_ocp.ocp.rollout_callback.CachedRollout` with ``jacobian="stagewise"``);
 * ∂g/∂y is block-sparse (step t's rows depend on step t's moments only), so CasADi's
   colouring gets it with ~Ds + Ds² forward sweeps whatever T; ∂f/∂y is one reverse sweep
   (the joint entropy couples all means, which is fine for a single row);
@@ -28,7 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.ocp.cached import CachedJacobian, CachedRollout
+from moderl_ocp.ocp.rollout_callback import CachedJacobian, CachedRollout
 
 
 class StagewiseNLP(ca.Callback):

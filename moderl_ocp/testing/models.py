@@ -112,7 +112,7 @@ def _titsias_posterior(
 def _gating_snapshot(S: np.ndarray, h: np.ndarray, Z: np.ndarray, lengthscales: np.ndarray):
     """The probit gating GP regressed in closed form on ±2.5 targets ``h`` at states ``S``."""
     from moderl_ocp.export.from_gpflow import precompute_posterior
-    from moderl_ocp.export.record import SparseGPSnapshot
+    from moderl_ocp.export.snapshots import SparseGPSnapshot
 
     gm, gs = _titsias_posterior(S, h, Z, 1.0, lengthscales[0], 0.5)
     alpha, B = precompute_posterior(np.ones(1), lengthscales, Z, gm[:, None], gs[None], False, 1e-6)
@@ -151,7 +151,7 @@ def synthetic_snapshot(
     """
     from moderl_ocp.envs import QuadcopterNavigation, collect_initial_dataset, paper_scenario
     from moderl_ocp.export.from_gpflow import precompute_posterior
-    from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+    from moderl_ocp.export.snapshots import ModelSnapshot, SparseGPSnapshot
 
     scenario = paper_scenario() if scenario is None else scenario
     rng = np.random.default_rng(seed)
@@ -290,7 +290,7 @@ def point_mass_snapshot(
     the ELBO would infer. ``dims=2`` gives Ds = 4, Du = 2; ``dims=3`` gives Ds = 6, Du = 3.
     """
     from moderl_ocp.export.from_gpflow import precompute_posterior
-    from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+    from moderl_ocp.export.snapshots import ModelSnapshot, SparseGPSnapshot
 
     data = point_mass_transitions(dims, num_transitions, seed)
     rng = np.random.default_rng(seed + 1)

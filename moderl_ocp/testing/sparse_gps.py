@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from moderl_ocp.export.from_gpflow import precompute_posterior
-from moderl_ocp.export.record import ModelSnapshot, SparseGPSnapshot
+from moderl_ocp.export.snapshots import ModelSnapshot, SparseGPSnapshot
 
 __all__ = ["random_model_snapshot", "random_sparse_gp"]
 
