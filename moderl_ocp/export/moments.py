@@ -134,6 +134,19 @@ def _check_snapshot(snapshot: Any) -> ModelSnapshot:
     return snapshot
 
 
+def step_inputs(snapshot: ModelSnapshot, mode: int | None) -> tuple:
+    """(checked snapshot, expert k's GP, k, and the symbols ``mean`` (Ds, 1), ``cov``
+    (Ds, Ds), ``action`` (Du, 1)) of a one-step propagation Function of expert ``mode``
+    (None → ``snapshot.desired_mode``)."""
+    snapshot = _check_snapshot(snapshot)
+    k = snapshot.desired_mode if mode is None else int(mode)
+    Ds, Du = snapshot.state_dim, snapshot.action_dim
+    mu = ca.MX.sym("mean", Ds, 1)
+    S_in = ca.MX.sym("cov", Ds, Ds)
+    a = ca.MX.sym("action", Du, 1)
+    return snapshot, snapshot.expert(mode), k, mu, S_in, a
+
+
 def state_propagation_step(
     snapshot: ModelSnapshot, mode: int | None = None, name: str | None = None
 ) -> ca.Function:
@@ -149,13 +162,8 @@ def state_propagation_step(
         snapshot: the model; mode: the expert k (None → ``snapshot.desired_mode``).
         name: the Function's name (default ``state_step_mode{k}``).
     """
-    snapshot = _check_snapshot(snapshot)
-    gp = snapshot.expert(mode)
-    k = snapshot.desired_mode if mode is None else int(mode)
-    Ds, Du = snapshot.state_dim, snapshot.action_dim
-    mu = ca.MX.sym("mean", Ds, 1)
-    S_in = ca.MX.sym("cov", Ds, Ds)
-    a = ca.MX.sym("action", Du, 1)
+    snapshot, gp, k, mu, S_in, a = step_inputs(snapshot, mode)
+    Ds = snapshot.state_dim
     S = psd_guard(Ds)(S_in)  # exact for PD input; clipped to PSD otherwise
     # input (s, a) ~ N((mean, action), blkdiag(S, 0)): the action block is exploited
     m, C, Csd = moment_matching_expr(gp, ca.vertcat(mu, a), S)

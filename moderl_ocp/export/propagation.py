@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from moderl_ocp.export.moments import _check_snapshot
+from moderl_ocp.export.moments import step_inputs
 from moderl_ocp.export.snapshots import ModelSnapshot
 from moderl_ocp.export.sparse_gp import sparse_gp_expr
 
@@ -51,13 +51,8 @@ def approximate_propagation_step(
     """
     if kind not in ("linearized", "mean"):
         raise ValueError(f"kind must be 'linearized' or 'mean'; got {kind!r}")
-    snapshot = _check_snapshot(snapshot)
-    gp = snapshot.expert(mode)
-    k = snapshot.desired_mode if mode is None else int(mode)
-    Ds, Du = snapshot.state_dim, snapshot.action_dim
-    mu = ca.MX.sym("mean", Ds, 1)
-    S_in = ca.MX.sym("cov", Ds, Ds)
-    a = ca.MX.sym("action", Du, 1)
+    snapshot, gp, k, mu, S_in, a = step_inputs(snapshot, mode)
+    Ds = snapshot.state_dim
     S = 0.5 * (S_in + S_in.T)
     m, v = sparse_gp_expr(gp, ca.vertcat(mu, a))
     noise = ca.diag(ca.DM(gp.likelihood_variance) + v)

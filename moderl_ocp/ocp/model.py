@@ -11,7 +11,7 @@ functions (see :mod:`moderl_ocp.testing.models`).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -106,19 +106,7 @@ class ModelFunctions:
                 f"these ModelFunctions implement mode probability {self.mode_probability_variant!r} "
                 f"only; cannot switch to {variant!r}"
             )
-        return ModelFunctions(
-            step=self.step,
-            mode_probability=builder(variant),
-            entropy=self.entropy,
-            state_dim=self.state_dim,
-            action_dim=self.action_dim,
-            desired_mode=self.desired_mode,
-            mode_probability_variant=variant,
-            scenario=self.scenario,
-            source=self.source,
-            propagation=self.propagation,
-            _cache={k: v for k, v in self._cache.items() if str(k).endswith("_builder")},
-        )
+        return self._replaced(mode_probability=builder(variant), mode_probability_variant=variant)
 
     def with_propagation(self, kind: str) -> ModelFunctions:
         """The same model with another state propagation: ``exact`` (moment matching),
@@ -139,19 +127,12 @@ class ModelFunctions:
         key = ("step", kind)
         if key not in self._cache:
             self._cache[key] = builder(kind)
-        return ModelFunctions(
-            step=self._cache[key],
-            mode_probability=self.mode_probability,
-            entropy=self.entropy,
-            state_dim=self.state_dim,
-            action_dim=self.action_dim,
-            desired_mode=self.desired_mode,
-            mode_probability_variant=self.mode_probability_variant,
-            scenario=self.scenario,
-            source=self.source,
-            propagation=kind,
-            _cache={k: v for k, v in self._cache.items() if str(k).endswith("_builder")},
-        )
+        return self._replaced(step=self._cache[key], propagation=kind)
+
+    def _replaced(self, **changes: Any) -> ModelFunctions:
+        """A copy with ``changes``, keeping the builders but no function built for the old."""
+        builders = {k: v for k, v in self._cache.items() if str(k).endswith("_builder")}
+        return replace(self, _cache=builders, **changes)
 
     @classmethod
     def from_snapshot(
