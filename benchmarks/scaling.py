@@ -9,12 +9,14 @@
 One table, one run: every row solves the same problem cold (a fresh optimizer, the §5.1
 warm start, the solve) with the previous default (``SolverSettings(derivatives="cached",
 warm_start_tol=None)``: single shooting, one forward-mode Jacobian through the whole
-rollout, the warm start at full tolerance) and with the new default (``SolverSettings()``),
+rollout, the warm start at full tolerance) and with the new default (``SolverSettings()``:
+``transcription="auto"``, multiple shooting from T = 30 for Ds ≤ 2, single shooting below),
 interleaved, and prints medians of ``--repeats`` runs of wall time, CPU time of this
 process (the machine is shared: wall time is inflated by other jobs, CPU time much less),
 final-solve iterations and the objective of both plans. "ratio" = old wall / new wall.
-``--option NAME`` adds a third configuration from ``OPTIONS`` (e.g. ``multiple``: sparse
-multiple shooting, ``SolverSettings(transcription="multiple")``), interleaved as well, with
+``--option NAME`` adds a third configuration from ``OPTIONS`` (``multiple``: sparse multiple
+shooting everywhere, ``SolverSettings(transcription="multiple")``; ``single``: single
+shooting everywhere, the default before the automatic choice), interleaved as well, with
 its CPU time relative to the new default ("cpu new/option") and its objective.
 
 Rows:
@@ -60,7 +62,10 @@ SC = paper_scenario()
 OLD = SolverSettings(derivatives="cached", warm_start_tol=None)
 NEW = SolverSettings()
 #: optional third configurations (``--option``)
-OPTIONS = {"multiple": SolverSettings(transcription="multiple")}
+OPTIONS = {
+    "multiple": SolverSettings(transcription="multiple"),
+    "single": SolverSettings(transcription="single"),
+}
 
 
 def _row(*cells) -> None:
@@ -128,7 +133,9 @@ def _mpc_steps(model, prob, settings: MPCSettings, episodes, solver: SolverSetti
     return np.array(times), np.array(iters)
 
 
-def _mpc_row(label: str, size: str, times_old, times_new, target: str) -> None:
+def _mpc_row(label: str, size: str, times_old, times_new, target: str, times_opt=None) -> None:
+    """One MPC row: median / p90 / max warm step (and the option's, if it ran)."""
+
     def cell(t, its) -> str:
         if t is None or len(t) == 0:
             return "skipped"
@@ -142,8 +149,11 @@ def _mpc_row(label: str, size: str, times_old, times_new, target: str) -> None:
         if times_old is not None
         else "-"
     )
+    extra = []
+    if times_opt is not None:
+        extra = [cell(*times_opt), f"{np.median(times_new[0]) / np.median(times_opt[0]):.2f}×", "-"]
     _row(label, size, cell(*times_old) if times_old else "skipped", cell(*times_new), ratio,
-         "-", "-", "-", "-", "-", target)  # fmt: skip
+         "-", "-", "-", "-", "-", target, *extra)  # fmt: skip
 
 
 def paper_episode(prob: OCPProblem, seed: int):
@@ -237,7 +247,9 @@ def main() -> None:
         eps = [point_mass_episode(prob, 20, seed) for seed in range(a.repeats)]
         old = _mpc_steps(model, prob, settings, eps, OLD)
         new = _mpc_steps(model, prob, settings, eps, NEW)
-        _mpc_row("mpc point mass greedy_constrained", "Ds=4 T=20 receding", old, new, "≤ 50 ms")
+        opt = _mpc_steps(model, prob, settings, eps, OPTIONS[a.option]) if a.option else None
+        _mpc_row("mpc point mass greedy_constrained", "Ds=4 T=20 receding", old, new, "≤ 50 ms",
+                 opt)  # fmt: skip
     if want("mpc"):
         full = load_model(ROOT / "models" / "paper_full")
         for strategy, beta, tgt in (
@@ -249,7 +261,8 @@ def main() -> None:
             eps = [paper_episode(prob, seed) for seed in range(max(a.repeats, 2))]
             old = _mpc_steps(full, prob, settings, eps, OLD)
             new = _mpc_steps(full, prob, settings, eps, NEW)
-            _mpc_row(f"mpc paper {strategy} β={beta:g}", "T=15 shrinking", old, new, tgt)
+            opt = _mpc_steps(full, prob, settings, eps, OPTIONS[a.option]) if a.option else None
+            _mpc_row(f"mpc paper {strategy} β={beta:g}", "T=15 shrinking", old, new, tgt, opt)
 
 
 if __name__ == "__main__":

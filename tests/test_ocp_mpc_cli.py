@@ -163,3 +163,32 @@ def test_shifted_multipliers_cover_the_state_bounds(backoff):
         np.testing.assert_array_equal(new[-1], old[-1])
         offset += rows * T
     assert opt.shifted_multipliers(T - 2).size == (T - 2) * sum(blocks)
+
+
+def test_multiple_shooting_shifts_its_defect_multipliers():
+    """Sparse multiple shooting poses its defects (Ds + Ds(Ds+1)/2 rows per step) before the
+    other blocks; the layout is checked by value at the solution (defects ≈ 0, the action
+    box's rows are the actions step by step) and every block, defects included, shifts."""
+    from moderl_ocp.ocp import SolverSettings
+
+    prob = PROB.with_(state_low=(-3.0, -3.0), state_high=(3.0, 3.0), state_margin=0.1,
+                      state_backoff=2.0)  # fmt: skip
+    opt = TrajectoryOptimizer(
+        linear_gaussian_model(boundary_offset=1.0), prob, SolverSettings(transcription="multiple")
+    )
+    result = opt.solve()
+    T, blocks = prob.horizon, [5, 2, 2, 2, 1]
+    assert opt._constraint_blocks() == blocks
+    lam = opt._previous_lam_g
+    assert lam.size == opt.opti.ng == T * sum(blocks)
+    g = np.array(opt.opti.debug.value(opt.opti.g)).reshape(-1)
+    np.testing.assert_allclose(g[: 5 * T], 0.0, atol=1e-6)
+    np.testing.assert_allclose(g[5 * T : 7 * T].reshape(T, 2), result.actions, atol=1e-9)
+    assert np.abs(lam[: 5 * T]).max() > 0
+    shifted = opt.shifted_multipliers(T)
+    offset = 0
+    for rows in blocks:
+        old = lam[offset : offset + rows * T].reshape(T, rows)
+        new = shifted[offset : offset + rows * T].reshape(T, rows)
+        np.testing.assert_array_equal(new[:-1], old[1:])
+        offset += rows * T

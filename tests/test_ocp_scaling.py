@@ -250,3 +250,30 @@ def test_four_state_round_trip_train_export_solve_mpc():
         s = np.concatenate([s[:2] + POINT_MASS_DT * v, v])
     assert s[0] > start[0] + 0.05  # it moved towards the target
     assert all(step.result.success for step in mpc.steps)
+
+
+def test_auto_transcription_chooses_by_size_and_keeps_explicit_choices(model):
+    """``transcription="auto"`` (the default) is multiple shooting from
+    ``multiple_min_horizon`` steps on for Ds ≤ ``multiple_max_state_dim``, single shooting
+    below (the paper's T = 15 plans are the single-shooting ones), and explicit choices and
+    the settings multiple shooting does not serve keep single shooting."""
+    short = TrajectoryOptimizer(model, _problem(model, horizon=8), SolverSettings())
+    assert short.settings.transcription == "single"
+    assert type(short.transcription).__name__ == "StagewiseShooting"
+    auto = SolverSettings(multiple_min_horizon=8)
+    chosen = TrajectoryOptimizer(model, _problem(model, horizon=8), auto)
+    assert type(chosen.transcription).__name__ == "StagewiseMultipleShooting"
+    explicit = TrajectoryOptimizer(
+        model, _problem(model, horizon=8), SolverSettings(transcription="multiple")
+    )
+    a, b = chosen.solve(), explicit.solve()
+    assert a.success and b.success
+    np.testing.assert_allclose(a.actions, b.actions, rtol=0, atol=1e-12)  # the same NLP
+    assert SolverSettings().auto_transcription(30, 2) == "multiple"
+    assert SolverSettings().auto_transcription(29, 2) == "single"
+    assert SolverSettings().auto_transcription(60, 4) == "single"
+    for other in (dict(hessian="exact"), dict(solver="sqpmethod"), dict(jit=True),
+                  dict(derivatives="cached"), dict(transcription="single")):  # fmt: skip
+        assert SolverSettings(**other).resolved(60, 2).transcription == "single", other
+    with pytest.raises(ValueError, match="multiple_min_horizon"):
+        SolverSettings(multiple_min_horizon=0)

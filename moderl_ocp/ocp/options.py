@@ -222,6 +222,8 @@ def check_solver_scalars(settings: Any) -> None:
     integer(f"{name}.print_level", settings.print_level, low=0, high=12)
     integer(f"{name}.warm_start_max_iter", settings.warm_start_max_iter, low=1)
     integer(f"{name}.small_size", settings.small_size)
+    integer(f"{name}.multiple_min_horizon", settings.multiple_min_horizon, low=1)
+    integer(f"{name}.multiple_max_state_dim", settings.multiple_max_state_dim, low=0)
     for field in ("tol", "constr_viol_tol", "acceptable_tol", "feasibility_tol"):
         finite_number(f"{name}.{field}", getattr(settings, field), low=0, low_open=True)
     for field in ("initial_width", "objective_scale", "max_cpu_time"):

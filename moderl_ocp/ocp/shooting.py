@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.ocp.nlp_parts import NLPParts, build_parts, constraint_rows
+from moderl_ocp.ocp.nlp_parts import NLPParts, build_parts, constraint_blocks, constraint_rows
 from moderl_ocp.ocp.rollout_callback import CachedRollout
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stage_functions import (
@@ -94,6 +94,11 @@ class SingleShooting:
 
     def set_initial(self, opti: ca.Opti, s0: np.ndarray, actions: np.ndarray) -> None:
         opti.set_initial(self.opt._A, actions.T)
+
+    def multiplier_blocks(self) -> list[int]:
+        """Rows per step of each constraint block in the order this NLP poses them
+        (:func:`.nlp_parts.constraint_blocks`), for the MPC's multiplier shift."""
+        return constraint_blocks(self.opt.problem)
 
 
 class PlainShooting(SingleShooting):
@@ -216,6 +221,14 @@ class StagewiseMultipleShooting(MultipleShooting):
     #: the next solve starts from their rollout (paper_d0, T = 60: 17 → 14 iterations;
     #: 1e-4 saved more but moderl at T = 120 then ran into the iteration limit)
     warm_start_constr_viol_tol = 1e-6
+    #: the defects z_{t+1} − F(z_t, a_t) are one block of Ds + Ds(Ds+1)/2 rows per step,
+    #: posed before the others, so their multipliers shift by a step like the rest
+    shifts_multipliers = True
+
+    def multiplier_blocks(self) -> list[int]:
+        """The defect block (Ds + Ds(Ds+1)/2 rows per step), then the constraint blocks."""
+        ds = self.opt.problem.state_dim
+        return [ds + ds * (ds + 1) // 2, *constraint_blocks(self.opt.problem)]
 
     def build(self, opti: ca.Opti, parts: NLPParts) -> None:
         opt = self.opt

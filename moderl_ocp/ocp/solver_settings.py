@@ -9,7 +9,7 @@ from typing import Any, Literal
 #: The fields that take one of a few words, and the words each accepts.
 _CHOICES: dict[str, tuple[str, ...]] = {
     "solver": ("ipopt", "sqpmethod"),
-    "transcription": ("single", "multiple"),
+    "transcription": ("auto", "single", "multiple"),
     "hessian": ("limited-memory", "exact"),
     "derivatives": ("stagewise", "cached", "casadi"),
     "propagation": ("exact", "linearized", "mean"),
@@ -23,7 +23,11 @@ class SolverSettings:
     Attributes:
         solver: ``ipopt`` (interior point, the default) or ``sqpmethod`` (CasADi's SQP
             with the ``qrqp`` active-set QP solver; warm starts better).
-        transcription: ``single`` (shooting over the actions only; means/covariances are
+        transcription: ``auto`` (the default: ``multiple`` for long horizons of
+            low-dimensional states, T ≥ ``multiple_min_horizon`` and Ds ≤
+            ``multiple_max_state_dim``, with IPOPT, L-BFGS and stagewise derivatives;
+            ``single`` otherwise, so the paper's T = 15 plans are unchanged), ``single``
+            (shooting over the actions only; means/covariances are
             functions of the actions, so Σ_t stays SPD) or ``multiple`` (means, Cholesky
             factors of the covariances and actions are all variables, linked by
             equality constraints; with ``derivatives="stagewise"`` the defects are
@@ -84,6 +88,13 @@ class SolverSettings:
             grows").
         small_size: the T·Ds up to which the ``"auto"`` fields keep the small-problem
             values (default 40).
+        multiple_min_horizon: the shortest horizon for which ``transcription="auto"``
+            chooses multiple shooting (default 30: on ``paper_d0`` it is 1.9× / 1.5×
+            cheaper than single shooting at T = 30 for greedy_constrained / moderl and
+            4.0× / 2.9× at T = 60; docs/ocp.md).
+        multiple_max_state_dim: the largest state dimension for which ``"auto"`` chooses
+            it (default 2: on the 4- and 6-state point mass multiple shooting was 1.3–2.6×
+            slower at T = 10–40).
         jit: compile the NLP functions with CasADi's JIT (needs a C compiler).
         max_cpu_time: CPU seconds (of this process) after which a ``solve()`` (its §5.1
             warm-start solves and the main solve together) stops with status
@@ -98,7 +109,7 @@ class SolverSettings:
     """
 
     solver: Literal["ipopt", "sqpmethod"] = "ipopt"
-    transcription: Literal["single", "multiple"] = "single"
+    transcription: Literal["auto", "single", "multiple"] = "auto"
     hessian: Literal["limited-memory", "exact"] = "limited-memory"
     derivatives: Literal["stagewise", "cached", "casadi"] = "stagewise"
     max_iter: int = 200
@@ -116,6 +127,8 @@ class SolverSettings:
     propagation: Literal["exact", "linearized", "mean"] = "exact"
     lbfgs_history: int | Literal["auto"] = "auto"
     small_size: int = 40
+    multiple_min_horizon: int = 30
+    multiple_max_state_dim: int = 2
     jit: bool = False
     max_cpu_time: float | None = 30.0
     ipopt_options: dict[str, Any] = field(default_factory=dict)
@@ -140,12 +153,14 @@ class SolverSettings:
 
     def resolved(self, horizon: int, state_dim: int) -> SolverSettings:
         """A copy with the ``"auto"`` fields replaced by their values for a problem of
-        ``horizon`` steps and ``state_dim`` states (see ``small_size``), and ``derivatives``
-        set to ``"casadi"`` where ``jit`` (or, in single shooting, ``hessian="exact"``) needs
-        CasADi's own graph."""
+        ``horizon`` steps and ``state_dim`` states (see ``small_size`` and
+        ``multiple_min_horizon``), and ``derivatives`` set to ``"casadi"`` where ``jit`` (or,
+        in single shooting, ``hessian="exact"``) needs CasADi's own graph."""
         small = int(horizon) * int(state_dim) <= self.small_size
         changes: dict[str, Any] = {}
-        single = self.transcription == "single"
+        if self.transcription == "auto":
+            changes["transcription"] = self.auto_transcription(horizon, state_dim)
+        single = changes.get("transcription", self.transcription) == "single"
         if self.derivatives != "casadi" and (self.jit or (single and self.hessian == "exact")):
             changes["derivatives"] = "casadi"  # second derivatives and codegen need the graph
         if self.warm_start_tol == "auto":
@@ -153,6 +168,23 @@ class SolverSettings:
         if self.lbfgs_history == "auto":
             changes["lbfgs_history"] = 6 if small else 50
         return replace(self, **changes) if changes else self
+
+    def auto_transcription(self, horizon: int, state_dim: int) -> str:
+        """What ``transcription="auto"`` chooses for ``horizon`` steps of ``state_dim``
+        states: ``multiple`` where it was measured faster (long horizons, Ds ≤
+        ``multiple_max_state_dim``, IPOPT with L-BFGS and stagewise derivatives, no JIT),
+        ``single`` elsewhere."""
+        long_low = (
+            int(horizon) >= self.multiple_min_horizon
+            and int(state_dim) <= self.multiple_max_state_dim
+        )
+        fast_path = (
+            self.solver == "ipopt"
+            and self.hessian == "limited-memory"
+            and self.derivatives == "stagewise"
+            and not self.jit
+        )
+        return "multiple" if long_low and fast_path else "single"
 
     def ipopt_dict(self) -> dict[str, Any]:
         """The IPOPT option dictionary these settings stand for."""

@@ -19,7 +19,6 @@ from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.multipliers import shift_multipliers
 from moderl_ocp.ocp.nlp_parts import (
     build_parts,
-    constraint_blocks,
     objective_scale,
     plan_violation,
 )
@@ -197,13 +196,14 @@ class TrajectoryOptimizer:
         return self._previous
 
     def _constraint_blocks(self) -> list[int]:
-        """Rows per step of each constraint block (:func:`.nlp_parts.constraint_blocks`)."""
-        return constraint_blocks(self.problem)
+        """Rows per step of each block of this NLP's constraints, in the order they are
+        posed (:func:`.nlp_parts.constraint_blocks`, after multiple shooting's defects)."""
+        return self.transcription.multiplier_blocks()
 
     def shifted_multipliers(self, horizon: int) -> np.ndarray | None:
         """The last solve's constraint multipliers shifted one step ahead, for a problem of
-        ``horizon`` steps with the same constraints (single shooting only; None if
-        unavailable): :func:`moderl_ocp.ocp.multipliers.shift_multipliers`."""
+        ``horizon`` steps with the same constraints (single shooting and stagewise multiple
+        shooting; None if unavailable): :func:`moderl_ocp.ocp.multipliers.shift_multipliers`."""
         if not self.transcription.shifts_multipliers:
             return None
         return shift_multipliers(
