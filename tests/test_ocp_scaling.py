@@ -63,6 +63,23 @@ def test_stagewise_rollout_jacobian_equals_casadi_chain(model):
         CachedRollout(model.step, T, jacobian="reverse")
 
 
+def test_stagewise_rollout_jacobian_in_triangle_coordinates_equals_casadi_chain():
+    """Above Ds = 2 the stage Jacobians take the covariances' lower triangles only; the
+    chained Jacobian of every vec(cov) entry (both (i, j) and (j, i)) equals CasADi's."""
+    from moderl_ocp.testing.models import point_mass_snapshot
+
+    step = ModelFunctions.from_snapshot(point_mass_snapshot(2)).step  # Ds = 4, Du = 2
+    T = 4
+    chain = CachedRollout(step, T, jacobian="chain")
+    stage = CachedRollout(step, T, jacobian="stagewise")
+    assert len(stage._cov_coordinates(4)[0]) == 10
+    rng = np.random.default_rng(4)
+    A, s0 = rng.uniform(-1, 1, (2, T)), rng.uniform(-0.5, 0.5, 4)
+    j1, j2 = np.array(chain.jacobian(A, s0)), np.array(stage.jacobian(A, s0))
+    assert np.abs(j1[4 * T :]).max() > 1e-6  # the covariances do depend on the actions
+    np.testing.assert_allclose(j2, j1, rtol=1e-9, atol=1e-12 * np.abs(j1).max())
+
+
 def _nlp_functions(opt: TrajectoryOptimizer) -> ca.Function:
     o = opt.opti
     return ca.Function("nlp", [o.x, o.p], [o.f, o.g, ca.gradient(o.f, o.x), ca.jacobian(o.g, o.x)])
