@@ -22,6 +22,10 @@ HORIZON_MODES: tuple[str, ...] = ("receding", "shrinking")
 EXPLOIT_AFTER: tuple[str, ...] = ("success", "reached")
 """When a ModeRL run stops exploring: after a success it infers itself, or after any arrival."""
 
+GATING_KERNELS: tuple[str, ...] = ("fixed", "learned", "learned_after_reached")
+"""The gating kernel's hyperparameters in a ModeRL run: fixed (the paper), learned from the
+start, or learned from the first retraining after any arrival at the target."""
+
 EXPLOIT_MODELS: tuple[str, ...] = ("latest", "success")
 """What the exploit phase plans with: the latest retrained model, or the model (and plan)
 of the first episode the agent judged a success."""

@@ -256,3 +256,30 @@ def test_beta_after_reached_replaces_the_schedule_once_reached():
     assert s.with_overrides(["beta_after_reached=none"]).beta_after_reached is None
     with pytest.raises(ValueError, match="beta_after_reached"):
         AgentSettings(beta_after_reached=-1.0)
+
+
+def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
+    """``gating_kernel="learned_after_reached"``: the retraining keeps the gating kernel at
+    the paper's fixed values while no episode has reached the target, and trains it (the
+    lengthscales move) from the first retraining after one has."""
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.testing.data import synthetic_two_mode
+
+    data = synthetic_two_mode(100, seed=0)
+    kw = dict(max_epochs=10, patience=10, num_inducing_experts=10, num_inducing_gating=10,
+              progress=False)  # fmt: skip
+
+    def lengthscales(model):
+        return np.asarray(model.gating.kernel.lengthscales.numpy(), dtype=float)
+
+    s = AgentSettings(gating_kernel="learned_after_reached", **kw)
+    model, _, status = retrain(None, data, s, 0, tmp_path, 0, reached_before=False)
+    assert status == "ok" and model.fix_gating_kernel
+    np.testing.assert_allclose(lengthscales(model), 0.8, rtol=0, atol=1e-12)
+    model, _, status = retrain(model, data, s, 2, tmp_path, 0, reached_before=True)
+    assert status == "ok" and not model.fix_gating_kernel
+    assert np.abs(lengthscales(model) - 0.8).max() > 1e-3
+    assert AgentSettings(gating_kernel="learned").learns_gating_kernel(False)
+    assert not AgentSettings().learns_gating_kernel(True)  # fixed: the paper
+    with pytest.raises(ValueError, match="gating_kernel"):
+        AgentSettings(gating_kernel="sometimes")

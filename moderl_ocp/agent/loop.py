@@ -280,12 +280,12 @@ class ModeRLRun:
     def run_episode(self) -> dict:
         """Train, plan, execute, record and checkpoint one episode."""
         i = self.state.completed_episodes
+        reached = any(m["reached_target"] for m in self.state.metrics)
         lv = episode_levels(
-            self.settings, i, reached_before=any(m["reached_target"] for m in self.state.metrics),
-            agent_succeeded=self.state.agent_succeeded, log_offset=self.state.risk_log_offset,
-            horizon=self.scenario.horizon,
+            self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
+            log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
         )  # fmt: skip
-        train_time, train_status = self._train(i)
+        train_time, train_status = self._train(i, reached)
         snap, warm_start = self._snapshot(i), self.state.last_actions
         repeat = lv.exploit and self.settings.exploit_model == "success"
         if repeat and self.state.agent_success_episode is not None:
@@ -348,10 +348,10 @@ class ModeRLRun:
         """The task to pass where an env's own task is not the plan's (a user env)."""
         return self.scenario if self.spec is None else None
 
-    def _train(self, episode: int) -> tuple[float, str]:
+    def _train(self, episode: int, reached: bool) -> tuple[float, str]:
         self.model, seconds, status = retrain(
             self.model, self.data, self.settings, episode, self.run_dir,
-            self.scenario.desired_mode,
+            self.scenario.desired_mode, reached,
         )  # fmt: skip
         return seconds, status
 

@@ -34,6 +34,7 @@ def new_model(settings: AgentSettings, data: Any, desired_mode: int | None = Non
         data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
         num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
         gating_lengthscale=s.gating_lengthscale, gating_prior_mean=s.gating_prior_mean,
+        fix_gating_kernel=not s.learns_gating_kernel(False),
     )  # fmt: skip
 
 
@@ -68,11 +69,12 @@ def restore_optimizer(model: Any, ckpt: Path, settings: AgentSettings) -> None:
 
 def retrain(
     model: Any, data: Any, settings: AgentSettings, episode: int, run_dir: Path,
-    desired_mode: int,
+    desired_mode: int, reached_before: bool = False,
 ) -> tuple[Any, float, str]:  # fmt: skip
     """(model, seconds, status) after episode ``episode``'s training on ``data``: status
     ``ok``, or ``failed: …`` with the checkpoint's model (or, before any checkpoint, an
-    untrained one for mode ``desired_mode``) kept instead."""
+    untrained one for mode ``desired_mode``) kept instead. ``reached_before``: whether an
+    episode up to this one reached the target (for ``gating_kernel``)."""
     from moderl_ocp.dynamics import load, train
 
     t0 = time.perf_counter()
@@ -84,6 +86,9 @@ def retrain(
         visited = np.vstack([data.states, data.next_states])
         refresh_gating_inducing(model, visited, seed=settings.seed + episode)
         reset_optimizer_state(model)
+    learn = settings.learns_gating_kernel(reached_before)
+    if model.fix_gating_kernel == learn:
+        model.set_fix_gating_kernel(not learn)
     status = "ok"
     try:
         history = np.asarray(train(model, data, training_settings(settings, episode)), dtype=float)

@@ -53,6 +53,11 @@ class AgentSettings:
         gating_lengthscale: the gating kernel's lengthscale, fixed during training (paper:
             0.8); a smaller one lets the learned boundary follow sharper corners but
             extends the δ-region less far beyond the data.
+        gating_kernel: ``fixed`` (the paper: variance 1 and ``gating_lengthscale`` kept),
+            ``learned`` (trained with the rest, from D0 on) or ``learned_after_reached``
+            (fixed while exploring, trained from the retraining after the first episode
+            that reached the target on: once the way is known, the boundary along it may
+            sharpen to the data's corners and tips).
         gating_prior_mean: a fixed constant prior mean of the gating function h: what the
             model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
             there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76). Only
@@ -131,6 +136,7 @@ class AgentSettings:
     num_inducing_experts: int = 50
     num_inducing_gating: int = 90
     gating_lengthscale: float = 0.8
+    gating_kernel: str = "fixed"
     gating_prior_mean: float = 0.0
     max_epochs: int = 20000
     patience: int = 50
@@ -179,6 +185,13 @@ class AgentSettings:
     def beta_schedule(self) -> ExponentialSchedule:
         """β_i schedule (exponential decay, paper App. C)."""
         return ExponentialSchedule(self.beta, self.beta_rate, self.beta_steps)
+
+    def learns_gating_kernel(self, reached_before: bool) -> bool:
+        """Whether the retraining trains the gating kernel's hyperparameters
+        (``gating_kernel``), given whether an earlier episode reached the target."""
+        return self.gating_kernel == "learned" or (
+            self.gating_kernel == "learned_after_reached" and reached_before
+        )
 
     def margin_for(self, exploit: bool) -> float:
         """The mode margin r of an episode: ``exploit_margin`` when exploiting (if set),

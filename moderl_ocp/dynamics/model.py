@@ -247,6 +247,12 @@ class MixtureOfSVGPExperts(gpflow.Module):
         """Whether the gating kernel hyperparameters are kept fixed."""
         return self._fix_gating_kernel
 
+    def set_fix_gating_kernel(self, fixed: bool) -> None:
+        """Keep the gating kernel's variance and lengthscales fixed (True) or train them with
+        the rest (False) from the next training on (a new trainable set: fresh Adam)."""
+        self._fix_gating_kernel = bool(fixed)
+        self.apply_fixing()
+
     @property
     def fix_undesired_noise(self) -> bool:
         """Whether the noise variances of the experts k ≠ k* are kept fixed."""
