@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -185,6 +186,15 @@ def test_multiple_shooting_shifts_its_defect_multipliers():
     np.testing.assert_allclose(g[: 5 * T], 0.0, atol=1e-6)
     np.testing.assert_allclose(g[5 * T : 7 * T].reshape(T, 2), result.actions, atol=1e-9)
     assert np.abs(lam[: 5 * T]).max() > 0
+    # the defects are step-major: moving the variables of step 2 (x = [vec A; vec Z]) moves
+    # the defect rows of steps 2 and 3 only
+    g_of = ca.Function("g", [opt.opti.x, opt.opti.p], [opt.opti.g])
+    x = np.array(opt.opti.debug.value(opt.opti.x)).reshape(-1)
+    p = np.array(opt.opti.debug.value(opt.opti.p)).reshape(-1)
+    moved = x.copy()
+    moved[2 * T + 5 * 2 : 2 * T + 5 * 3] += 0.1
+    changed = np.flatnonzero(np.abs(np.array(g_of(moved, p) - g_of(x, p)).reshape(-1)[: 5 * T]) > 0)
+    assert changed.size and changed.min() >= 5 * 2 and changed.max() < 5 * 4
     shifted = opt.shifted_multipliers(T)
     offset = 0
     for rows in blocks:
@@ -192,3 +202,21 @@ def test_multiple_shooting_shifts_its_defect_multipliers():
         new = shifted[offset : offset + rows * T].reshape(T, rows)
         np.testing.assert_array_equal(new[:-1], old[1:])
         offset += rows * T
+
+
+def test_shrinking_mpc_keeps_one_transcription_across_the_auto_threshold():
+    """``transcription="auto"`` is resolved once for an MPC at its full horizon, so a
+    shrinking horizon that falls below ``multiple_min_horizon`` keeps multiple shooting and
+    its shifted multipliers fit every re-plan (before, the step from T = 6 to 5 handed a
+    single-shooting NLP the multiple-shooting multipliers and failed)."""
+    from moderl_ocp.ocp import SolverSettings
+
+    prob = PROB.with_(horizon=6)
+    mpc = MPC(prob, linear_gaussian_model(boundary_offset=1.0),
+              MPCSettings(horizon_mode="shrinking"), SolverSettings(multiple_min_horizon=6))  # fmt: skip
+    assert mpc.solver.transcription == "multiple"
+    _simulate(mpc, 6)
+    assert {type(o.transcription).__name__ for o in mpc._optimizers.values()} == {
+        "StagewiseMultipleShooting"
+    }
+    assert len(mpc._optimizers) == 6 and all(s.result.success for s in mpc.steps)

@@ -195,6 +195,9 @@ class MPC:
                 raise TypeError(f"model must be a ModelFunctions; got {type(model).__name__}")
             self.problem, self.model = problem, model
             self.solver = SolverSettings() if solver is None else solver
+            if self.solver.transcription == "auto":  # one transcription for all horizons
+                choice = self.solver.auto_transcription(problem.horizon, problem.state_dim)
+                self.solver = self.solver.with_(transcription=choice)
             self._optimizers = {}
         self.settings = MPCSettings() if settings is None else settings
         if (
@@ -280,6 +283,8 @@ class MPC:
         lam = None
         if self.settings.warm_start_multipliers and guess is not None and self._last is not None:
             lam = self._last.shifted_multipliers(horizon)
+            if lam is not None and lam.size != opt.opti.ng:  # another NLP's rows
+                lam = None
         level, budget, recovered = self._risk_for_step(opt, s, horizon)
         t0 = time.perf_counter()
         result = opt.solve(

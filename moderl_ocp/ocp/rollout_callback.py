@@ -58,7 +58,8 @@ class CachedRollout(ca.Callback):
         name: the callback's name.
         jacobian: ``stagewise`` (default): one Jacobian of the step per stage (the T stage
             Jacobians are one ``Function.map`` call, cost linear in T), chained in numpy,
-            G_t = [J^x_t G_{t−1}, J^a_t] (O(n² Du T²) flops for n = Ds + Ds², tiny next
+            G_t = [J^x_t G_{t−1}, J^a_t] (O(n² Du T²) flops for n = Ds + Ds(Ds+1)/2, the
+            covariances' lower triangles, above Ds = 2, n = Ds + Ds² up to it; tiny next
             to the step's O(Ds² M² D)); ``chain``: CasADi's forward-mode Jacobian of the
             whole ``mapaccum`` rollout (T·Du directions through T steps, cost ∝ T²).
             Both give the same matrix to rounding.
