@@ -22,9 +22,15 @@ HORIZON_MODES: tuple[str, ...] = ("receding", "shrinking")
 EXPLOIT_AFTER: tuple[str, ...] = ("success", "reached")
 """When a ModeRL run stops exploring: after a success it infers itself, or after any arrival."""
 
-GATING_KERNELS: tuple[str, ...] = ("fixed", "learned", "learned_after_reached")
+GATING_KERNELS: tuple[str, ...] = (
+    "fixed",
+    "learned",
+    "learned_after_reached",
+    "lengthscales_after_reached",
+)
 """The gating kernel's hyperparameters in a ModeRL run: fixed (the paper), learned from the
-start, or learned from the first retraining after any arrival at the target."""
+start, learned from the first retraining after any arrival at the target, or from then
+its lengthscales only (the variance kept)."""
 
 EXPLOIT_MODELS: tuple[str, ...] = ("latest", "success")
 """What the exploit phase plans with: the latest retrained model, or the model (and plan)

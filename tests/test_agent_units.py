@@ -261,7 +261,8 @@ def test_beta_after_reached_replaces_the_schedule_once_reached():
 def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
     """``gating_kernel="learned_after_reached"``: the retraining keeps the gating kernel at
     the paper's fixed values while no episode has reached the target, and trains it (the
-    lengthscales move) from the first retraining after one has."""
+    lengthscales move) from the first retraining after one has; with
+    ``lengthscales_after_reached`` the variance stays 1, also across a save and load."""
     from moderl_ocp.agent.retrain import retrain
     from moderl_ocp.testing.data import synthetic_two_mode
 
@@ -269,16 +270,28 @@ def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
     kw = dict(max_epochs=10, patience=10, num_inducing_experts=10, num_inducing_gating=10,
               progress=False)  # fmt: skip
 
+    from moderl_ocp.dynamics import load, save
+
     def lengthscales(model):
         return np.asarray(model.gating.kernel.lengthscales.numpy(), dtype=float)
 
-    s = AgentSettings(gating_kernel="learned_after_reached", **kw)
+    def variance(model):
+        return float(model.gating.kernel.variance.numpy())
+
+    s = AgentSettings(gating_kernel="lengthscales_after_reached", **kw)
     model, _, status = retrain(None, data, s, 0, tmp_path, 0, reached_before=False)
     assert status == "ok" and model.fix_gating_kernel
     np.testing.assert_allclose(lengthscales(model), 0.8, rtol=0, atol=1e-12)
-    model, _, status = retrain(model, data, s, 2, tmp_path, 0, reached_before=True)
-    assert status == "ok" and not model.fix_gating_kernel
+    model, _, status = retrain(model, data, s, 1, tmp_path, 0, reached_before=True)
+    assert status == "ok" and not model.fix_gating_kernel and model.fix_gating_variance
     assert np.abs(lengthscales(model) - 0.8).max() > 1e-3
+    assert abs(variance(model) - 1.0) < 1e-12
+    save(model, tmp_path / "m")
+    assert load(tmp_path / "m").fix_gating_variance
+    s = AgentSettings(gating_kernel="learned_after_reached", **kw)
+    model, _, status = retrain(model, data, s, 2, tmp_path, 0, reached_before=True)
+    assert status == "ok" and not model.fix_gating_kernel and not model.fix_gating_variance
+    assert abs(variance(model) - 1.0) > 1e-4
     assert AgentSettings(gating_kernel="learned").learns_gating_kernel(False)
     assert not AgentSettings().learns_gating_kernel(True)  # fixed: the paper
     with pytest.raises(ValueError, match="gating_kernel"):

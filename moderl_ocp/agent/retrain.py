@@ -87,8 +87,9 @@ def retrain(
         refresh_gating_inducing(model, visited, seed=settings.seed + episode)
         reset_optimizer_state(model)
     learn = settings.learns_gating_kernel(reached_before)
-    if model.fix_gating_kernel == learn:
-        model.set_fix_gating_kernel(not learn)
+    keep_variance = settings.gating_kernel == "lengthscales_after_reached"
+    if (model.fix_gating_kernel, model.fix_gating_variance) != (not learn, keep_variance):
+        model.set_fix_gating_kernel(not learn, variance=keep_variance)
     status = "ok"
     try:
         history = np.asarray(train(model, data, training_settings(settings, episode)), dtype=float)

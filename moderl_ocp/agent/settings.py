@@ -57,7 +57,9 @@ class AgentSettings:
             ``learned`` (trained with the rest, from D0 on) or ``learned_after_reached``
             (fixed while exploring, trained from the retraining after the first episode
             that reached the target on: once the way is known, the boundary along it may
-            sharpen to the data's corners and tips).
+            sharpen to the data's corners and tips) or ``lengthscales_after_reached`` (the
+            same, the lengthscales only: the variance stays 1, so the latent's scale, and
+            with it how unexplored states are judged, does not grow).
         gating_prior_mean: a fixed constant prior mean of the gating function h: what the
             model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
             there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76). Only
@@ -190,7 +192,7 @@ class AgentSettings:
         """Whether the retraining trains the gating kernel's hyperparameters
         (``gating_kernel``), given whether an earlier episode reached the target."""
         return self.gating_kernel == "learned" or (
-            self.gating_kernel == "learned_after_reached" and reached_before
+            self.gating_kernel.endswith("_after_reached") and reached_before
         )
 
     def margin_for(self, exploit: bool) -> float:

@@ -107,4 +107,6 @@ def _skeleton(config: dict[str, Any]) -> MixtureOfSVGPExperts:
         fix_undesired_noise=config["fix_undesired_noise"],
     )
     model._desired_mode_source = config["desired_mode_source"]
+    if config.get("fix_gating_variance", False):  # absent in models saved before it existed
+        model.set_fix_gating_kernel(model.fix_gating_kernel, variance=True)
     return model

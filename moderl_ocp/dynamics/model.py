@@ -92,6 +92,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
         self.experts = experts
         self.gating = gating
         self._fix_gating_kernel = bool(fix_gating_kernel)
+        self._fix_gating_variance = False  # with a trained kernel: its variance kept too
         self._fix_undesired_noise = bool(fix_undesired_noise)
         self.trainer: Any = None  # set by dynamics.training.train
         if desired_mode is None:
@@ -247,10 +248,17 @@ class MixtureOfSVGPExperts(gpflow.Module):
         """Whether the gating kernel hyperparameters are kept fixed."""
         return self._fix_gating_kernel
 
-    def set_fix_gating_kernel(self, fixed: bool) -> None:
+    @property
+    def fix_gating_variance(self) -> bool:
+        """Whether a trained gating kernel (``fix_gating_kernel`` False) keeps its variance."""
+        return self._fix_gating_variance
+
+    def set_fix_gating_kernel(self, fixed: bool, variance: bool = False) -> None:
         """Keep the gating kernel's variance and lengthscales fixed (True) or train them with
-        the rest (False) from the next training on (a new trainable set: fresh Adam)."""
+        the rest (False; with ``variance`` True the lengthscales only) from the next
+        training on (a new trainable set: fresh Adam)."""
         self._fix_gating_kernel = bool(fixed)
+        self._fix_gating_variance = bool(variance)
         self.apply_fixing()
 
     @property
@@ -302,6 +310,8 @@ class MixtureOfSVGPExperts(gpflow.Module):
     def apply_fixing(self) -> None:
         """Set trainability: gating kernel fixed (if enabled); noise of experts k ≠ k* fixed."""
         set_trainable(self.gating.kernel, not self._fix_gating_kernel)
+        if not self._fix_gating_kernel and self._fix_gating_variance:
+            set_trainable(self.gating.kernel.variance, False)
         for k, expert in enumerate(self.experts):
             fixed = self._fix_undesired_noise and k != self._desired_mode
             set_trainable(expert.likelihood.variance, not fixed)
@@ -317,6 +327,7 @@ class MixtureOfSVGPExperts(gpflow.Module):
             "desired_mode": self.desired_mode,
             "desired_mode_source": self.desired_mode_source,
             "fix_gating_kernel": self.fix_gating_kernel,
+            "fix_gating_variance": self.fix_gating_variance,
             "fix_undesired_noise": self.fix_undesired_noise,
             "gating_prior_mean": self.gating_prior_mean,
         }
