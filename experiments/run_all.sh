@@ -43,6 +43,18 @@ for SC in paper obstacle tip; do
 done
 $BIN/moderl-ocp sweep --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
   --out runs/s9-paper-exploit-d0.1
+# δ = 0.1 with the δ = 0.3 rows' best settings (margin + repeat), on every scenario
+for SC in paper obstacle tip; do
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+    $MARGIN $REPEAT --out runs/s9-$SC-exploit-margin-repeat-d0.1
+done
+# The gating kernel learned once the target was reached (all of it, or its lengthscales)
+for GK in learned_after_reached lengthscales_after_reached; do
+  for SC in tip obstacle; do
+    $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+      $MARGIN $REPEAT --set gating_kernel=$GK --out runs/s9-$SC-exploit-margin-repeat-$GK
+  done
+done
 $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper, exploit + margin=runs/s9-paper-exploit-margin" \
   "obstacle, exploit=runs/s9-obstacle-exploit" \
@@ -76,6 +88,8 @@ $BIN/moderl-ocp sweep --scenario tip --seeds 1 --delta 0.3 $SAFE $EXPLOIT --set 
 $BIN/moderl-ocp sweep --scenario tip --seeds $S9 --delta 0.3 $SAFE --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success --set exploit_delta=0.1 $MARGIN $REPEAT \
   --out runs/s9-screen-tip-exploit-after-success
+$BIN/moderl-ocp sweep --seeds 1 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.1 --set risk_calibration=0.3 \
+  $MARGIN $REPEAT --out runs/s9-screen-paper-d0.1-calibration
 # The earlier rows (episode risk, joint, the terminal probe), on the planner of their time
 EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success"
