@@ -45,15 +45,15 @@ $BIN/moderl-ocp sweep --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta
   --out runs/s9-paper-exploit-d0.1
 # δ = 0.1 with the δ = 0.3 rows' best settings (margin + repeat), on every scenario
 for SC in paper obstacle tip; do
-  $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
-    $MARGIN $REPEAT --out runs/s9-$SC-exploit-margin-repeat-d0.1
+  SEEDS_D01=$S9; [ "$SC" = tip ] && SEEDS_D01="1 2 3"  # the README's tip row: 3 seeds
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $SEEDS_D01 --delta 0.1 $SAFE $EXPLOIT \
+    --set exploit_delta=0.03 $MARGIN $REPEAT --out runs/s9-$SC-exploit-margin-repeat-d0.1
 done
-# The gating kernel learned once the target was reached (all of it, or its lengthscales)
-for GK in learned_after_reached lengthscales_after_reached; do
-  for SC in tip obstacle; do
-    $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
-      $MARGIN $REPEAT --set gating_kernel=$GK --out runs/s9-$SC-exploit-margin-repeat-$GK
-  done
+# The gating kernel learned once the target was reached (the "learned gating" rows)
+LEARNED="--set gating_kernel=learned_after_reached"
+for SC in paper obstacle tip; do
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+    $MARGIN $REPEAT $LEARNED --out runs/s9-$SC-exploit-margin-repeat-learned_after_reached
 done
 $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper, exploit + margin=runs/s9-paper-exploit-margin" \
@@ -63,9 +63,16 @@ $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper, exploit + margin + repeat=runs/s9-paper-exploit-margin-repeat" \
   "obstacle, exploit + margin + repeat=runs/s9-obstacle-exploit-margin-repeat" \
   "tip, exploit + margin + repeat=runs/s9-tip-exploit-margin-repeat" \
-  "paper δ = 0.1, exploit=runs/s9-paper-exploit-d0.1" --out runs/s9-compare
+  "paper δ = 0.1, exploit=runs/s9-paper-exploit-d0.1" \
+  "paper, + learned gating=runs/s9-paper-exploit-margin-repeat-learned_after_reached" \
+  "obstacle, + learned gating=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached" \
+  "tip, + learned gating=runs/s9-tip-exploit-margin-repeat-learned_after_reached" \
+  "paper δ = 0.1, margin + repeat=runs/s9-paper-exploit-margin-repeat-d0.1" \
+  "obstacle δ = 0.1, margin + repeat=runs/s9-obstacle-exploit-margin-repeat-d0.1" \
+  "tip δ = 0.1, margin + repeat=runs/s9-tip-exploit-margin-repeat-d0.1" --out runs/s9-compare
 $BIN/python experiments/exploit_clearance.py runs/s9-obstacle-exploit-margin-repeat \
-  runs/s9-tip-exploit-margin-repeat
+  runs/s9-tip-exploit-margin-repeat runs/s9-obstacle-exploit-margin-repeat-learned_after_reached \
+  runs/s9-tip-exploit-margin-repeat-learned_after_reached
 # Screens (SCREEN_SEEDS, 1–3 seeds each in the README): other levers on the paper task
 SCREEN=${SCREEN_SEEDS:-"1 2 3"}
 for K in 0.5 1.0 2.0; do
@@ -90,6 +97,9 @@ $BIN/moderl-ocp sweep --scenario tip --seeds $S9 --delta 0.3 $SAFE --set termina
   --out runs/s9-screen-tip-exploit-after-success
 $BIN/moderl-ocp sweep --seeds 1 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.1 --set risk_calibration=0.3 \
   $MARGIN $REPEAT --out runs/s9-screen-paper-d0.1-calibration
+$BIN/moderl-ocp sweep --scenario tip --seeds 1 2 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+  $MARGIN $REPEAT --set gating_kernel=lengthscales_after_reached \
+  --out runs/s9-screen-tip-lengthscales-after-reached
 # The earlier rows (episode risk, joint, the terminal probe), on the planner of their time
 EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success"
