@@ -55,6 +55,12 @@ for SC in paper obstacle tip; do
   $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
     $MARGIN $REPEAT $LEARNED --out runs/s9-$SC-exploit-margin-repeat-learned_after_reached
 done
+$BIN/moderl-ocp sweep --scenario obstacle --seeds $S9 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+  $MARGIN $REPEAT $LEARNED --set exploit_margin=0.3 \
+  --out runs/s9-obstacle-exploit-margin-repeat-learned_after_reached-exploit-margin-0.3
+$BIN/moderl-ocp sweep --scenario tip --seeds $S9 --delta 0.3 $SAFE --set terminal_probe=true \
+  --set refresh_inducing=true --set exploit_after=success --set exploit_delta=0.1 $MARGIN $REPEAT \
+  $LEARNED --out runs/s9-tip-exploit-after-success-margin-repeat-learned_after_reached
 $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper, exploit + margin=runs/s9-paper-exploit-margin" \
   "obstacle, exploit=runs/s9-obstacle-exploit" \
@@ -67,6 +73,8 @@ $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper, + learned gating=runs/s9-paper-exploit-margin-repeat-learned_after_reached" \
   "obstacle, + learned gating=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached" \
   "tip, + learned gating=runs/s9-tip-exploit-margin-repeat-learned_after_reached" \
+  "obstacle, + learned gating + exploit margin 0.3=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached-exploit-margin-0.3" \
+  "tip, + learned gating, exploit after success=runs/s9-tip-exploit-after-success-margin-repeat-learned_after_reached" \
   "paper δ = 0.1, margin + repeat=runs/s9-paper-exploit-margin-repeat-d0.1" \
   "obstacle δ = 0.1, margin + repeat=runs/s9-obstacle-exploit-margin-repeat-d0.1" \
   "tip δ = 0.1, margin + repeat=runs/s9-tip-exploit-margin-repeat-d0.1" --out runs/s9-compare
