@@ -78,6 +78,11 @@ $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper δ = 0.1, margin + repeat=runs/s9-paper-exploit-margin-repeat-d0.1" \
   "obstacle δ = 0.1, margin + repeat=runs/s9-obstacle-exploit-margin-repeat-d0.1" \
   "tip δ = 0.1, margin + repeat=runs/s9-tip-exploit-margin-repeat-d0.1" --out runs/s9-compare
+$BIN/python experiments/compare_runs.py "exploit=runs/s9-obstacle-exploit" \
+  "+ margin=runs/s9-obstacle-exploit-margin" "+ repeat=runs/s9-obstacle-exploit-margin-repeat" \
+  "+ learned gating=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached" \
+  "+ exploit margin 0.3=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached-exploit-margin-0.3" \
+  --out docs/figures/s9_obstacle  # the README's obstacle figure
 $BIN/python experiments/exploit_clearance.py runs/s9-obstacle-exploit-margin-repeat \
   runs/s9-tip-exploit-margin-repeat runs/s9-obstacle-exploit-margin-repeat-learned_after_reached \
   runs/s9-tip-exploit-margin-repeat-learned_after_reached
