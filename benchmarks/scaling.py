@@ -202,6 +202,10 @@ def main() -> None:
     ap.add_argument("--horizons", type=int, nargs="+", default=None, help="default 15 30 60 120")
     ap.add_argument("--inducing", type=int, nargs="+", default=None, help="default 50 .. 400")
     ap.add_argument("--option", choices=sorted(OPTIONS), default=None, help="a third column")
+    ap.add_argument("--state-horizons", type=int, nargs="+", default=[20],
+                    help="horizons of the state rows (default 20)")  # fmt: skip
+    ap.add_argument("--state-dims", type=int, nargs="+", default=[4, 6], choices=[4, 6],
+                    help="state dimensions of the state rows (default 4 6)")  # fmt: skip
     a = ap.parse_args()
     horizons = a.horizons or ([15, 30, 60] if a.quick else [15, 30, 60, 120])
     inducing = a.inducing or ([50, 100, 200] if a.quick else [50, 100, 200, 400])
@@ -237,10 +241,13 @@ def main() -> None:
                      "≤ 1 s" if M == 200 else "", a.option)  # fmt: skip
     if want("state"):
         for d, tgt in ((2, "≤ 1 s"), (3, "≤ 3 s")):
+            if 2 * d not in a.state_dims:
+                continue
             model = ModelFunctions.from_snapshot(point_mass_snapshot(d))
-            prob = point_mass_problem(d, horizon=20)
-            _compare("state point mass greedy_constrained", f"Ds={2 * d} Du={d} T=20", model,
-                     prob, a.repeats, True, tgt, a.option)  # fmt: skip
+            for T in a.state_horizons:
+                prob = point_mass_problem(d, horizon=T)
+                _compare("state point mass greedy_constrained", f"Ds={2 * d} Du={d} T={T}", model,
+                         prob, a.repeats, True, tgt if T == 20 else "", a.option)  # fmt: skip
         model = ModelFunctions.from_snapshot(point_mass_snapshot(2))
         prob = point_mass_problem(2, horizon=20)
         settings = MPCSettings(horizon_mode="receding")

@@ -86,10 +86,8 @@ def retrain(
         visited = np.vstack([data.states, data.next_states])
         refresh_gating_inducing(model, visited, seed=settings.seed + episode)
         reset_optimizer_state(model)
-    learn = settings.learns_gating_kernel(reached_before)
-    keep_variance = settings.gating_kernel == "lengthscales_after_reached"
-    if (model.fix_gating_kernel, model.fix_gating_variance) != (not learn, keep_variance):
-        model.set_fix_gating_kernel(not learn, variance=keep_variance)
+    fixed, variance_fixed = settings.gating_kernel_fixing(reached_before)
+    model.set_fix_gating_kernel(fixed, variance=variance_fixed)  # same flags: same trainer
     status = "ok"
     try:
         history = np.asarray(train(model, data, training_settings(settings, episode)), dtype=float)

@@ -195,6 +195,12 @@ class AgentSettings:
             self.gating_kernel.endswith("_after_reached") and reached_before
         )
 
+    def gating_kernel_fixing(self, reached_before: bool) -> tuple[bool, bool]:
+        """(kernel fixed, variance fixed) of the retraining, the arguments of
+        ``MixtureOfSVGPExperts.set_fix_gating_kernel``."""
+        learn = self.learns_gating_kernel(reached_before)
+        return not learn, self.gating_kernel == "lengthscales_after_reached"
+
     def margin_for(self, exploit: bool) -> float:
         """The mode margin r of an episode: ``exploit_margin`` when exploiting (if set),
         else ``mode_margin``."""

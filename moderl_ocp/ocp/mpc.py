@@ -283,8 +283,6 @@ class MPC:
         lam = None
         if self.settings.warm_start_multipliers and guess is not None and self._last is not None:
             lam = self._last.shifted_multipliers(horizon)
-            if lam is not None and lam.size != opt.opti.ng:  # another NLP's rows
-                lam = None
         level, budget, recovered = self._risk_for_step(opt, s, horizon)
         t0 = time.perf_counter()
         result = opt.solve(

@@ -93,7 +93,8 @@ class CachedRollout(ca.Callback):
             # Jacobian needs Ds + Ds(Ds+1)/2 + Du directions instead of Ds + Ds² + Du
             # (Ds = 4: 38 → 28 ms per rollout Jacobian). At Ds ≤ 2 the full vec(cov) is
             # kept (one direction of eight), so the paper's plans stay bit for bit.
-            tril, _ = self._cov_coordinates(ds)
+            tril, self._cov_full = self._cov_coordinates(ds)  # computed once, used per chain
+            self._n_stage = ds + len(tril)
             m, t, a = ca.MX.sym("m", ds), ca.MX.sym("t", len(tril)), ca.MX.sym("a", du)
             S = ca.reshape(t, ds, ds) if ds <= 2 else ca.tril2symm(ca.MX(ca.Sparsity.lower(ds), t))
             m1, S1 = step(m, S, a)
@@ -176,9 +177,7 @@ class CachedRollout(ca.Callback):
         """d y / d vec(A) from the T stage Jacobians J (n, (n + Du) T) in the coordinates
         of :meth:`_cov_coordinates`, n = Ds + their number."""
         ds, du, T = self.ds, self.du, self.horizon
-        tril, full = self._cov_coordinates(ds)
-        n = ds + len(tril)
-        full = ds + full
+        n, full = self._n_stage, ds + self._cov_full
         out = np.zeros((self.n_out, du * T))
         mean_rows, cov_rows = np.arange(ds), np.arange(ds * ds)
         G = np.zeros((n, 0))
