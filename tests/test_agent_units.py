@@ -296,3 +296,29 @@ def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
     assert not AgentSettings().learns_gating_kernel(True)  # fixed: the paper
     with pytest.raises(ValueError, match="gating_kernel"):
         AgentSettings(gating_kernel="sometimes")
+
+
+def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
+    """``gating_variance`` sets σ²_h of the gating kernel, which training keeps while the
+    gating kernel is fixed (the lengthscales stay 0.8 too); the latent of a trained model
+    then reaches further from 0 on the data than with the paper's 1; bad values are refused."""
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.testing.data import synthetic_two_mode
+
+    data = synthetic_two_mode(100, seed=0)
+    kw = dict(max_epochs=300, patience=300, num_inducing_experts=10, num_inducing_gating=10,
+              progress=False)  # fmt: skip
+    latent = {}
+    for v in (1.0, 9.0):
+        model, _, status = retrain(None, data, AgentSettings(gating_variance=v, **kw), 0,
+                                   tmp_path / str(v), 0, reached_before=False)  # fmt: skip
+        assert status == "ok" and model.fix_gating_kernel
+        assert float(model.gating.kernel.variance.numpy()) == v
+        np.testing.assert_allclose(model.gating.kernel.lengthscales.numpy(), 0.8, atol=1e-12)
+        mean, _ = model.gating.predict_f(data.states)
+        latent[v] = float(np.max(np.abs(mean.numpy())))
+    assert latent[9.0] > 1.5 * latent[1.0]
+    assert AgentSettings().with_overrides(["gating_variance=4"]).gating_variance == 4.0
+    for bad in (0.0, -1.0, float("nan"), 1e3):
+        with pytest.raises(ValueError, match="gating_variance"):
+            AgentSettings(gating_variance=bad)

@@ -53,12 +53,16 @@ class AgentSettings:
         gating_lengthscale: the gating kernel's lengthscale, fixed during training (paper:
             0.8); a smaller one lets the learned boundary follow sharper corners but
             extends the δ-region less far beyond the data.
-        gating_kernel: ``fixed`` (the paper: variance 1 and ``gating_lengthscale`` kept),
+        gating_variance: the gating kernel's variance σ²_h (paper: 1), fixed while the
+            gating kernel is (``gating_kernel``). A larger one lets the latent h grow
+            further from 0 where data pin it down, so the 1 − δ contour reaches further
+            beyond the data, while unexplored states keep Pr = Φ(c / √(1 + σ²_h)).
+        gating_kernel: ``fixed`` (the paper: ``gating_variance`` and ``gating_lengthscale`` kept),
             ``learned`` (trained with the rest, from D0 on) or ``learned_after_reached``
             (fixed while exploring, trained from the retraining after the first episode
             that reached the target on: once the way is known, the boundary along it may
             sharpen to the data's corners and tips) or ``lengthscales_after_reached`` (the
-            same, the lengthscales only: the variance stays 1, so the latent's scale, and
+            same, the lengthscales only: the variance stays at ``gating_variance``, so the latent's scale, and
             with it how unexplored states are judged, does not grow).
         gating_prior_mean: a fixed constant prior mean of the gating function h: what the
             model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
@@ -138,6 +142,7 @@ class AgentSettings:
     num_inducing_experts: int = 50
     num_inducing_gating: int = 90
     gating_lengthscale: float = 0.8
+    gating_variance: float = 1.0
     gating_kernel: str = "fixed"
     gating_prior_mean: float = 0.0
     max_epochs: int = 20000

@@ -41,6 +41,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
     "beta_after_reached": (0.0, None, False, False),
     "solved_distance": (0.0, None, True, False),
     "gating_lengthscale": (0.0, None, True, False),
+    "gating_variance": (0.0, 100.0, True, False),
     "gating_prior_mean": (-5.0, 5.0, False, False),
     "mode_margin": (0.0, 10.0, False, False),
     "mode_pessimism": (0.0, 10.0, False, False),
