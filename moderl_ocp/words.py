@@ -27,10 +27,12 @@ GATING_KERNELS: tuple[str, ...] = (
     "learned",
     "learned_after_reached",
     "lengthscales_after_reached",
+    "learned_after_violation",
 )
 """The gating kernel's hyperparameters in a ModeRL run: fixed (the paper), learned from the
 start, learned from the first retraining after any arrival at the target, or from then
-its lengthscales only (the variance kept)."""
+its lengthscales only (the variance kept), or learned from the first retraining after an
+episode the agent itself judged to have left the desired mode."""
 
 EXPLOIT_MODELS: tuple[str, ...] = ("latest", "success")
 """What the exploit phase plans with: the latest retrained model, or the model (and plan)

@@ -322,3 +322,26 @@ def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
     for bad in (0.0, -1.0, float("nan"), 1e3):
         with pytest.raises(ValueError, match="gating_variance"):
             AgentSettings(gating_variance=bad)
+
+
+def test_gating_kernel_learned_after_violation_waits_for_an_inferred_violation(tmp_path):
+    """``gating_kernel="learned_after_violation"``: the kernel stays fixed until an earlier
+    episode's transitions were judged to leave the desired mode, an arrival alone does not
+    free it, and from then on the retraining trains it."""
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.testing.data import synthetic_two_mode
+
+    s = AgentSettings(gating_kernel="learned_after_violation", max_epochs=10, patience=10,
+                      num_inducing_experts=10, num_inducing_gating=10, progress=False)  # fmt: skip
+    assert not s.learns_gating_kernel(reached_before=True, violated_before=False)
+    assert s.learns_gating_kernel(reached_before=False, violated_before=True)
+    assert not AgentSettings(gating_kernel="learned_after_reached").learns_gating_kernel(
+        False, violated_before=True
+    )
+    data = synthetic_two_mode(100, seed=0)
+    model, _, status = retrain(None, data, s, 0, tmp_path, 0, reached_before=True)
+    assert status == "ok" and model.fix_gating_kernel
+    np.testing.assert_allclose(model.gating.kernel.lengthscales.numpy(), 0.8, atol=1e-12)
+    model, _, status = retrain(model, data, s, 1, tmp_path, 0, violated_before=True)
+    assert status == "ok" and not model.fix_gating_kernel and not model.fix_gating_variance
+    assert np.abs(model.gating.kernel.lengthscales.numpy() - 0.8).max() > 1e-3

@@ -349,9 +349,10 @@ class ModeRLRun:
         return self.scenario if self.spec is None else None
 
     def _train(self, episode: int, reached: bool) -> tuple[float, str]:
+        violated = any(m.get("inferred_violation", False) for m in self.state.metrics)
         self.model, seconds, status = retrain(
             self.model, self.data, self.settings, episode, self.run_dir,
-            self.scenario.desired_mode, reached,
+            self.scenario.desired_mode, reached, violated,
         )  # fmt: skip
         return seconds, status
 

@@ -69,12 +69,13 @@ def restore_optimizer(model: Any, ckpt: Path, settings: AgentSettings) -> None:
 
 def retrain(
     model: Any, data: Any, settings: AgentSettings, episode: int, run_dir: Path,
-    desired_mode: int, reached_before: bool = False,
+    desired_mode: int, reached_before: bool = False, violated_before: bool = False,
 ) -> tuple[Any, float, str]:  # fmt: skip
     """(model, seconds, status) after episode ``episode``'s training on ``data``: status
     ``ok``, or ``failed: …`` with the checkpoint's model (or, before any checkpoint, an
     untrained one for mode ``desired_mode``) kept instead. ``reached_before``: whether an
-    episode up to this one reached the target (for ``gating_kernel``)."""
+    episode up to this one reached the target, ``violated_before`` whether the agent
+    inferred a violation in one (both for ``gating_kernel``)."""
     from moderl_ocp.dynamics import load, train
 
     t0 = time.perf_counter()
@@ -86,7 +87,7 @@ def retrain(
         visited = np.vstack([data.states, data.next_states])
         refresh_gating_inducing(model, visited, seed=settings.seed + episode)
         reset_optimizer_state(model)
-    fixed, variance_fixed = settings.gating_kernel_fixing(reached_before)
+    fixed, variance_fixed = settings.gating_kernel_fixing(reached_before, violated_before)
     model.set_fix_gating_kernel(fixed, variance=variance_fixed)  # same flags: same trainer
     status = "ok"
     try:

@@ -63,7 +63,11 @@ class AgentSettings:
             that reached the target on: once the way is known, the boundary along it may
             sharpen to the data's corners and tips) or ``lengthscales_after_reached`` (the
             same, the lengthscales only: the variance stays at ``gating_variance``, so the latent's scale, and
-            with it how unexplored states are judged, does not grow).
+            with it how unexplored states are judged, does not grow) or
+            ``learned_after_violation`` (trained from the retraining after the first episode
+            the agent judged to have left the desired mode, ``inferred_violation``: from
+            then on the data hold transitions of the other mode, so the kernel is fitted
+            to both sides of a boundary instead of to D0's desired mode alone).
         gating_prior_mean: a fixed constant prior mean of the gating function h: what the
             model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
             there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76). Only
@@ -193,17 +197,23 @@ class AgentSettings:
         """β_i schedule (exponential decay, paper App. C)."""
         return ExponentialSchedule(self.beta, self.beta_rate, self.beta_steps)
 
-    def learns_gating_kernel(self, reached_before: bool) -> bool:
+    def learns_gating_kernel(self, reached_before: bool, violated_before: bool = False) -> bool:
         """Whether the retraining trains the gating kernel's hyperparameters
-        (``gating_kernel``), given whether an earlier episode reached the target."""
-        return self.gating_kernel == "learned" or (
-            self.gating_kernel.endswith("_after_reached") and reached_before
+        (``gating_kernel``), given whether an earlier episode reached the target and
+        whether the agent inferred a violation in an earlier episode."""
+        kind = self.gating_kernel
+        return (
+            kind == "learned"
+            or (kind.endswith("_after_reached") and reached_before)
+            or (kind == "learned_after_violation" and violated_before)
         )
 
-    def gating_kernel_fixing(self, reached_before: bool) -> tuple[bool, bool]:
+    def gating_kernel_fixing(
+        self, reached_before: bool, violated_before: bool = False
+    ) -> tuple[bool, bool]:
         """(kernel fixed, variance fixed) of the retraining, the arguments of
         ``MixtureOfSVGPExperts.set_fix_gating_kernel``."""
-        learn = self.learns_gating_kernel(reached_before)
+        learn = self.learns_gating_kernel(reached_before, violated_before)
         return not learn, self.gating_kernel == "lengthscales_after_reached"
 
     def margin_for(self, exploit: bool) -> float:
