@@ -34,6 +34,9 @@ start, learned from the first retraining after any arrival at the target, or fro
 its lengthscales only (the variance kept), or learned from the first retraining after an
 episode the agent itself judged to have left the desired mode."""
 
+EXPLOIT_STARTS: tuple[str, ...] = ("previous", "both")
+"""Where an exploit-phase plan starts: the last plan, or both it and the §5.1 warm start."""
+
 EXPLOIT_MODELS: tuple[str, ...] = ("latest", "success")
 """What the exploit phase plans with: the latest retrained model, or the model (and plan)
 of the first episode the agent judged a success."""

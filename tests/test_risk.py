@@ -271,3 +271,33 @@ def test_a_start_state_below_the_level_is_planned_with_the_recovery_level(caplog
         plan = planner.plan(snap, beta=0.0, delta=0.3)
     assert "below the level" in caplog.text
     assert plan.mode_probs[1:].min() >= p0 - 1e-3 - 1e-6
+
+
+def test_exploit_plans_from_both_starts_keep_the_better_one():
+    """``exploit_starts="both"``: an exploit-phase plan that repeats no success is also
+    solved from the §5.1 warm start, and the better local optimum is kept; from a poor last
+    plan that is the fresh start's, with its objective and its source in the plan."""
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.testing.models import synthetic_snapshot
+
+    s = AgentSettings(exploit_starts="both")
+    assert s.plans_both_starts(exploit=True, repeat=False)
+    assert not s.plans_both_starts(exploit=True, repeat=True)  # a repeat keeps its plan
+    assert not s.plans_both_starts(exploit=False, repeat=False)
+    assert not AgentSettings().plans_both_starts(exploit=True, repeat=False)
+    with pytest.raises(ValueError, match="exploit_starts"):
+        AgentSettings(exploit_starts="all")
+    snap = synthetic_snapshot()
+    planner = Planner(paper_scenario(), AgentSettings())
+    poor = np.random.default_rng(0).uniform(-3.0, 3.0, size=(15, 2))  # a poor last plan
+    kw = {"beta": 10.0, "delta": 0.3}
+    from_last = planner.plan(snap, warm_start=poor, **kw)
+    fresh = planner.plan(snap, **kw)
+    both = planner.plan(snap, warm_start=poor, both_starts=True, **kw)
+    assert from_last.success and fresh.success and both.success
+    assert from_last.warm_start == "given" and both.warm_start == fresh.warm_start != "given"
+    assert fresh.objective < from_last.objective - 10.0  # two different local optima
+    assert both.objective == pytest.approx(fresh.objective, rel=1e-9)
+    np.testing.assert_allclose(both.actions, fresh.actions, atol=1e-8)

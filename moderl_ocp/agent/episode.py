@@ -144,6 +144,7 @@ def episode_metrics(
         "solver_status": plan.status,
         "solver_success": bool(plan.success),
         "iterations": int(plan.iterations),
+        "plan_warm_start": plan.warm_start,
         "train_status": train_status,
         "dataset_size": dataset_size,
         "steps": int(len(ex["actions"])),

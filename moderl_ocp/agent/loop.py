@@ -30,11 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from moderl_ocp.agent import rundir
-from moderl_ocp.agent.checkpoint import (
-    atomic_write_json,
-    atomic_write_npz,
-    to_jsonable,
-)
+from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
@@ -288,11 +284,13 @@ class ModeRLRun:
         train_time, train_status = self._train(i, reached)
         snap, warm_start = self._snapshot(i), self.state.last_actions
         repeat = lv.exploit and self.settings.exploit_model == "success"
-        if repeat and self.state.agent_success_episode is not None:
+        repeat = repeat and self.state.agent_success_episode is not None
+        if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
+        both = self.settings.plans_both_starts(lv.exploit, repeat)
         t0 = time.perf_counter()
-        plan = self.planner.plan(snap, warm_start=warm_start, **knobs)
+        plan = self.planner.plan(snap, warm_start=warm_start, both_starts=both, **knobs)
         solve_time = time.perf_counter() - t0
         policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
         executed = execute_episode(

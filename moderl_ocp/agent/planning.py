@@ -30,6 +30,9 @@ class Plan:
         entropy: the strategy's exploration term at the plan.
         max_violation: the largest violation of the mode constraint / bounds.
         summed_risk: Σ_{t≥1} (1 − Pr(α_t = k*)) of the plan under the model.
+        objective: the solver's objective at the plan (cost − β · entropy).
+        warm_start: where the kept solve started (``OCPResult.warm_start``: ``given`` for
+            the last plan, else the §5.1 warm start's source).
     """
 
     actions: np.ndarray
@@ -43,6 +46,8 @@ class Plan:
     entropy: float
     max_violation: float
     summed_risk: float = float("nan")
+    warm_start: str = ""
+    objective: float = float("nan")
 
 
 class Planner:
@@ -83,6 +88,7 @@ class Planner:
         warm_start=None,
         risk_budget=None,
         margin: float | None = None,
+        both_starts: bool = False,
     ) -> Plan:
         """Solve from s0; ``warm_start`` is the last successful (T, Du) plan or None;
         ``risk_budget`` is the summed-risk budget of ``risk="episode"`` (None: δ);
@@ -90,8 +96,9 @@ class Planner:
 
         With a warm start, IPOPT starts from it as it is (under the retrained model it is
         often slightly infeasible, and IPOPT recovers from there better than from the §5.1
-        fake-target repair). If that solve fails, the §5.1 warm start is tried too and the
-        better result is kept (feasible first, then successful, then lower objective).
+        fake-target repair). If that solve fails, or always with ``both_starts``, the §5.1
+        warm start is tried too and the better result is kept (feasible first, then
+        successful, then lower objective).
         """
         opt = self._optimizer(snapshot, beta, delta, margin)
         self._last = (snapshot, opt)
@@ -106,9 +113,9 @@ class Planner:
         else:
             guess = np.asarray(warm_start, dtype=float)
             result = opt.solve(initial_guess=guess, repair_guess=False, **kw)
-            if not result.success:
-                log.info("solve from the previous plan ended %s; trying the §5.1 warm start",
-                         result.status)  # fmt: skip
+            if both_starts or not result.success:
+                log.info("solve from the previous plan ended %s (objective %.4g); trying the "
+                         "§5.1 warm start", result.status, result.objective)  # fmt: skip
                 opt.reset()
                 result = min(result, opt.solve(**kw), key=rank)
         usable = bool(result.success)
@@ -124,6 +131,7 @@ class Planner:
             status=str(result.status), success=bool(result.success), usable=usable,
             iterations=int(result.iterations), entropy=float(result.entropy),
             max_violation=float(result.max_violation), summed_risk=float(result.summed_risk),
+            warm_start=str(result.warm_start), objective=float(result.objective),
         )  # fmt: skip
 
     @staticmethod

@@ -113,6 +113,13 @@ class AgentSettings:
             its MPC, with that episode's model snapshot, levels and plan as warm start: it
             repeats what worked, and only the transition noise differs; the model is still
             retrained and saved, but not planned with).
+        exploit_starts: where the exploit phase's plans start: ``previous`` (the last plan,
+            and the §5.1 warm start only if that solve fails) or ``both`` (every
+            exploit-phase plan is also solved from the §5.1 warm start and the better one
+            is kept: feasible first, then converged, then the lower objective). The last
+            plan can hold the exploit phase in a poor local optimum, e.g. after an arrival
+            across the region, whose way the exploit level closes. A repeated success
+            (``exploit_model="success"``) keeps its own plan.
         exploit_margin: the mode margin r of the exploit phase (None: ``mode_margin``). The
             way is known by then, so a wider berth around the boundary costs little; it
             needs ``mode_probability="integrated"`` when > 0.
@@ -163,6 +170,7 @@ class AgentSettings:
     exploit_delta: float | None = None
     exploit_margin: float | None = None
     exploit_model: str = "latest"
+    exploit_starts: str = "previous"
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
     progress: bool = True
@@ -215,6 +223,11 @@ class AgentSettings:
         ``MixtureOfSVGPExperts.set_fix_gating_kernel``."""
         learn = self.learns_gating_kernel(reached_before, violated_before)
         return not learn, self.gating_kernel == "lengthscales_after_reached"
+
+    def plans_both_starts(self, exploit: bool, repeat: bool) -> bool:
+        """Whether an episode's plan is solved from the §5.1 warm start as well as from the
+        last plan (``exploit_starts``): exploit-phase episodes that repeat no success."""
+        return self.exploit_starts == "both" and exploit and not repeat
 
     def margin_for(self, exploit: bool) -> float:
         """The mode margin r of an episode: ``exploit_margin`` when exploiting (if set),

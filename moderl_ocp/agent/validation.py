@@ -23,6 +23,7 @@ from moderl_ocp.checks import (
 from moderl_ocp.words import (
     EXPLOIT_AFTER,
     EXPLOIT_MODELS,
+    EXPLOIT_STARTS,
     GATING_KERNELS,
     HORIZON_MODES,
     MODE_PROBABILITY_VARIANTS,
@@ -62,6 +63,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "mpc_horizon": HORIZON_MODES,
     "risk": RISKS,
     "exploit_model": EXPLOIT_MODELS,
+    "exploit_starts": EXPLOIT_STARTS,
     "gating_kernel": GATING_KERNELS,
 }
 
