@@ -113,6 +113,12 @@ $BIN/moderl-ocp sweep --seeds 1 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0
 $BIN/moderl-ocp sweep --scenario tip --seeds 1 2 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
   $MARGIN $REPEAT --set gating_kernel=lengthscales_after_reached \
   --out runs/s9-screen-tip-lengthscales-after-reached
+# The gating kernel learned from D0 on, on the tip task (seed 2 of the first stopped after 26 episodes)
+$BIN/moderl-ocp sweep --scenario tip --seeds 2 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+  $MARGIN $REPEAT --set gating_kernel=learned --out runs/s9-screen-tip-learned
+$BIN/moderl-ocp sweep --scenario tip --seeds 2 3 --delta 0.3 $SAFE --set terminal_probe=true \
+  --set refresh_inducing=true --set exploit_after=success --set exploit_delta=0.1 $MARGIN $REPEAT \
+  --set gating_kernel=learned --out runs/s9-screen-tip-exploit-after-success-learned
 # Screens of the gating at δ = 0.1 (paper; the first two were stopped after 14 and 25 episodes of seed 1)
 for LEVER in gating_kernel=learned gating_lengthscale=1.2 gating_variance=4; do
   $BIN/moderl-ocp sweep --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 $MARGIN $REPEAT \

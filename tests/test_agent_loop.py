@@ -281,3 +281,41 @@ def test_only_an_exploit_phase_success_is_repeated():
     assert state.agent_success_episode == 5  # the first one stays
     note_agent_success(state, {**ep, "episode": 7, "reached_target": False}, np.zeros(2), False)
     assert state.agent_success_episode == 5
+
+
+def test_the_loop_hands_violations_and_both_starts_to_retrain_and_planner(tmp_path, monkeypatch):
+    """``gating_kernel="learned_after_violation"`` and ``exploit_starts="both"`` in the loop:
+    the retraining learns of an earlier inferred violation, an exploit-phase episode plans
+    from both starts unless it repeats a success, and the metrics say where the plan started."""
+    from moderl_ocp.agent import loop as loop_mod
+
+    settings = TINY_SETTINGS.replace(
+        episodes=4, exploit_after="reached", exploit_starts="both", exploit_model="success",
+        gating_kernel="learned_after_violation",
+    )  # fmt: skip
+    run = loop_mod.ModeRLRun.start(settings, tmp_path / "r")
+    seen = {"violated": [], "both": []}
+    real_retrain, real_plan = loop_mod.retrain, run.planner.plan
+
+    def spy_retrain(*args):
+        seen["violated"].append(args[7])
+        return real_retrain(*args)
+
+    def spy_plan(snapshot, **kw):
+        seen["both"].append(kw["both_starts"])
+        return real_plan(snapshot, **kw)
+
+    monkeypatch.setattr(loop_mod, "retrain", spy_retrain)
+    monkeypatch.setattr(run.planner, "plan", spy_plan)
+    m0 = run.run_episode()
+    assert m0["plan_warm_start"] != "given"  # episode 0 has no last plan
+    # pretend episode 0 reached the target and the agent saw it leave the desired mode
+    run.state.metrics[0].update(reached_target=True, inferred_violation=True)
+    m1 = run.run_episode()  # exploit phase, no success to repeat yet
+    assert m1["exploit"] and m1["plan_warm_start"] in ("given", "fake_target")
+    run.state.agent_success_episode = 1
+    run.state.agent_success_actions = run.state.last_actions
+    run.run_episode()  # repeats episode 1's success: its own plan only
+    assert seen["violated"] == [False, True, True]
+    assert seen["both"] == [False, True, False]
+    assert not run.model.fix_gating_kernel  # learned since the inferred violation

@@ -345,3 +345,23 @@ def test_gating_kernel_learned_after_violation_waits_for_an_inferred_violation(t
     model, _, status = retrain(model, data, s, 1, tmp_path, 0, violated_before=True)
     assert status == "ok" and not model.fix_gating_kernel and not model.fix_gating_variance
     assert np.abs(model.gating.kernel.lengthscales.numpy() - 0.8).max() > 1e-3
+
+
+def test_lengthscales_only_gating_keeps_every_variance_with_three_modes():
+    """K = 3 (one gating kernel per latent): freeing the lengthscales only keeps each
+    latent's variance fixed, and its lengthscales trainable."""
+    from moderl_ocp.dynamics import MixtureOfSVGPExperts
+    from moderl_ocp.testing.data import synthetic_two_mode
+
+    model = MixtureOfSVGPExperts.from_transitions(
+        synthetic_two_mode(60, seed=0), num_experts=3, num_inducing_experts=8,
+        num_inducing_gating=8, gating_kernel_variance=4.0,
+    )  # fmt: skip
+    model.set_fix_gating_kernel(False, variance=True)
+    kernels = model.gating.kernel.kernels
+    assert len(kernels) >= 2
+    for k in kernels:
+        assert not k.variance.trainable and k.lengthscales.trainable
+        assert float(k.variance.numpy()) == 4.0
+    model.set_fix_gating_kernel(False)
+    assert all(k.variance.trainable for k in kernels)

@@ -53,24 +53,27 @@ class AgentSettings:
         gating_lengthscale: the gating kernel's lengthscale, fixed during training (paper:
             0.8); a smaller one lets the learned boundary follow sharper corners but
             extends the δ-region less far beyond the data.
-        gating_variance: the gating kernel's variance σ²_h (paper: 1), fixed while the
-            gating kernel is (``gating_kernel``). A larger one lets the latent h grow
-            further from 0 where data pin it down, so the 1 − δ contour reaches further
-            beyond the data, while unexplored states keep Pr = Φ(c / √(1 + σ²_h)).
-        gating_kernel: ``fixed`` (the paper: ``gating_variance`` and ``gating_lengthscale`` kept),
+        gating_variance: the gating kernel's variance σ²_h in (0, 100] (paper: 1), fixed
+            while the gating kernel is (``gating_kernel``). A larger one lets the latent h
+            grow further from 0 where data pin it down, so the 1 − δ contour reaches
+            further beyond the data; unexplored states are at Φ(c / √(1 + σ²_h)), which
+            is ½ for c = 0 and nearer ½ for a larger variance otherwise.
+        gating_kernel: ``fixed`` (the paper: ``gating_variance`` and ``gating_lengthscale``
+            kept),
             ``learned`` (trained with the rest, from D0 on) or ``learned_after_reached``
             (fixed while exploring, trained from the retraining after the first episode
             that reached the target on: once the way is known, the boundary along it may
             sharpen to the data's corners and tips) or ``lengthscales_after_reached`` (the
-            same, the lengthscales only: the variance stays at ``gating_variance``, so the latent's scale, and
-            with it how unexplored states are judged, does not grow) or
+            same, the lengthscales only: the variance stays at ``gating_variance``, so the
+            latent's scale, and with it how unexplored states are judged, does not grow) or
             ``learned_after_violation`` (trained from the retraining after the first episode
             the agent judged to have left the desired mode, ``inferred_violation``: from
             then on the data hold transitions of the other mode, so the kernel is fitted
             to both sides of a boundary instead of to D0's desired mode alone).
         gating_prior_mean: a fixed constant prior mean of the gating function h: what the
             model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
-            there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76). Only
+            there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76 with
+            σ²_h = 1). Only
             the unexplored states feel it: near data the posterior follows the data.
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
@@ -119,7 +122,9 @@ class AgentSettings:
             is kept: feasible first, then converged, then the lower objective). The last
             plan can hold the exploit phase in a poor local optimum, e.g. after an arrival
             across the region, whose way the exploit level closes. A repeated success
-            (``exploit_model="success"``) keeps its own plan.
+            (``exploit_model="success"``) keeps its own plan. Without ``exploit_after`` there
+            is no exploit phase and this has no effect. The episode's ``iterations`` are the
+            kept solve's, its ``solve_time_s`` counts both.
         exploit_margin: the mode margin r of the exploit phase (None: ``mode_margin``). The
             way is known by then, so a wider berth around the boundary costs little; it
             needs ``mode_probability="integrated"`` when > 0.

@@ -311,7 +311,9 @@ class MixtureOfSVGPExperts(gpflow.Module):
         """Set trainability: gating kernel fixed (if enabled); noise of experts k ≠ k* fixed."""
         set_trainable(self.gating.kernel, not self._fix_gating_kernel)
         if not self._fix_gating_kernel and self._fix_gating_variance:
-            set_trainable(self.gating.kernel.variance, False)
+            # K > 2: a SeparateIndependent group of one kernel per latent
+            for kernel in getattr(self.gating.kernel, "kernels", [self.gating.kernel]):
+                set_trainable(kernel.variance, False)
         for k, expert in enumerate(self.experts):
             fixed = self._fix_undesired_noise and k != self._desired_mode
             set_trainable(expert.likelihood.variance, not fixed)
