@@ -61,6 +61,17 @@ $BIN/moderl-ocp sweep --scenario obstacle --seeds $S9 --delta 0.3 $SAFE $EXPLOIT
 $BIN/moderl-ocp sweep --scenario tip --seeds $S9 --delta 0.3 $SAFE --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success --set exploit_delta=0.1 $MARGIN $REPEAT \
   $LEARNED --out runs/s9-tip-exploit-after-success-margin-repeat-learned_after_reached
+# Both starts in the exploit phase (exploit_starts=both), on every scenario; and on the tip task
+# exploring greedily until the agent's own success instead
+BOTH="$LEARNED --set exploit_starts=both"
+for SC in paper obstacle tip; do
+  EXTRA=""; [ "$SC" = obstacle ] && EXTRA="--set exploit_margin=0.3"
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $S9 --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
+    $MARGIN $REPEAT $BOTH $EXTRA --out runs/s9-$SC-exploit-margin-repeat-learned-both
+done
+$BIN/moderl-ocp sweep --scenario tip --seeds $S9 --delta 0.3 $SAFE --set terminal_probe=true \
+  --set refresh_inducing=true --set exploit_after=success --set exploit_delta=0.1 $MARGIN $REPEAT \
+  $LEARNED --set beta_after_reached=0 --out runs/s9-tip-exploit-after-success-greedy-learned
 $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "paper, exploit + margin=runs/s9-paper-exploit-margin" \
   "obstacle, exploit=runs/s9-obstacle-exploit" \
@@ -77,7 +88,12 @@ $BIN/python experiments/compare_runs.py "paper, exploit=runs/s9-paper-exploit" \
   "tip, + learned gating, exploit after success=runs/s9-tip-exploit-after-success-margin-repeat-learned_after_reached" \
   "paper δ = 0.1, margin + repeat=runs/s9-paper-exploit-margin-repeat-d0.1" \
   "obstacle δ = 0.1, margin + repeat=runs/s9-obstacle-exploit-margin-repeat-d0.1" \
-  "tip δ = 0.1, margin + repeat=runs/s9-tip-exploit-margin-repeat-d0.1" --out runs/s9-compare
+  "tip δ = 0.1, margin + repeat=runs/s9-tip-exploit-margin-repeat-d0.1" \
+  "paper, + both starts=runs/s9-paper-exploit-margin-repeat-learned-both" \
+  "obstacle, + both starts, exploit margin 0.3=runs/s9-obstacle-exploit-margin-repeat-learned-both" \
+  "tip, + both starts=runs/s9-tip-exploit-margin-repeat-learned-both" \
+  "tip, explore until success, then greedy=runs/s9-tip-exploit-after-success-greedy-learned" \
+  --out runs/s9-compare
 $BIN/python experiments/compare_runs.py "exploit=runs/s9-obstacle-exploit" \
   "+ margin=runs/s9-obstacle-exploit-margin" "+ repeat=runs/s9-obstacle-exploit-margin-repeat" \
   "+ learned gating=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached" \
