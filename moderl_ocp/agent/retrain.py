@@ -34,7 +34,8 @@ def new_model(settings: AgentSettings, data: Any, desired_mode: int | None = Non
         data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
         num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
         gating_lengthscale=s.gating_lengthscale, gating_prior_mean=s.gating_prior_mean,
-        gating_kernel_variance=s.gating_variance, fix_gating_kernel=not s.learns_gating_kernel(False),
+        gating_kernel_variance=s.gating_variance,
+        fix_gating_kernel=not s.learns_gating_kernel(False),
     )  # fmt: skip
 
 

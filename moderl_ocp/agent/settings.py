@@ -59,8 +59,7 @@ class AgentSettings:
             further beyond the data; unexplored states are at Φ(c / √(1 + σ²_h)), which
             is ½ for c = 0 and nearer ½ for a larger variance otherwise.
         gating_kernel: ``fixed`` (the paper: ``gating_variance`` and ``gating_lengthscale``
-            kept),
-            ``learned`` (trained with the rest, from D0 on) or ``learned_after_reached``
+            kept), ``learned`` (trained with the rest, from D0 on) or ``learned_after_reached``
             (fixed while exploring, trained from the retraining after the first episode
             that reached the target on: once the way is known, the boundary along it may
             sharpen to the data's corners and tips) or ``lengthscales_after_reached`` (the
@@ -73,8 +72,8 @@ class AgentSettings:
         gating_prior_mean: a fixed constant prior mean of the gating function h: what the
             model believes about states far from all data, Pr(α = k*) = Φ(c / √(1 + σ²_h))
             there (0, the paper: ½, an unexplored state is a coin flip; 1: 0.76 with
-            σ²_h = 1). Only
-            the unexplored states feel it: near data the posterior follows the data.
+            σ²_h = 1). Only the unexplored states feel it: near data the posterior follows
+            the data.
         max_epochs: cap on training epochs per episode (paper: 20 000, early stopping).
         patience: early-stopping patience in epochs (paper: 50).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
