@@ -135,8 +135,8 @@ $BIN/moderl-ocp sweep --scenario tip --seeds 2 --delta 0.3 $SAFE $EXPLOIT --set 
 $BIN/moderl-ocp sweep --scenario tip --seeds 2 3 --delta 0.3 $SAFE --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success --set exploit_delta=0.1 $MARGIN $REPEAT \
   --set gating_kernel=learned --out runs/s9-screen-tip-exploit-after-success-learned
-# Screens of the gating at δ = 0.1 (paper; the first two were stopped after 14 and 25 episodes of
-# seed 1, the last after 28 and 18 episodes)
+# Screens at δ = 0.1 (paper; gating_kernel=learned and gating_lengthscale=1.2 were stopped after
+# 14 and 25 episodes of seed 1, num_inducing_gating=200 after 28 and 18 episodes)
 for LEVER in gating_kernel=learned gating_lengthscale=1.2 gating_variance=4 num_inducing_gating=200 \
   beta=30; do
   $BIN/moderl-ocp sweep --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 $MARGIN $REPEAT \
