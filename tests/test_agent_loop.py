@@ -171,6 +171,28 @@ def test_resume_warns_about_settings_an_older_version_did_not_write(tmp_path, ca
     assert run.settings.state_margin == AgentSettings().state_margin
 
 
+def test_resume_warns_that_a_checkpoint_keeps_its_model(tmp_path, caplog):
+    """A resume that changes a field which only builds the model (here the gating kernel's
+    fixed variance) warns once a checkpoint's model exists, and keeps that model; before
+    the first checkpoint the model is built anew, with the new value, and nothing warns."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    ModeRLRun.start(TINY_SETTINGS.replace(episodes=1), tmp_path / "fresh").close()
+    with caplog.at_level("WARNING", logger="moderl_ocp.agent.rundir"):
+        ModeRLRun.resume(tmp_path / "fresh", overrides=["gating_variance=4"]).close()
+    assert "gating_variance" not in caplog.text
+    run = ModeRLRun.start(TINY_SETTINGS.replace(episodes=1), tmp_path / "trained")
+    run.run()
+    with caplog.at_level("WARNING", logger="moderl_ocp.agent.rundir"):
+        again = ModeRLRun.resume(tmp_path / "trained", episodes=2, overrides=["gating_variance=4"])
+    assert "gating_variance=4.0: the checkpoint's model was built with gating_variance=1.0" in (
+        caplog.text
+    )
+    variance = again.model.gating.kernel.variance.numpy()
+    again.close()
+    assert float(np.max(variance)) == pytest.approx(1.0)
+
+
 def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
     """Two MPC episodes with the safe-exploration settings: the terminal probe adds one
     transition from s_T per episode (not counted as a state of the episode), the MPC

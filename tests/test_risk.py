@@ -282,13 +282,18 @@ def test_exploit_plans_from_both_starts_keep_the_better_one():
     from moderl_ocp.envs import paper_scenario
     from moderl_ocp.testing.models import synthetic_snapshot
 
-    s = AgentSettings(exploit_starts="both")
+    s = AgentSettings(exploit_starts="both", exploit_after="reached")
     assert s.plans_both_starts(exploit=True, repeat=False)
     assert not s.plans_both_starts(exploit=True, repeat=True)  # a repeat keeps its plan
     assert not s.plans_both_starts(exploit=False, repeat=False)
     assert not AgentSettings().plans_both_starts(exploit=True, repeat=False)
     with pytest.raises(ValueError, match="exploit_starts"):
         AgentSettings(exploit_starts="all")
+    # without an exploit phase the exploit settings would do nothing: refused, named
+    for field, value in (("exploit_starts", "both"), ("exploit_model", "success"),
+                         ("exploit_delta", 0.1)):  # fmt: skip
+        with pytest.raises(ValueError, match=rf"{field}=.*needs exploit_after"):
+            AgentSettings(**{field: value})
     snap = synthetic_snapshot()
     planner = Planner(paper_scenario(), AgentSettings())
     poor = np.random.default_rng(0).uniform(-3.0, 3.0, size=(15, 2))  # a poor last plan

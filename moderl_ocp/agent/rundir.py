@@ -232,6 +232,29 @@ def resumed_settings(
     return saved, settings
 
 
+#: AgentSettings fields read only when the model is built (episode 0): a checkpoint's
+#: model keeps the values it was built with.
+MODEL_FIELDS = (
+    "num_experts", "num_inducing_experts", "num_inducing_gating", "gating_lengthscale",
+    "gating_prior_mean", "gating_variance",
+)  # fmt: skip
+
+
+def warn_kept_model(saved: Any, settings: Any, checkpoint: Path | None) -> None:
+    """Warn when a resume changes a field that only builds the model while a checkpoint's
+    model exists: the resumed run continues with the checkpoint's model, built with the
+    saved value (a new run, or a resume before the first checkpoint, uses the new one)."""
+    changed = [f for f in MODEL_FIELDS if getattr(saved, f) != getattr(settings, f)]
+    if checkpoint is None or not changed:
+        return
+    new = ", ".join(f"{f}={getattr(settings, f)!r}" for f in changed)
+    old = ", ".join(f"{f}={getattr(saved, f)!r}" for f in changed)
+    log.warning(
+        "resuming with %s: the checkpoint's model was built with %s and is kept, so the "
+        "change takes effect in a new run only", new, old,
+    )  # fmt: skip
+
+
 def load_model(directory: str | os.PathLike):
     """The dynamics model of a checkpoint, with its files verified (config.json parsed
     first; params.npz is checked against its SHA-256 by :func:`moderl_ocp.dynamics.load`)."""

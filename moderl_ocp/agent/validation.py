@@ -122,14 +122,34 @@ def check_field_ranges(s: Any) -> None:
         )
 
 
+#: the exploit phase's settings and their defaults (no effect without ``exploit_after``)
+_EXPLOIT_DEFAULTS = {
+    "exploit_delta": None, "exploit_margin": None, "exploit_model": "latest",
+    "exploit_starts": "previous",
+}  # fmt: skip
+
+
 def check_combinations(s: Any) -> None:
     """ValueError when a field needs another field's value: a mode margin needs the
-    integrated mode probability; pessimism and a gating prior mean need the probit (K = 2)."""
+    integrated mode probability; the exploit phase's settings need ``exploit_after``;
+    pessimism and a gating prior mean need the probit (K = 2)."""
     for name in ("mode_margin", "exploit_margin"):
         if (getattr(s, name) or 0) > 0 and s.mode_probability != "integrated":
             raise ValueError(
                 f"AgentSettings.{name}={getattr(s, name)} needs mode_probability='integrated'; "
                 f"got mode_probability={s.mode_probability!r}"
+            )
+    if s.exploit_after is None:
+        unused = [
+            f"{name}={getattr(s, name)!r}"
+            for name, default in _EXPLOIT_DEFAULTS.items()
+            if getattr(s, name) != default
+        ]
+        if unused:
+            raise ValueError(
+                f"AgentSettings.{', '.join(unused)} set the exploit phase, which needs "
+                "exploit_after ('reached' or 'success'); got exploit_after=None (no exploit "
+                "phase: these would do nothing)"
             )
     for name in ("mode_pessimism", "gating_prior_mean"):
         if getattr(s, name) != 0 and s.num_experts != 2:
