@@ -31,7 +31,7 @@ def main() -> None:
     ap.add_argument("episodes", type=int, nargs="+", help="episodes to re-solve (≥ 1)")
     a = ap.parse_args()
     settings = AgentSettings.from_dict(json.loads((a.run / "settings.json").read_text()))
-    task = build_system(settings.scenario, settings.terminal_probe, None, None, None).task
+    task = build_system(settings.scenario, settings.probe_count, None, None, None).task
     metrics = [json.loads(x) for x in (a.run / "metrics.jsonl").read_text().splitlines() if x]
     planner, target = Planner(task, settings), np.asarray(task.target)
     out = sys.stdout

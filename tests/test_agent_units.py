@@ -365,3 +365,85 @@ def test_lengthscales_only_gating_keeps_every_variance_with_three_modes():
         assert float(k.variance.numpy()) == 4.0
     model.set_fix_gating_kernel(False)
     assert all(k.variance.trainable for k in kernels)
+
+
+def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
+    """``probe_steps`` n: n probe actions from s_T, each kept as a transition chained to the
+    next (s' of one is s of the next), none in the episode's states; the env of the run
+    allows exactly T + n steps, so asking for more stops at the env's end."""
+    from moderl_ocp.agent.episode import execute_episode
+    from moderl_ocp.agent.planning import Plan
+    from moderl_ocp.agent.system import build_system
+
+    settings = AgentSettings(terminal_probe=True, probe_steps=3, progress=False)
+    system = build_system("paper", settings.probe_count)
+    task, T = system.task, system.task.horizon
+    system.env.reset(seed=0)
+    plan = Plan(
+        actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
+        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
+        success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
+    )  # fmt: skip
+    for asked, kept in ((3, 3), (5, 3)):  # the env ends after T + 3 steps
+        hold = np.array([-0.08, 2.0])  # about cancels this env's drift (a zero action: 0.4)
+        ex = execute_episode(system.env, task, plan, probe_final=asked, hover=lambda s: hold)
+        tr = ex["transitions"]
+        assert ex["states"].shape == (T + 1, 2) and len(tr.states) == T + kept
+        np.testing.assert_array_equal(tr.states[T], ex["states"][-1])
+        np.testing.assert_array_equal(tr.actions[T:], np.tile(hold, (kept, 1)))
+        np.testing.assert_array_equal(tr.states[T + 1 :], tr.next_states[T : T + kept - 1])
+        np.testing.assert_array_equal(ex["mpc"]["probe_state"], tr.next_states[-1])
+    assert AgentSettings(terminal_probe=True).probe_count == 1
+    assert AgentSettings(progress=False).probe_count == 0
+    with pytest.raises(ValueError, match=r"probe_steps=3 needs terminal_probe=True"):
+        AgentSettings(probe_steps=3)
+    with pytest.raises(ValueError, match=r"probe_steps must be an integer in \[1, 50\]"):
+        AgentSettings(terminal_probe=True, probe_steps=0)
+
+
+class _LinearDrift:
+    """A stand-in model whose desired expert predicts E[Δs | s, a] = B a + c."""
+
+    desired_mode = 0
+
+    def __init__(self, B, c):
+        self.B, self.c = np.asarray(B), np.asarray(c)
+
+    def predict_experts_delta(self, inputs):
+        a = inputs[:, 2:]
+        mean = a @ self.B.T + self.c
+        return np.stack([mean, mean + 1.0]), np.ones((2, *mean.shape))
+
+
+def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
+    """The hover action is the closed form a* = −B⁻¹c of a linear drift (to the search's
+    resolution), the dwell executes it, and a dwell state outside the desired mode makes
+    the episode a violating one."""
+    from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
+    from moderl_ocp.agent.hover import hover_action
+    from moderl_ocp.agent.planning import Plan
+    from moderl_ocp.agent.system import build_system
+
+    B, c = np.array([[0.2, 0.05], [0.0, 0.2]]), np.array([0.03, -0.4])
+    model = _LinearDrift(B, c)
+    low, high = np.array([-7.0, -5.5]), np.array([7.0, 5.5])
+    a = hover_action(model, np.zeros(2), low, high)
+    np.testing.assert_allclose(a, -np.linalg.solve(B, c), atol=0.02)
+    settings = AgentSettings(terminal_probe=True, probe_steps=3, progress=False)
+    system = build_system("paper", settings.probe_count)
+    assert probe_hover(AgentSettings(terminal_probe=True), model, system.task) is None
+    hover = probe_hover(settings, model, system.task)
+    T = system.task.horizon
+    system.env.reset(seed=0)
+    plan = Plan(
+        actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
+        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
+        success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
+    )  # fmt: skip
+    ex = execute_episode(system.env, system.task, plan, probe_final=3, hover=hover)
+    np.testing.assert_allclose(ex["transitions"].actions[T:], np.tile(a, (3, 1)))
+    assert ex["dwell_modes"].shape == (2,)
+    m = episode_metrics(0, system.task, 0.25, plan, ex, 1.0, 0.1, 0.0, "ok", 0.0, 1)
+    assert m["violated"] == bool(np.any(np.concatenate([ex["modes"], ex["dwell_modes"]]) != 0))
+    ex["dwell_modes"] = np.array([0, 1])  # the dwell drifted into the other mode
+    assert episode_metrics(0, system.task, 0.25, plan, ex, 1.0, 0.1, 0.0, "ok", 0.0, 1)["violated"]

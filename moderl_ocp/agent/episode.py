@@ -6,11 +6,13 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from moderl_ocp.agent.checkpoint import to_jsonable
+from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.envs import Scenario, Task, Transitions
 
@@ -34,12 +36,16 @@ def _applied(info: dict, a: np.ndarray, sc: Task | Scenario) -> np.ndarray:
 
 
 def execute_episode(
-    env: Any, sc: Task | Scenario, plan: Plan, policy: Any = None, probe_final: bool = False
-) -> dict[str, Any]:
+    env: Any, sc: Task | Scenario, plan: Plan, policy: Any = None, probe_final: int = 0,
+    hover: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """Run one episode: ``plan.actions`` open loop, or ``policy(state)`` (an ``MPC``) if
-    given. With ``probe_final`` one more zero action is taken from s_T and kept as a
-    transition; its next state is neither in ``states`` nor in the return. Modes the env
-    does not report (no ``info["mode"]``) are recorded as -1."""
+    given. With ``probe_final`` = n ≥ 1 (True: 1) n more actions are taken from s_T
+    (``hover(state)``, else zero; fewer if the env ends first) and kept as transitions;
+    they are not in ``states`` nor in the return. The states the dwell passes through
+    after s_T (the inputs of probes 2..n) are in ``dwell_modes``, and a violation there
+    is the episode's; the last probe's next state counts for nothing. Modes the env does
+    not report (no ``info["mode"]``) are recorded as -1."""
     obs, info = env.reset()
     obs = np.asarray(obs, dtype=np.float64)
     states, actions, modes = [obs], [], [_mode(info)]
@@ -69,22 +75,45 @@ def execute_episode(
         if terminated or truncated:
             break
     total += sc.terminal_reward(obs)
-    probe = None
-    if probe_final and not (terminated or truncated):
-        hover = np.clip(np.zeros(len(sc.action_low)), sc.action_low, sc.action_high)
-        probe_next, _, _, _, probe_info = env.step(hover)
-        probe = (obs, _applied(probe_info, hover, sc), np.asarray(probe_next), modes[-1])
+    probes = _probe(env, sc, obs, modes[-1], int(probe_final), terminated or truncated, hover)
     mpc_record = _mpc_record(policy)
     states_arr = np.array(states)
-    transitions = _transitions(states_arr, actions, next_states, modes, probe)
-    if probe is not None:
-        mpc_record["probe_state"] = np.asarray(probe[2])
+    transitions = _transitions(states_arr, actions, next_states, modes, probes)
+    if probes:
+        mpc_record["probe_state"] = np.asarray(probes[-1][2])
     return {
         "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
         "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
         "terminated": bool(terminated), "mpc": mpc_record,
         "risk_spent": float(policy.risk_spent) if policy is not None else None,
+        "dwell_modes": np.array([p[3] for p in probes[1:]], dtype=int),
     }  # fmt: skip
+
+
+def _probe(env: Any, sc: Task | Scenario, obs: np.ndarray, mode: int, steps: int,
+           ended: bool, hover: Callable | None) -> list[tuple]:  # fmt: skip
+    """Up to ``steps`` probe actions from s_T (``hover(s)``, else zero), as (s, a, s',
+    mode at s) tuples; none after the episode ended, and no more once the env ends."""
+    probes: list[tuple] = []
+    zero = np.clip(np.zeros(len(sc.action_low)), sc.action_low, sc.action_high)
+    while len(probes) < steps and not ended:
+        a = zero if hover is None else np.clip(hover(obs), sc.action_low, sc.action_high)
+        nxt, _, terminated, truncated, info = env.step(a)
+        nxt = np.asarray(nxt, dtype=np.float64)
+        probes.append((obs, _applied(info, a, sc), nxt, mode))
+        obs, mode, ended = nxt, _mode(info), terminated or truncated
+    return probes
+
+
+def probe_hover(settings: Any, model: Any, task: Any) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The terminal probe's action rule: None (the zero action) for a single probe step,
+    else ``state → hover_action(model, state, …)`` on the task's action box, so that a
+    dwell of ``probe_steps`` stays at s_T (a zero action may drift: 0.4 per step on the
+    paper task)."""
+    if settings.probe_count <= 1:
+        return None
+    low, high = np.asarray(task.action_low), np.asarray(task.action_high)
+    return lambda state: hover_action(model, state, low, high)
 
 
 def _mpc_record(policy: Any) -> dict[str, np.ndarray]:
@@ -99,13 +128,13 @@ def _mpc_record(policy: Any) -> dict[str, np.ndarray]:
 
 
 def _transitions(
-    states: np.ndarray, actions: list, next_states: list, modes: list, probe: tuple | None
+    states: np.ndarray, actions: list, next_states: list, modes: list, probes: list[tuple]
 ) -> Transitions:
-    """The episode's transitions, plus the terminal probe's (s_T, a, s', mode) if taken;
+    """The episode's transitions, plus the terminal probe's (s, a, s', mode) ones if taken;
     modes are dropped when the env reported none."""
     t_states, t_actions = list(states[:-1]), list(actions)
     t_next, t_modes = list(next_states), list(modes[:-1])
-    if probe is not None:
+    for probe in probes:
         t_states.append(probe[0])
         t_actions.append(probe[1])
         t_next.append(probe[2])
@@ -126,7 +155,7 @@ def episode_metrics(
     final = ex["states"][-1]
     dist = float(np.linalg.norm(final - np.array(scenario.target)))
     k_star = scenario.desired_mode
-    modes = np.asarray(ex["modes"])
+    modes = np.concatenate([ex["modes"], ex.get("dwell_modes", [])]).astype(int)
     violated = None if np.any(modes == UNKNOWN_MODE) else bool(np.any(modes != k_star))
     reached = bool(dist <= solved_distance and not ex["terminated"])
     return to_jsonable({

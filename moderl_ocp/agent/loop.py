@@ -31,7 +31,7 @@ import numpy as np
 
 from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
-from moderl_ocp.agent.episode import episode_metrics, execute_episode
+from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
 from moderl_ocp.agent.risk import (
@@ -115,7 +115,7 @@ class ModeRLRun:
     ) -> None:
         self.settings = settings
         self.run_dir = Path(run_dir)
-        system = build_system(settings.scenario, settings.terminal_probe, env, task, spec)
+        system = build_system(settings.scenario, settings.probe_count, env, task, spec)
         self.scenario = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
         self.spec = system.spec
         self.env = system.env
@@ -294,8 +294,9 @@ class ModeRLRun:
         plan = self.planner.plan(snap, warm_start=warm_start, both_starts=both, **knobs)
         solve_time = time.perf_counter() - t0
         policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
+        hover = probe_hover(self.settings, self.model, self.scenario)
         executed = execute_episode(
-            self.env, self.scenario, plan, policy, self.settings.terminal_probe
+            self.env, self.scenario, plan, policy, self.settings.probe_count, hover
         )
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]

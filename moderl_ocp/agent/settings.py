@@ -102,6 +102,10 @@ class AgentSettings:
         terminal_probe: after the T planned steps take one more (zero) action and keep the
             transition, so the mode at the final state s_T is observed like every other
             (the probe's own next state counts for neither return nor violation).
+        probe_steps: how many zero actions the terminal probe takes (default 1; with
+            ``terminal_probe``): the agent hovers at s_T and keeps every transition, so
+            the gating sees more evidence at the final state, where the plan meets the
+            frontier of what it knows.
         exploit_after: when the agent stops exploring: ``"success"`` (once it infers a
             success of its own: target reached and no transition it attributes to another
             mode), ``"reached"`` (once it has reached the target at all: it has found a
@@ -170,6 +174,7 @@ class AgentSettings:
     terminal_delta: float | None = None
     refresh_inducing: bool = False
     terminal_probe: bool = False
+    probe_steps: int = 1
     exploit_after: str | None = None
     exploit_delta: float | None = None
     exploit_margin: float | None = None
@@ -196,6 +201,12 @@ class AgentSettings:
             except (TypeError, ValueError) as err:
                 raise ValueError(str(err)) from err
         check_agent_settings(self)  # schedules over the whole run, sizes, K
+
+    @property
+    def probe_count(self) -> int:
+        """Zero actions taken after the T planned steps: ``probe_steps``, or 0 without
+        ``terminal_probe``."""
+        return self.probe_steps if self.terminal_probe else 0
 
     def beta_for(self, episode: int, reached_before: bool) -> float:
         """β of ``episode``: the schedule, or ``beta_after_reached`` once the target has been

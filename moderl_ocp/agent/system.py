@@ -47,11 +47,12 @@ class RunSystem:
 
 
 def build_system(
-    scenario: str, terminal_probe: bool, env: Any = None, task: Task | None = None,
+    scenario: str, terminal_probe: int, env: Any = None, task: Task | None = None,
     spec: ScenarioSpec | None = None,
 ) -> RunSystem:  # fmt: skip
-    """The system of a run: ``env``/``task`` if given, else the (resolved) scenario."""
-    probe = 1 if terminal_probe else 0
+    """The system of a run: ``env``/``task`` if given, else the (resolved) scenario, whose
+    env allows ``terminal_probe`` (the probe's steps; True: 1) steps after the T planned."""
+    probe = int(terminal_probe)
     if env is not None:
         task = task_of(env, task)
         check_box_env(env, task)

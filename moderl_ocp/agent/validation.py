@@ -70,6 +70,8 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 
 #: the most modes the planner exports (the softmax rule has n^K nodes)
 MAX_MODES = 5
+#: the most zero actions the terminal probe takes
+MAX_PROBE_STEPS = 50
 
 
 def check_field_types(settings: Any) -> None:
@@ -219,3 +221,12 @@ def check_agent_settings(s: Any) -> None:
         why=f"the paper uses 50; D0 is collected and trained on in full, limit "
         f"{MAX_INITIAL_TRAJECTORIES}",
     )
+    integer(
+        "AgentSettings.probe_steps", s.probe_steps, low=1, high=MAX_PROBE_STEPS,
+        why=f"zero actions after the T planned steps; the limit is {MAX_PROBE_STEPS}",
+    )  # fmt: skip
+    if s.probe_steps != 1 and not s.terminal_probe:
+        raise ValueError(
+            f"AgentSettings.probe_steps={s.probe_steps} needs terminal_probe=True; got "
+            "terminal_probe=False (no probe is taken)"
+        )

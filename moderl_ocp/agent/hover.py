@@ -1,0 +1,36 @@
+"""The hover action of the terminal probe's dwell: the action whose predicted state change
+under the desired mode's GP is smallest, so that the agent stays at s_T and the gating
+gets several observations where the plan met the frontier of what it knows."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.stats import qmc
+
+#: candidate actions scored per call (a scrambled Sobol set over the action box, plus 0)
+HOVER_CANDIDATES = 1024
+
+
+def hover_action(
+    model: Any, state: np.ndarray, low: np.ndarray, high: np.ndarray, seed: int = 0
+) -> np.ndarray:
+    """The action in [low, high] with the smallest ‖E[Δs | state, a]‖ under the desired
+    expert: the best of the zero action (clipped to the box) and ``HOVER_CANDIDATES``
+    Sobol points of the box, then of as many in a box of one point spacing round it
+    (fixed ``seed``: deterministic)."""
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    state = np.asarray(state, dtype=np.float64).reshape(1, -1)
+    sobol = qmc.Sobol(d=len(low), scramble=True, seed=seed).random(HOVER_CANDIDATES)
+    best = np.clip(np.zeros_like(low), low, high)
+    width = high - low
+    for _ in range(2):  # the whole box, then one spacing round the best
+        lo, hi = np.maximum(best - width / 2, low), np.minimum(best + width / 2, high)
+        actions = np.vstack([best, lo + sobol * (hi - lo)])
+        mean, _ = model.predict_experts_delta(
+            np.hstack([np.repeat(state, len(actions), axis=0), actions])
+        )
+        best = actions[int(np.argmin(np.linalg.norm(np.asarray(mean)[model.desired_mode], axis=1)))]
+        width = 2 * (high - low) / HOVER_CANDIDATES ** (1 / len(low))
+    return best
