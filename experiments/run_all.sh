@@ -138,10 +138,13 @@ $BIN/moderl-ocp sweep --scenario tip --seeds 2 3 --delta 0.3 $SAFE --set termina
 # Screens at δ = 0.1 (paper; gating_kernel=learned and gating_lengthscale=1.2 were stopped after
 # 14 and 25 episodes of seed 1, num_inducing_gating=200 after 28 and 18 episodes)
 for LEVER in gating_kernel=learned gating_lengthscale=1.2 gating_variance=4 num_inducing_gating=200 \
-  beta=30; do
+  beta=30 gating_kernel=learned_after_violation probe_steps=4; do
   $BIN/moderl-ocp sweep --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 $MARGIN $REPEAT \
     --set $LEVER --out runs/s9-screen-paper-d0.1-${LEVER//=/-}
 done
+$BIN/moderl-ocp sweep --scenario obstacle --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+  $MARGIN $REPEAT --set gating_kernel=learned_after_violation \
+  --out runs/s9-screen-obstacle-d0.1-learned_after_violation
 # The earlier rows (episode risk, joint, the terminal probe), on the planner of their time
 EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success"

@@ -20,6 +20,9 @@ MAX_HORIZON = 200
 #: Largest number of inducing points per GP (experts and gating). Training costs O(M³) per
 #: epoch and every planning step O(M²); the paper uses 50 and 90.
 MAX_INDUCING = 1000
+#: Largest exploration weight β (past it the objective overflows: β = 1e308 ended in
+#: Invalid_Number_Detected; the paper uses 10).
+MAX_BETA = 1e6
 #: Largest number of random D0 trajectories (the paper: 50).
 MAX_INITIAL_TRAJECTORIES = 10_000
 #: Seeds must fit numpy's and TensorFlow's seed types after the per-episode offsets.

@@ -195,7 +195,9 @@ def _add_sweep(sub: Any) -> None:
         default=None,
         help="Ray cluster address, e.g. ray://host:10001 (default: local)",
     )
-    p.add_argument("--num-cpus", type=int, default=None, help="CPUs for local Ray (default: all)")
+    p.add_argument(
+        "--num-cpus", type=_positive_int, default=None, help="CPUs for local Ray (default: all)"
+    )
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
         help="override any AgentSettings field for every cell",

@@ -384,8 +384,8 @@ def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
         covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
         success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
     )  # fmt: skip
+    hold = np.array([-0.08, 2.0])  # about cancels this env's drift (a zero action: 0.4)
     for asked, kept in ((3, 3), (5, 3)):  # the env ends after T + 3 steps
-        hold = np.array([-0.08, 2.0])  # about cancels this env's drift (a zero action: 0.4)
         ex = execute_episode(system.env, task, plan, probe_final=asked, hover=lambda s: hold)
         tr = ex["transitions"]
         assert ex["states"].shape == (T + 1, 2) and len(tr.states) == T + kept

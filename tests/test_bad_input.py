@@ -46,6 +46,11 @@ BOX = dict(action_low=(-1.0, -1.0), action_high=(1.0, 1.0))
         (dict(seed=-1), r"seed must be an integer in \[0, 2147483647\]"),
         (dict(use_mpc="yes"), "use_mpc must be true or false"),
         (dict(solved_distance=0.0), "solved_distance"),
+        (dict(delta_rate=1e300), r"delta_rate=1e\+300 .* reach 1e\+869 >= 1"),  # no overflow
+        (dict(delta=0.005), r"delta=0.005 is below delta_min=0.01"),
+        (dict(delta_min=0.9), r"delta=0.3 is below delta_min=0.9"),
+        (dict(beta=2e6), r"beta must be a finite number in \[0, 1e\+06\]"),
+        (dict(beta_after_reached=1e300), r"beta_after_reached must be .* \[0, 1e\+06\]"),
     ],
 )
 def test_agent_settings_refused_up_front(changes, match):
@@ -76,6 +81,7 @@ def test_a_tightening_delta_schedule_is_accepted():
             "--scenario: scenario file 'nope.toml' does not exist",
         ),
         (["rollout", "--scenario", "point_mass"], "--scenario: invalid choice: 'point_mass'"),
+        (["sweep", "--num-cpus", "0"], "--num-cpus: must be an integer >= 1; got 0"),
     ],
 )
 def test_cli_argument_errors(argv, match, capsys):
@@ -95,6 +101,9 @@ def test_cli_argument_errors(argv, match, capsys):
         (["run", "--set", "num_experts=6"], "num_experts must be in 2..5"),
         (["run", "--set", "num_inducing_gating=1000000"], "limit is 1000"),
         (["run", "--set", "beta=nan"], "beta must be a finite number"),
+        (["run", "--set", "terminal_probe=maybe"], r"cannot read 'maybe' as a boolean \(true"),
+        (["run", "--set", "probe_steps=2.5"], "cannot read '2.5' as an integer"),
+        (["solve", "--model", MODEL, "--beta", "1e308"], r"beta must be .* \[0, 1e\+06\]"),
         (["solve", "--model", MODEL, "--target", "1e300", "0"], "target .* outside the domain"),
         (["solve", "--model", MODEL, "--start", "-9", "0"], "start .* outside the domain"),
     ],
@@ -432,3 +441,49 @@ def test_start_refuses_a_directory_that_holds_a_run(tiny_run, tmp_path):
     with pytest.raises(ValueError, match="already holds a run"):
         ModeRLRun.start(AgentSettings(**TINY), run)
     assert (run / "settings.json").read_bytes() == before
+
+
+def test_a_sweep_grid_whose_cells_share_a_directory_is_refused(tmp_path):
+    from moderl_ocp.agent.sweep import run_sweep
+
+    for kw in (dict(seeds=[1, 1], deltas=[0.3]), dict(seeds=[1], deltas=[0.1234567, 0.1234568])):
+        with pytest.raises(ValueError, match="share the run directory 'moderl-d0.123457-s1'|"
+                           "share the run directory 'moderl-d0.3-s1'"):  # fmt: skip
+            run_sweep(**kw, out=tmp_path / "sweep")
+    with pytest.raises(ValueError, match="num_cpus must be None or an integer >= 1; got 0"):
+        run_sweep([1], [0.3], out=tmp_path / "sweep", num_cpus=0)
+    assert not (tmp_path / "sweep").exists()  # refused before anything was written
+
+
+def test_a_resume_cannot_shorten_a_run_or_change_its_scenario(tiny_run, tmp_path):
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    run = _copy(tiny_run, tmp_path / "run")
+    again = ModeRLRun.resume(run, episodes=2)
+    again.run()  # now 2 episodes are done
+    again.close()
+    before = (run / "settings.json").read_bytes()
+    with pytest.raises(ValueError, match="--episodes 1 is fewer than the 2 episodes"):
+        ModeRLRun.resume(run, episodes=1)
+    with pytest.raises(ValueError, match="scenario='tip' cannot be set on resume"):
+        ModeRLRun.resume(run, overrides=["scenario=tip"])
+    assert (run / "settings.json").read_bytes() == before  # nothing rewritten
+
+
+def test_export_force_never_replaces_a_run_directory(tiny_run, tmp_path):
+    from moderl_ocp.export.cli import run_export
+
+    run = _copy(tiny_run, tmp_path / "run")
+    files = sorted(p.relative_to(run) for p in run.rglob("*"))
+    assert run_export(str(run / "snapshots" / "ep_000"), str(run), force=True) == 2
+    assert run_export(str(run / "snapshots" / "ep_000"), str(run / "snapshots"), force=True) == 2
+    assert sorted(p.relative_to(run) for p in run.rglob("*")) == files
+
+
+def test_a_malformed_legacy_region_is_named():
+    from moderl_ocp.envs import World
+
+    noise = dict(noise_mean=((0.0, 0.0), (0.0, 0.0)), noise_var=((1e-3, 1e-3), (1e-3, 1e-3)))
+    for regions in ([[]], [[1.0]], [[1, 5]]):
+        with pytest.raises(ValueError, match=r"World.regions\[0\] must be a region table or"):
+            World(dt=0.2, regions=regions, **noise)

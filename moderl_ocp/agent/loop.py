@@ -211,7 +211,7 @@ class ModeRLRun:
         lock = rundir.lock_existing_run(run_dir)  # every file below is verified when read
         saved, settings = rundir.resumed_settings(settings_path, overrides, episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
-        rundir.warn_kept_model(saved, settings, ckpt)
+        rundir.check_resume(saved, settings, ckpt)
         custom = settings.scenario == CUSTOM_SCENARIO
         check_resume_env(run_dir, settings.scenario, env)
         task = saved_task(run_dir) if custom else None

@@ -229,6 +229,11 @@ def resumed_settings(
     settings = saved.with_overrides(list(overrides or []))
     if episodes is not None:
         settings = settings.replace(episodes=episodes)
+    if settings.scenario != saved.scenario:
+        raise ValueError(
+            f"scenario={settings.scenario!r} cannot be set on resume: the run's data and "
+            f"system are those of {saved.scenario!r} (start a new run for another scenario)"
+        )
     return saved, settings
 
 
@@ -240,12 +245,23 @@ MODEL_FIELDS = (
 )  # fmt: skip
 
 
-def warn_kept_model(saved: Any, settings: Any, checkpoint: Path | None) -> None:
-    """Warn when a resume changes a field that only builds the model while a checkpoint's
-    model exists: the resumed run continues with the checkpoint's model, built with the
-    saved value (a new run, or a resume before the first checkpoint, uses the new one)."""
+def check_resume(saved: Any, settings: Any, checkpoint: Path | None) -> None:
+    """Before a resume changes anything: ValueError when it asks for fewer episodes in total
+    than the checkpoint has completed; a warning when it changes a field that only builds
+    the model while a checkpoint's model exists (the resumed run continues with that
+    model, built with the saved value; a resume before the first checkpoint uses the new
+    one)."""
+    if checkpoint is None:
+        return
+    path = checkpoint / "state.json"
+    completed = check_state(read_json(path), path)["completed_episodes"]  # damage first
+    if settings.episodes < completed:
+        raise ValueError(
+            f"--episodes {settings.episodes} is fewer than the {completed} episodes the run "
+            f"has completed; give a total of at least {completed} (a run is not shortened)"
+        )
     changed = [f for f in MODEL_FIELDS if getattr(saved, f) != getattr(settings, f)]
-    if checkpoint is None or not changed:
+    if not changed:
         return
     new = ", ".join(f"{f}={getattr(settings, f)!r}" for f in changed)
     old = ", ".join(f"{f}={getattr(saved, f)!r}" for f in changed)

@@ -13,6 +13,15 @@ from moderl_ocp.agent.validation import (
 )
 from moderl_ocp.ocp.problem import SCENARIO_STATE_BACKOFF, SCENARIO_STATE_MARGIN
 
+#: how ``--set`` describes what each field type accepts
+_KIND_WORDS = {
+    "bool": "a boolean (true/false, yes/no or 1/0)",
+    "int": "an integer",
+    "float": "a number",
+    "float | None": "a number or none",
+    "int | None": "an integer or none",
+}
+
 
 @dataclass(frozen=True)
 class AgentSettings:
@@ -299,7 +308,9 @@ class AgentSettings:
                 else:
                     value = text
             except ValueError as err:
-                raise ValueError(f"--set {name}: cannot read {text!r} as {kind}") from err
+                raise ValueError(
+                    f"--set {name}: cannot read {text!r} as {_KIND_WORDS.get(str(kind), kind)}"
+                ) from err
             changes[name] = value
         return self.replace(**changes)
 

@@ -22,6 +22,23 @@ def cell_name(settings: AgentSettings) -> str:
     return f"{settings.strategy}-d{settings.delta:g}{sched}-s{settings.seed}{mpc}"
 
 
+def _check_distinct_cells(cells: list[AgentSettings]) -> None:
+    """ValueError when two cells of the grid would share a run directory (a repeated seed,
+    δ or strategy, or two δ equal to the 6 digits of the directory name)."""
+    seen: dict[str, AgentSettings] = {}
+    for c in cells:
+        name = cell_name(c)
+        if name in seen:
+            o = seen[name]
+            raise ValueError(
+                f"two cells of the sweep grid share the run directory {name!r}: (strategy "
+                f"{o.strategy!r}, delta {o.delta!r}, seed {o.seed}) and ({c.strategy!r}, "
+                f"{c.delta!r}, {c.seed}); give each seed, delta and strategy once (deltas "
+                "must differ in their first 6 significant digits)"
+            )
+        seen[name] = c
+
+
 def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
     """Run (or resume) one cell to completion; returns its metrics. Executed in a Ray worker."""
     import moderl_ocp  # noqa: F401  (environment variables before TensorFlow)
@@ -120,6 +137,10 @@ def run_sweep(
     ]  # validates every cell before any work starts
     if not cells:
         raise ValueError("the sweep grid is empty: give at least one seed, delta and strategy")
+    _check_distinct_cells(cells)
+    if num_cpus is not None and (isinstance(num_cpus, bool) or not isinstance(num_cpus, int)
+                                 or num_cpus < 1):  # fmt: skip
+        raise ValueError(f"num_cpus must be None or an integer >= 1; got {num_cpus!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_existing_cells(out, cells)

@@ -12,6 +12,7 @@ from dataclasses import fields
 from typing import Any
 
 from moderl_ocp.checks import (
+    MAX_BETA,
     MAX_INDUCING,
     MAX_INITIAL_TRAJECTORIES,
     MAX_SEED,
@@ -37,9 +38,9 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
     "delta": (0.0, 1.0, True, True),
     "delta_min": (0.0, 1.0, True, True),
     "delta_rate": (0.0, None, True, False),
-    "beta": (0.0, None, False, False),
+    "beta": (0.0, MAX_BETA, False, False),
     "beta_rate": (0.0, None, True, False),
-    "beta_after_reached": (0.0, None, False, False),
+    "beta_after_reached": (0.0, MAX_BETA, False, False),
     "solved_distance": (0.0, None, True, False),
     "gating_lengthscale": (0.0, None, True, False),
     "gating_variance": (0.0, 100.0, True, False),
@@ -161,6 +162,13 @@ def check_combinations(s: Any) -> None:
             )
 
 
+def _exp_text(log_value: float) -> str:
+    """exp(log_value) as text, without overflowing (e.g. ``1e+600``)."""
+    if log_value < 700:
+        return f"{math.exp(log_value):.4g}"
+    return f"1e+{log_value / math.log(10):.0f}"
+
+
 def _last_exponent(episodes: int, steps: int) -> float:
     return (episodes - 1) / steps
 
@@ -175,6 +183,11 @@ def check_agent_settings(s: Any) -> None:
             low=1,
             why="episodes per decay step of the schedule",
         )
+    if s.delta < s.delta_min:
+        raise ValueError(
+            f"AgentSettings.delta={s.delta!r} is below delta_min={s.delta_min!r}, the floor "
+            "of the δ schedule (every episode would plan at delta_min): lower delta_min too"
+        )
     # δ_i = max(δ_min, δ0 · rate^(i / steps)) for i = 0 .. episodes-1 must stay in (0, 1):
     # only a growing schedule (rate > 1) can leave it, at the last episode.
     if s.delta_rate > 1:
@@ -185,7 +198,7 @@ def check_agent_settings(s: Any) -> None:
             i_bad = math.ceil(-math.log(s.delta) / math.log(s.delta_rate) * s.delta_steps)
             raise ValueError(
                 f"AgentSettings.delta_rate={s.delta_rate!r} makes the δ schedule δ0·rate^(i/"
-                f"{s.delta_steps}) reach {min(math.exp(log_last), math.inf):.4g} >= 1 by episode "
+                f"{s.delta_steps}) reach {_exp_text(log_last)} >= 1 by episode "
                 f"{i_bad} of {s.episodes}; δ must stay in (0, 1) for every episode: use a "
                 "delta_rate <= 1 (tightening) or fewer episodes"
             )

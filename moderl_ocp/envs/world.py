@@ -94,6 +94,18 @@ class World:
         )
 
 
+def _legacy_region(r, where: str) -> ModeRegion:
+    """A ``[mode, vertices]`` pair as a :class:`ModeRegion`, or a ValueError naming it."""
+    if len(r) != 2 or not isinstance(r[1], list | tuple):
+        raise ValueError(
+            f"{where} must be a region table or a [mode, vertices] pair; got {list(r)!r}"
+        )
+    try:
+        return ModeRegion(r[0], tuple(r[1]))
+    except TypeError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
 def check_world_fields(obj, owner: str, noise_dim: int | None = None) -> None:
     """Validate and normalise the world fields of ``obj`` (a World or a Scenario) in place;
     ValueErrors name ``owner.field``."""
@@ -109,7 +121,7 @@ def check_world_fields(obj, owner: str, noise_dim: int | None = None) -> None:
         r
         if isinstance(r, ModeRegion | BoxRegion | BallRegion | PredicateRegion)
         else (
-            ModeRegion(int(r[0]), tuple(r[1]))  # legacy (mode, vertices) pair
+            _legacy_region(r, f"{owner}.regions[{i}]")  # (mode, vertices) pair
             if isinstance(r, list | tuple)
             else region_from_dict(r, f"{owner}.regions[{i}]")
         )

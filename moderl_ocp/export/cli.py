@@ -32,6 +32,12 @@ def run_export(model_dir: str, out_dir: str, force: bool = False) -> int:
     if out.is_dir() and any(out.iterdir()) and not force:
         logger.error("--out %s already exists; pass --force to replace it", out)
         return 2
+    if out.is_dir() and force and _holds_more_than_an_export(out, src):
+        logger.error(
+            "--out %s holds a ModeRL run or the model being exported (%s); --force replaces "
+            "only a previous export: choose another --out", out, src,
+        )  # fmt: skip
+        return 2
     try:
         if (src / SNAPSHOT_META).is_file():
             snap = load_snapshot(src)
@@ -46,3 +52,13 @@ def run_export(model_dir: str, out_dir: str, force: bool = False) -> int:
         return 1
     logger.info("exported %s to %s", src, out)
     return 0
+
+
+def _holds_more_than_an_export(out: Path, src: Path) -> bool:
+    """Whether replacing ``out`` would delete more than an earlier export: a run
+    directory (``settings.json``, a checkpoint or ``metrics.jsonl``) or a directory that
+    contains ``src`` (exporting a snapshot onto its own directory is allowed)."""
+    if any((out / name).exists() for name in ("settings.json", "checkpoint", "metrics.jsonl")):
+        return True
+    out_r, src_r = out.resolve(), src.resolve()
+    return out_r != src_r and out_r in src_r.parents

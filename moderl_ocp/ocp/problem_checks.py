@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from moderl_ocp.checks import (
+    MAX_BETA,
     MAX_HORIZON,
     finite_number,
     finite_vector,
@@ -59,13 +60,13 @@ def validate_delta(delta: Any) -> float:
 
 
 def validate_beta(beta: Any) -> float:
-    """β as a float, or a ValueError unless β ≥ 0 and finite."""
+    """β as a float, or a ValueError unless 0 ≤ β ≤ ``MAX_BETA``."""
     try:
         b = float(beta)
     except (TypeError, ValueError) as err:
-        raise TypeError(f"beta must be a number >= 0; got {beta!r}") from err
-    if not (math.isfinite(b) and b >= 0.0):
-        raise ValueError(f"beta must be a finite number >= 0; got {beta!r}")
+        raise TypeError(f"beta must be a number in [0, {MAX_BETA:g}]; got {beta!r}") from err
+    if not (math.isfinite(b) and 0.0 <= b <= MAX_BETA):
+        raise ValueError(f"beta must be a finite number in [0, {MAX_BETA:g}]; got {beta!r}")
     return b
 
 
