@@ -34,6 +34,10 @@ start, learned from the first retraining after any arrival at the target, or fro
 its lengthscales only (the variance kept), or learned from the first retraining after an
 episode the agent itself judged to have left the desired mode."""
 
+EXPLORE_TARGETS: tuple[str, ...] = ("target", "frontier")
+"""What an exploring plan (β > 0) steers to: the task's target, or the frontier point of an
+optimistic route to it (the first of its states outside the 1 − δ region)."""
+
 EXPLOIT_STARTS: tuple[str, ...] = ("previous", "both")
 """Where an exploit-phase plan starts: the last plan, or both it and the §5.1 warm start."""
 

@@ -306,3 +306,39 @@ def test_exploit_plans_from_both_starts_keep_the_better_one():
     assert fresh.objective < from_last.objective - 10.0  # two different local optima
     assert both.objective == pytest.approx(fresh.objective, rel=1e-9)
     np.testing.assert_allclose(both.actions, fresh.actions, atol=1e-8)
+
+
+def test_frontier_target_steers_exploring_plans_to_where_the_optimistic_route_leaves():
+    """``explore_target="frontier"``: an exploring plan (β > 0) and its MPC steer to the
+    first state of the optimistic route (greedy, level ``frontier_level``) below 1 − δ,
+    computed here independently from a greedy_constrained plan at that level; an exploit
+    plan (β = 0) steers to the task's target."""
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.testing.models import synthetic_snapshot
+
+    snap, task = synthetic_snapshot(), paper_scenario()
+    settings = AgentSettings(explore_target="frontier", progress=False)
+    planner = Planner(task, settings)
+    plan = planner.plan(snap, beta=10.0, delta=0.3)
+    route = Planner(task, AgentSettings(strategy="greedy_constrained", progress=False)).plan(
+        snap, beta=0.0, delta=1 - settings.frontier_level
+    )
+    assert route.success and plan.success and plan.target is not None
+    below = np.nonzero(route.mode_probs[1:] < 0.7 - 1e-6)[0]
+    assert len(below) > 0  # the route leaves the 0.7 region of this model
+    np.testing.assert_allclose(plan.target, route.means[1 + below[0]], atol=1e-5)
+    assert min(route.mode_probs) >= settings.frontier_level - 1e-6
+    # the plan steers to it (its problem's target), and ends by it, not by the task's target
+    np.testing.assert_allclose(planner._last[1].problem.target, plan.target)
+    end = plan.means[-1]
+    gap = float(np.linalg.norm(end - np.asarray(plan.target)))
+    assert gap < 0.5 * float(np.linalg.norm(end - np.asarray(task.target)))
+    mpc = planner.mpc_policy(snap, plan, beta=10.0, delta=0.3)
+    np.testing.assert_allclose(mpc.problem.target, plan.target)
+    assert planner.plan(snap, beta=0.0, delta=0.3).target is None  # exploiting: the target
+    with pytest.raises(ValueError, match=r"frontier_level=0.75 must lie below .* 0.7"):
+        AgentSettings(explore_target="frontier", frontier_level=0.75)
+    with pytest.raises(ValueError, match="explore_target"):
+        AgentSettings(explore_target="edge")

@@ -174,6 +174,7 @@ def episode_metrics(
         "solver_success": bool(plan.success),
         "iterations": int(plan.iterations),
         "plan_warm_start": plan.warm_start,
+        "plan_target": None if plan.target is None else list(plan.target),
         "train_status": train_status,
         "dataset_size": dataset_size,
         "steps": int(len(ex["actions"])),

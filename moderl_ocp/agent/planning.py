@@ -33,6 +33,8 @@ class Plan:
         objective: the solver's objective at the plan (cost − β · entropy).
         warm_start: where the kept solve started (``OCPResult.warm_start``: ``given`` for
             the last plan, else the §5.1 warm start's source).
+        target: the state the plan steered to when it was not the task's target (the
+            frontier point of ``explore_target="frontier"``), else None.
     """
 
     actions: np.ndarray
@@ -48,6 +50,7 @@ class Plan:
     summed_risk: float = float("nan")
     warm_start: str = ""
     objective: float = float("nan")
+    target: tuple[float, ...] | None = None
 
 
 class Planner:
@@ -58,18 +61,21 @@ class Planner:
         self.settings = settings
         self._last: tuple[object, object] | None = None  # (snapshot, its optimizer)
 
-    def _problem(self, beta: float, delta: float, margin: float | None = None):
+    def _problem(self, beta: float, delta: float, margin: float | None = None, **changes):
         from moderl_ocp.ocp import OCPProblem
 
         margin = self.settings.mode_margin if margin is None else margin
-        return OCPProblem.from_scenario(
-            self.scenario, strategy=self.settings.strategy, delta=delta, beta=beta,
-            risk=self.settings.risk, mode_probability=self.settings.mode_probability,
+        kw = dict(
+            strategy=self.settings.strategy, delta=delta, beta=beta, risk=self.settings.risk,
+            mode_probability=self.settings.mode_probability,
             state_margin=self.settings.state_margin, state_backoff=self.settings.state_backoff,
             terminal_delta=self.settings.terminal_delta, mode_margin=margin,
         )  # fmt: skip
+        return OCPProblem.from_scenario(self.scenario, **{**kw, **changes})
 
-    def _optimizer(self, snapshot, beta: float, delta: float, margin: float | None = None):
+    def _optimizer(
+        self, snapshot, beta: float, delta: float, margin: float | None = None, **changes
+    ):
         from moderl_ocp.ocp import ModelFunctions, TrajectoryOptimizer
 
         model = ModelFunctions.from_snapshot(
@@ -77,7 +83,30 @@ class Planner:
             mode_probability=self.settings.mode_probability,
             pessimism=self.settings.mode_pessimism,
         )
-        return TrajectoryOptimizer(model, self._problem(beta, delta, margin))
+        return TrajectoryOptimizer(model, self._problem(beta, delta, margin, **changes))
+
+    def frontier_target(self, snapshot, delta: float, margin: float | None = None):
+        """``explore_target="frontier"``: the first state of the optimistic route to the
+        target (greedy, per-step level ``frontier_level``) whose mode probability is below
+        the episode's level 1 − δ; None when the whole route is above it or its solve
+        fails (then the plan steers to the target)."""
+        from moderl_ocp.ocp.problem import constraint_level
+
+        opt = self._optimizer(
+            snapshot, 0.0, 1.0 - self.settings.frontier_level, margin,
+            strategy="greedy_constrained", risk="per_step", terminal_delta=None,
+        )  # fmt: skip
+        route = opt.solve(probability_level=self._recovery_level(opt, opt.problem.delta))
+        if not route.success:
+            log.info("the optimistic route failed (%s): steering to the target", route.status)
+            return None
+        level = constraint_level(delta, opt.problem.horizon, self.settings.risk)
+        outside = np.nonzero(np.asarray(route.mode_probs)[1:] < level - 1e-6)[0]
+        if len(outside) == 0:
+            return None
+        goal = np.asarray(route.means)[1 + outside[0]]
+        log.info("frontier target %s (step %d of the optimistic route)", goal, 1 + outside[0])
+        return tuple(float(x) for x in goal)
 
     def plan(
         self,
@@ -100,7 +129,11 @@ class Planner:
         warm start is tried too and the better result is kept (feasible first, then
         successful, then lower objective).
         """
-        opt = self._optimizer(snapshot, beta, delta, margin)
+        target = None
+        if self.settings.explore_target == "frontier" and beta > 0:
+            target = self.frontier_target(snapshot, delta, margin)
+        changes = {} if target is None else {"target": target}
+        opt = self._optimizer(snapshot, beta, delta, margin, **changes)
         self._last = (snapshot, opt)
         tol = 1e-4
         kw = {"risk_budget": risk_budget, "probability_level": self._recovery_level(opt, delta)}
@@ -132,6 +165,7 @@ class Planner:
             iterations=int(result.iterations), entropy=float(result.entropy),
             max_violation=float(result.max_violation), summed_risk=float(result.summed_risk),
             warm_start=str(result.warm_start), objective=float(result.objective),
+            target=target,
         )  # fmt: skip
 
     @staticmethod

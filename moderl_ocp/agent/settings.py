@@ -137,6 +137,17 @@ class AgentSettings:
             (``exploit_model="success"``) keeps its own plan. Without ``exploit_after`` there
             is no exploit phase and this has no effect. The episode's ``iterations`` are the
             kept solve's, its ``solve_time_s`` counts both.
+        explore_target: what exploring plans (β > 0) steer to: ``"target"`` (the task's;
+            the paper) or ``"frontier"``. With ``frontier`` the planner first solves an
+            optimistic route to the target (greedy, every state at Pr(α = k*) ≥
+            ``frontier_level``: it avoids what the model believes turbulent, not what it
+            has not seen), and the episode's plan and MPC steer to the route's first state
+            below the episode's level 1 − δ, where the route leaves the known region.
+            When the whole route is known (or the optimistic solve fails) they steer to
+            the target.
+        frontier_level: the optimistic route's level (default 0.5 − 10⁻³: unexplored
+            states, at the gating prior ½, pass; states the model believes turbulent do
+            not). Must lie below 1 − δ.
         exploit_margin: the mode margin r of the exploit phase (None: ``mode_margin``). The
             way is known by then, so a wider berth around the boundary costs little; it
             needs ``mode_probability="integrated"`` when > 0.
@@ -189,6 +200,8 @@ class AgentSettings:
     exploit_margin: float | None = None
     exploit_model: str = "latest"
     exploit_starts: str = "previous"
+    explore_target: str = "target"
+    frontier_level: float = 0.499
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
     progress: bool = True

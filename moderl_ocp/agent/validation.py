@@ -25,6 +25,7 @@ from moderl_ocp.words import (
     EXPLOIT_AFTER,
     EXPLOIT_MODELS,
     EXPLOIT_STARTS,
+    EXPLORE_TARGETS,
     GATING_KERNELS,
     HORIZON_MODES,
     MODE_PROBABILITY_VARIANTS,
@@ -51,6 +52,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
     "terminal_delta": (0.0, 1.0, True, True),
     "exploit_delta": (0.0, 1.0, True, True),
     "exploit_margin": (0.0, 10.0, False, False),
+    "frontier_level": (0.0, 1.0, True, True),
 }
 #: field -> the smallest accepted value of the integer fields not checked with a reason below
 _INTEGERS: dict[str, int] = {
@@ -65,6 +67,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "risk": RISKS,
     "exploit_model": EXPLOIT_MODELS,
     "exploit_starts": EXPLOIT_STARTS,
+    "explore_target": EXPLORE_TARGETS,
     "gating_kernel": GATING_KERNELS,
 }
 
@@ -154,6 +157,12 @@ def check_combinations(s: Any) -> None:
                 "exploit_after ('reached' or 'success'); got exploit_after=None (no exploit "
                 "phase: these would do nothing)"
             )
+    if s.explore_target == "frontier" and s.frontier_level >= 1 - s.delta:
+        raise ValueError(
+            f"AgentSettings.frontier_level={s.frontier_level!r} must lie below the level "
+            f"1 - delta = {1 - s.delta:.4g}: the optimistic route must be allowed where the "
+            "episode's plan is not"
+        )
     for name in ("mode_pessimism", "gating_prior_mean"):
         if getattr(s, name) != 0 and s.num_experts != 2:
             raise ValueError(
