@@ -39,7 +39,7 @@ def test_delta_schedule_tightens_and_is_clipped():
     [
         ("delta", 1.0, r"AgentSettings.delta must be a finite number in \(0, 1\); got 1.0"),
         ("delta", 0.0, r"delta must be a finite number in \(0, 1\); got 0.0"),
-        ("beta", -1.0, "beta must be a finite number >= 0; got -1.0"),
+        ("beta", -1.0, r"beta must be a finite number in \[0, 1e\+06\]; got -1.0"),
         ("exploit_after", "x", r"exploit_after must be None or one of \['success', 'reached'\]"),
         ("stop_after_success", -1, "stop_after_success must be an integer >= 0; got -1"),
         ("strategy", "random", "strategy must be one of"),
