@@ -104,6 +104,8 @@ def test_cli_argument_errors(argv, match, capsys):
         (["run", "--set", "terminal_probe=maybe"], r"cannot read 'maybe' as a boolean \(true"),
         (["run", "--set", "probe_steps=2.5"], "cannot read '2.5' as an integer"),
         (["solve", "--model", MODEL, "--beta", "1e308"], r"beta must be .* \[0, 1e\+06\]"),
+        (["plot", "/no/such/run"], "run directory /no/such/run does not exist"),
+        (["plot", __file__], "is not a directory"),
         (["solve", "--model", MODEL, "--target", "1e300", "0"], "target .* outside the domain"),
         (["solve", "--model", MODEL, "--start", "-9", "0"], "start .* outside the domain"),
     ],

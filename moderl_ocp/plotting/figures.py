@@ -231,6 +231,9 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     from moderl_ocp.runfiles import read_metrics, run_task
 
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        what = "is not a directory" if run_dir.exists() else "does not exist"
+        raise ValueError(f"run directory {run_dir} {what}: give a directory written by `run`")
     out = run_dir / "figures"
     metrics = read_metrics(run_dir)
     written = save_figure(plot_episode_panels(run_dir, episodes), out / "fig2_episodes")
