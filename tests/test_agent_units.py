@@ -367,23 +367,29 @@ def test_lengthscales_only_gating_keeps_every_variance_with_three_modes():
     assert all(k.variance.trainable for k in kernels)
 
 
+def _holding_plan(T: int):
+    """A (T, 2) plan of actions that about cancel the paper task's drift, so it stays put."""
+    from moderl_ocp.agent.planning import Plan
+
+    return Plan(
+        actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
+        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
+        success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
+    )  # fmt: skip
+
+
 def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
     """``probe_steps`` n: n probe actions from s_T, each kept as a transition chained to the
     next (s' of one is s of the next), none in the episode's states; the env of the run
     allows exactly T + n steps, so asking for more stops at the env's end."""
     from moderl_ocp.agent.episode import execute_episode
-    from moderl_ocp.agent.planning import Plan
     from moderl_ocp.agent.system import build_system
 
     settings = AgentSettings(terminal_probe=True, probe_steps=3, progress=False)
     system = build_system("paper", settings.probe_count)
     task, T = system.task, system.task.horizon
     system.env.reset(seed=0)
-    plan = Plan(
-        actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
-        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
-        success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
-    )  # fmt: skip
+    plan = _holding_plan(T)
     hold = np.array([-0.08, 2.0])  # about cancels this env's drift (a zero action: 0.4)
     for asked, kept in ((3, 3), (5, 3)):  # the env ends after T + 3 steps
         ex = execute_episode(system.env, task, plan, probe_final=asked, hover=lambda s: hold)
@@ -421,7 +427,6 @@ def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     the episode a violating one."""
     from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
     from moderl_ocp.agent.hover import hover_action
-    from moderl_ocp.agent.planning import Plan
     from moderl_ocp.agent.system import build_system
 
     B, c = np.array([[0.2, 0.05], [0.0, 0.2]]), np.array([0.03, -0.4])
@@ -435,11 +440,7 @@ def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     hover = probe_hover(settings, model, system.task)
     T = system.task.horizon
     system.env.reset(seed=0)
-    plan = Plan(
-        actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
-        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
-        success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
-    )  # fmt: skip
+    plan = _holding_plan(T)
     ex = execute_episode(system.env, system.task, plan, probe_final=3, hover=hover)
     np.testing.assert_allclose(ex["transitions"].actions[T:], np.tile(a, (3, 1)))
     assert ex["dwell_modes"].shape == (2,)
