@@ -74,34 +74,40 @@ class Planner:
         return OCPProblem.from_scenario(self.scenario, **{**kw, **changes})
 
     def _optimizer(
-        self, snapshot, beta: float, delta: float, margin: float | None = None, **changes
-    ):
+        self, snapshot, beta: float, delta: float, margin: float | None = None,
+        pessimism: float | None = None, **changes,
+    ):  # fmt: skip
         from moderl_ocp.ocp import ModelFunctions, TrajectoryOptimizer
 
         model = ModelFunctions.from_snapshot(
             snapshot,
             mode_probability=self.settings.mode_probability,
-            pessimism=self.settings.mode_pessimism,
+            pessimism=self.settings.mode_pessimism if pessimism is None else pessimism,
         )
         return TrajectoryOptimizer(model, self._problem(beta, delta, margin, **changes))
 
     def frontier_target(self, snapshot, delta: float, margin: float | None = None):
         """``explore_target="frontier"``: the first state of the optimistic route to the
-        target (greedy, per-step level ``frontier_level``) whose mode probability is below
-        the episode's level 1 − δ; None when the whole route is above it or its solve
-        fails (then the plan steers to the target)."""
+        target whose mode probability, under the episode's model and margin, is below the
+        episode's level 1 − δ; None when the whole route is above it or the route's solve
+        fails (then the plan steers to the target). The route is greedy, with every state
+        at Φ((μ_h + κ σ_h)/√(1 + σ²_h)) ≥ ``frontier_level`` (κ = ``frontier_optimism``):
+        it passes what the data do not pin down and avoids what they show turbulent."""
         from moderl_ocp.ocp.problem import constraint_level
 
+        s = self.settings
         opt = self._optimizer(
-            snapshot, 0.0, 1.0 - self.settings.frontier_level, margin,
+            snapshot, 0.0, 1.0 - s.frontier_level, margin, pessimism=-s.frontier_optimism,
             strategy="greedy_constrained", risk="per_step", terminal_delta=None,
         )  # fmt: skip
         route = opt.solve(probability_level=self._recovery_level(opt, opt.problem.delta))
         if not route.success:
             log.info("the optimistic route failed (%s): steering to the target", route.status)
             return None
-        level = constraint_level(delta, opt.problem.horizon, self.settings.risk)
-        outside = np.nonzero(np.asarray(route.mode_probs)[1:] < level - 1e-6)[0]
+        explore = self._optimizer(snapshot, 0.0, delta, margin)
+        probs = np.asarray(explore.evaluate(route.actions)["mode_probs"])
+        level = constraint_level(delta, explore.problem.horizon, s.risk)
+        outside = np.nonzero(probs[1:] < level - 1e-6)[0]
         if len(outside) == 0:
             return None
         goal = np.asarray(route.means)[1 + outside[0]]
