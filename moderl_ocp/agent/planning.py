@@ -91,13 +91,13 @@ class Planner:
         target whose mode probability, under the episode's model and margin, is below the
         episode's level 1 − δ; None when the whole route is above it or the route's solve
         fails (then the plan steers to the target). The route is greedy, with every state
-        at Φ((μ_h + κ σ_h)/√(1 + σ²_h)) ≥ ``frontier_level`` (κ = ``frontier_optimism``):
-        it passes what the data do not pin down and avoids what they show turbulent."""
+        at Pr(α = k*) ≥ ``frontier_level``: it passes unexplored states (at the prior ½)
+        and avoids what the model believes turbulent."""
         from moderl_ocp.ocp.problem import constraint_level
 
         s = self.settings
         opt = self._optimizer(
-            snapshot, 0.0, 1.0 - s.frontier_level, margin, pessimism=-s.frontier_optimism,
+            snapshot, 0.0, 1.0 - s.frontier_level, margin, pessimism=0.0,
             strategy="greedy_constrained", risk="per_step", terminal_delta=None,
         )  # fmt: skip
         route = opt.solve(probability_level=self._recovery_level(opt, opt.problem.delta))

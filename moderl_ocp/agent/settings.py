@@ -139,9 +139,9 @@ class AgentSettings:
             kept solve's, its ``solve_time_s`` counts both.
         explore_target: what exploring plans (β > 0) steer to: ``"target"`` (the task's;
             the paper) or ``"frontier"``. With ``frontier`` the planner first solves an
-            optimistic route to the target (greedy, every state at Φ((μ_h + κ σ_h)/√(1 +
-            σ²_h)) ≥ ``frontier_level`` with κ = ``frontier_optimism``: it passes what the
-            data do not pin down and avoids what they show turbulent), and the episode's
+            optimistic route to the target (greedy, every state at Pr(α = k*) ≥
+            ``frontier_level``: it passes unexplored states and avoids what the model
+            believes turbulent), and the episode's
             plan and MPC steer to the route's first state below the episode's level 1 − δ
             (under the episode's own model), where the route leaves the known region.
             When the whole route is known (or the optimistic solve fails) they steer to
@@ -149,8 +149,6 @@ class AgentSettings:
         frontier_level: the optimistic route's level (default 0.499: unexplored states,
             at the gating prior ½, pass; states the model believes turbulent do not). Must
             lie below 1 − δ.
-        frontier_optimism: κ ≥ 0 of the optimistic route (default 0: the probability
-            itself; with κ > 0 states whose turbulence the data do not pin down pass too).
         exploit_margin: the mode margin r of the exploit phase (None: ``mode_margin``). The
             way is known by then, so a wider berth around the boundary costs little; it
             needs ``mode_probability="integrated"`` when > 0.
@@ -205,7 +203,6 @@ class AgentSettings:
     exploit_starts: str = "previous"
     explore_target: str = "target"
     frontier_level: float = 0.499
-    frontier_optimism: float = 0.0
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
     progress: bool = True

@@ -53,7 +53,6 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
     "exploit_delta": (0.0, 1.0, True, True),
     "exploit_margin": (0.0, 10.0, False, False),
     "frontier_level": (0.0, 1.0, True, True),
-    "frontier_optimism": (0.0, 10.0, False, False),
 }
 #: field -> the smallest accepted value of the integer fields not checked with a reason below
 _INTEGERS: dict[str, int] = {
