@@ -145,6 +145,19 @@ done
 $BIN/moderl-ocp sweep --scenario obstacle --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
   $MARGIN $REPEAT --set gating_kernel=learned_after_violation \
   --out runs/s9-screen-obstacle-d0.1-learned_after_violation
+# δ = 0.1 with the dwell and a larger gating variance: the obstacle row (5 seeds), the tip
+# screen, and the frontier-target screens (tip and paper seeds 1-2, obstacle seeds 3-4)
+DWELL="--set probe_steps=4 --set gating_variance=4"
+$BIN/moderl-ocp sweep --scenario obstacle --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+  $MARGIN $REPEAT $DWELL --out runs/s9-obstacle-d0.1-dwell-variance4
+$BIN/moderl-ocp sweep --scenario tip --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+  $MARGIN $REPEAT $DWELL --out runs/s9-screen-tip-d0.1-dwell-variance4
+for SC in tip paper obstacle; do
+  SEEDS_F="1 2"; [ "$SC" = obstacle ] && SEEDS_F="3 4"
+  $BIN/moderl-ocp sweep --scenario $SC --seeds $SEEDS_F --delta 0.1 $SAFE $EXPLOIT \
+    --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL --set explore_target=frontier \
+    --out runs/s9-screen-$SC-d0.1-dwell-variance4-frontier
+done
 # The earlier rows (episode risk, joint, the terminal probe), on the planner of their time
 EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success"
