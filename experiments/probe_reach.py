@@ -1,7 +1,7 @@
 """How far beyond the final state s_T the 1 − δ contour reaches, with more observations at s_T.
 
-The run's checkpoint model is trained again on its data with the last episode's terminal
-probe transition (the last one of the data) repeated n more times, the gating kernel
+The run's checkpoint model is trained again on its data with the last episode's first
+terminal probe transition (the one from s_T) repeated n more times, the gating kernel
 fixed as in the run. For each n it prints the gating latent at s_T and, along 8 compass
 directions from s_T, the distance at which Pr(α = k*) first falls below the level: what a
 dwell of ``probe_steps`` = n + 1 adds where the plan meets the frontier::
@@ -35,7 +35,8 @@ def main() -> None:
     if not settings.terminal_probe:
         raise SystemExit(f"{a.run} ran without terminal_probe: its last transition is no probe")
     data = rundir.read_transitions(a.run / "checkpoint" / "data.npz")
-    s_T = data.states[-1]
+    first_probe = len(data) - settings.probe_count  # the probes come last, s_T's first
+    s_T = data.states[first_probe]
     angles = np.linspace(0, 360, 8, endpoint=False)
     dirs = np.stack([np.cos(np.radians(angles)), np.sin(np.radians(angles))], axis=1)
     dist = np.linspace(0.0, 1.0, 41)
@@ -45,7 +46,7 @@ def main() -> None:
               " / ".join(f"{x:.0f}°" for x in angles) + " |\n|---|---|---|---|\n")  # fmt: skip
     for n in a.copies:
         model = load(a.run / "checkpoint" / "model")
-        rows = slice(len(data) - 1, len(data))
+        rows = slice(first_probe, first_probe + 1)
         extra = Transitions(
             np.repeat(data.states[rows], n, 0), np.repeat(data.actions[rows], n, 0),
             np.repeat(data.next_states[rows], n, 0),

@@ -434,6 +434,9 @@ def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     low, high = np.array([-7.0, -5.5]), np.array([7.0, 5.5])
     a = hover_action(model, np.zeros(2), low, high)
     np.testing.assert_allclose(a, -np.linalg.solve(B, c), atol=0.02)
+    off = _LinearDrift(np.eye(2), np.array([-3.0, -3.0]))  # a box away from 0: optimum (3, 3)
+    np.testing.assert_allclose(hover_action(off, np.zeros(2), np.zeros(2), np.full(2, 4.0)),
+                               [3.0, 3.0], atol=0.02)  # fmt: skip
     settings = AgentSettings(terminal_probe=True, probe_steps=3, progress=False)
     system = build_system("paper", settings.probe_count)
     assert probe_hover(AgentSettings(terminal_probe=True), model, system.task) is None

@@ -51,6 +51,7 @@ BOX = dict(action_low=(-1.0, -1.0), action_high=(1.0, 1.0))
         (dict(delta_min=0.9), r"delta=0.3 is below delta_min=0.9"),
         (dict(beta=2e6), r"beta must be a finite number in \[0, 1e\+06\]"),
         (dict(beta_after_reached=1e300), r"beta_after_reached must be .* \[0, 1e\+06\]"),
+        (dict(beta=10, beta_rate=10, beta_steps=1, episodes=8), "β schedule exceed 1e\\+06"),
     ],
 )
 def test_agent_settings_refused_up_front(changes, match):
@@ -479,6 +480,8 @@ def test_export_force_never_replaces_a_run_directory(tiny_run, tmp_path):
     files = sorted(p.relative_to(run) for p in run.rglob("*"))
     assert run_export(str(run / "snapshots" / "ep_000"), str(run), force=True) == 2
     assert run_export(str(run / "snapshots" / "ep_000"), str(run / "snapshots"), force=True) == 2
+    model = run / "checkpoint" / "model"  # a dynamics save exported onto itself
+    assert run_export(str(model), str(model), force=True) == 2
     assert sorted(p.relative_to(run) for p in run.rglob("*")) == files
 
 
@@ -489,3 +492,26 @@ def test_a_malformed_legacy_region_is_named():
     for regions in ([[]], [[1.0]], [[1, 5]]):
         with pytest.raises(ValueError, match=r"World.regions\[0\] must be a region table or"):
             World(dt=0.2, regions=regions, **noise)
+    with pytest.raises(ValueError, match=r"World.regions\[0\]: ModeRegion"):
+        World(dt=0.2, regions=[[1, [[0, 0], [1, 1]]]], **noise)  # two vertices only
+    tri = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+    assert World(dt=0.2, regions=[[1.0, tri]], **noise).regions[0].mode == 1  # as before
+
+
+def test_a_sweep_checks_its_settings_at_the_grid_delta_and_reads_old_cells(tmp_path, capsys):
+    """The sweep's shared settings are checked at the grid's δ (not the default 0.3), and a
+    cell written before a field existed is compared with that field's default."""
+    import json
+
+    from moderl_ocp.agent.sweep import _check_existing_cells, cell_name
+
+    argv = ["sweep", "--delta", "0.6", "--set", "delta_min=0.5", "--seeds", "1", "1"]
+    assert main(argv + ["--out", str(tmp_path / "s")]) == 2
+    assert "share the run directory" in capsys.readouterr().err  # past the δ checks
+    cell = AgentSettings(delta=0.3, seed=1, progress=False)
+    old = {k: v for k, v in cell.to_dict().items() if k not in ("probe_steps", "explore_target")}
+    (tmp_path / "o" / cell_name(cell)).mkdir(parents=True)
+    (tmp_path / "o" / cell_name(cell) / "settings.json").write_text(json.dumps(old))
+    _check_existing_cells(tmp_path / "o", [cell])  # the same settings: accepted
+    with pytest.raises(ValueError, match=r"other settings \(probe_steps, terminal_probe\)"):
+        _check_existing_cells(tmp_path / "o", [cell.replace(terminal_probe=True, probe_steps=2)])

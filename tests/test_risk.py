@@ -338,6 +338,8 @@ def test_frontier_target_steers_exploring_plans_to_where_the_optimistic_route_le
     mpc = planner.mpc_policy(snap, plan, beta=10.0, delta=0.3)
     np.testing.assert_allclose(mpc.problem.target, plan.target)
     assert planner.plan(snap, beta=0.0, delta=0.3).target is None  # exploiting: the target
+    # an episode level (0.4) below the route's: the whole route is known, so the target
+    assert planner.plan(snap, beta=10.0, delta=0.6).target is None
     with pytest.raises(ValueError, match=r"frontier_level=0.75 must lie below .* 0.7"):
         AgentSettings(explore_target="frontier", frontier_level=0.75)
     with pytest.raises(ValueError, match="explore_target"):

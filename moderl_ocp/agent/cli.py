@@ -133,8 +133,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     """``moderl-ocp sweep``."""
     from moderl_ocp.agent.sweep import run_sweep
 
-    base = AgentSettings(scenario=args.scenario, episodes=args.episodes, use_mpc=args.mpc)
-    base = base.with_overrides(args.overrides)
+    base = AgentSettings(  # at the grid's δ, so that δ-dependent checks see a real cell
+        scenario=args.scenario, episodes=args.episodes, use_mpc=args.mpc, delta=args.delta[0]
+    ).with_overrides(args.overrides)
     md = run_sweep(
         args.seeds, args.delta, args.strategy, base=base, out=args.out,
         address=args.address, num_cpus=args.num_cpus,

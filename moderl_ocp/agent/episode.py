@@ -81,12 +81,13 @@ def execute_episode(
     transitions = _transitions(states_arr, actions, next_states, modes, probes)
     if probes:
         mpc_record["probe_state"] = np.asarray(probes[-1][2])
+        mpc_record["dwell_modes"] = np.array([p[3] for p in probes[1:]], dtype=int)
     return {
         "states": states_arr, "actions": np.array(actions), "modes": np.array(modes),
         "return": total, "transitions": transitions, "mpc_solve_time_s": mpc_time,
         "terminated": bool(terminated), "mpc": mpc_record,
         "risk_spent": float(policy.risk_spent) if policy is not None else None,
-        "dwell_modes": np.array([p[3] for p in probes[1:]], dtype=int),
+        "dwell_modes": mpc_record.get("dwell_modes", np.zeros(0, dtype=int)),
     }  # fmt: skip
 
 

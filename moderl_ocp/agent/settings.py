@@ -111,10 +111,12 @@ class AgentSettings:
         terminal_probe: after the T planned steps take one more (zero) action and keep the
             transition, so the mode at the final state s_T is observed like every other
             (the probe's own next state counts for neither return nor violation).
-        probe_steps: how many zero actions the terminal probe takes (default 1; with
-            ``terminal_probe``): the agent hovers at s_T and keeps every transition, so
-            the gating sees more evidence at the final state, where the plan meets the
-            frontier of what it knows.
+        probe_steps: how many actions the terminal probe takes (default 1, the zero
+            action; with ``terminal_probe``). For n > 1 every probe action is the hover
+            action (the smallest predicted drift under the desired expert): the agent
+            dwells at s_T and keeps every transition, so the gating sees more evidence at
+            the final state, where the plan meets the frontier of what it knows. The
+            states the dwell passes through after s_T count for ``violated``.
         exploit_after: when the agent stops exploring: ``"success"`` (once it infers a
             success of its own: target reached and no transition it attributes to another
             mode), ``"reached"`` (once it has reached the target at all: it has found a
@@ -147,8 +149,10 @@ class AgentSettings:
             When the whole route is known (or the optimistic solve fails) they steer to
             the target.
         frontier_level: the optimistic route's level (default 0.499: unexplored states,
-            at the gating prior ½, pass; states the model believes turbulent do not). Must
-            lie below 1 − δ.
+            at the gating prior ½ when ``gating_prior_mean`` is 0, pass; states the model
+            believes turbulent do not). The route uses the episode's mode margin. Must lie
+            below 1 − δ0; an episode whose δ has grown past 1 − frontier_level (a growing
+            schedule, the calibration) steers to the target.
         exploit_margin: the mode margin r of the exploit phase (None: ``mode_margin``). The
             way is known by then, so a wider berth around the boundary costs little; it
             needs ``mode_probability="integrated"`` when > 0.
@@ -227,7 +231,7 @@ class AgentSettings:
 
     @property
     def probe_count(self) -> int:
-        """Zero actions taken after the T planned steps: ``probe_steps``, or 0 without
+        """Probe actions taken after the T planned steps: ``probe_steps``, or 0 without
         ``terminal_probe``."""
         return self.probe_steps if self.terminal_probe else 0
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -47,8 +48,11 @@ def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
 
     settings = AgentSettings.from_dict(settings_dict)
     run_dir_p = Path(run_dir)
-    if (run_dir_p / "settings.json").exists() and checkpoint_dir(run_dir_p) is not None:
-        run = ModeRLRun.resume(run_dir_p, episodes=settings.episodes)
+    ckpt = checkpoint_dir(run_dir_p)
+    if (run_dir_p / "settings.json").exists() and ckpt is not None:
+        done = json.loads((ckpt / "state.json").read_text()).get("completed_episodes", 0)
+        episodes = max(settings.episodes, done if isinstance(done, int) else 0)
+        run = ModeRLRun.resume(run_dir_p, episodes=episodes)  # never shortened
     else:
         run = ModeRLRun.start(settings, run_dir_p)
     return run.run()
@@ -186,7 +190,8 @@ def _check_existing_cells(out: Path, cells: Sequence[AgentSettings]) -> None:
         path = out / cell_name(c) / "settings.json"
         if not path.exists():
             continue
-        saved = json.loads(path.read_text())
+        raw = json.loads(path.read_text())  # fields an older version did not write: defaults
+        saved = {**AgentSettings().to_dict(), **raw} if isinstance(raw, dict) else {}
         wanted = c.to_dict()
         diff = sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
         if diff:

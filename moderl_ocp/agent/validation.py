@@ -74,7 +74,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 
 #: the most modes the planner exports (the softmax rule has n^K nodes)
 MAX_MODES = 5
-#: the most zero actions the terminal probe takes
+#: the most actions the terminal probe takes
 MAX_PROBE_STEPS = 50
 
 
@@ -215,10 +215,11 @@ def check_agent_settings(s: Any) -> None:
         log_last = math.log(s.beta) + _last_exponent(s.episodes, s.beta_steps) * math.log(
             s.beta_rate
         )
-        if log_last > math.log(1e12):
+        if log_last > math.log(MAX_BETA):
             raise ValueError(
-                f"AgentSettings.beta_rate={s.beta_rate!r} makes the β schedule exceed 1e12 "
-                f"within {s.episodes} episodes; use a beta_rate <= 1 or fewer episodes"
+                f"AgentSettings.beta_rate={s.beta_rate!r} makes the β schedule exceed "
+                f"{MAX_BETA:g} within {s.episodes} episodes; use a beta_rate <= 1 or fewer "
+                "episodes"
             )
     if not 2 <= s.num_experts <= MAX_MODES:
         raise ValueError(
@@ -245,7 +246,7 @@ def check_agent_settings(s: Any) -> None:
     )
     integer(
         "AgentSettings.probe_steps", s.probe_steps, low=1, high=MAX_PROBE_STEPS,
-        why=f"zero actions after the T planned steps; the limit is {MAX_PROBE_STEPS}",
+        why=f"probe actions after the T planned steps; the limit is {MAX_PROBE_STEPS}",
     )  # fmt: skip
     if s.probe_steps != 1 and not s.terminal_probe:
         raise ValueError(

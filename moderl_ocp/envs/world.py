@@ -100,9 +100,12 @@ def _legacy_region(r, where: str) -> ModeRegion:
         raise ValueError(
             f"{where} must be a region table or a [mode, vertices] pair; got {list(r)!r}"
         )
+    mode = r[0]
+    if isinstance(mode, float) and mode.is_integer():
+        mode = int(mode)  # as the legacy reader did
     try:
-        return ModeRegion(r[0], tuple(r[1]))
-    except TypeError as err:
+        return ModeRegion(mode, tuple(r[1]))
+    except (TypeError, ValueError) as err:
         raise ValueError(f"{where}: {err}") from None
 
 

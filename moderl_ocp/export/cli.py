@@ -56,9 +56,9 @@ def run_export(model_dir: str, out_dir: str, force: bool = False) -> int:
 
 def _holds_more_than_an_export(out: Path, src: Path) -> bool:
     """Whether replacing ``out`` would delete more than an earlier export: a run
-    directory (``settings.json``, a checkpoint or ``metrics.jsonl``) or a directory that
-    contains ``src`` (exporting a snapshot onto its own directory is allowed)."""
+    directory (``settings.json``, a checkpoint or ``metrics.jsonl``), the source itself or
+    a directory that contains it."""
     if any((out / name).exists() for name in ("settings.json", "checkpoint", "metrics.jsonl")):
         return True
     out_r, src_r = out.resolve(), src.resolve()
-    return out_r != src_r and out_r in src_r.parents
+    return out_r == src_r or out_r in src_r.parents

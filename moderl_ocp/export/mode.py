@@ -50,7 +50,7 @@ def mode_probability(
     Φ((sign · μ_h − κ σ_h) / √(1 + σ²_h)), a lower confidence bound that leaves states the
     data pin down alone (σ_h ≈ 0) and pulls unexplored ones (σ_h ≈ 1) towards 0. κ = 0 is
     the probability itself; κ < 0 raises it (an upper confidence bound: optimism about
-    what the data do not pin down, as the agent's frontier route uses).
+    what the data do not pin down).
 
     K ≥ 3 (softmax gating): :func:`moderl_ocp.export.multimode.softmax_mode_probability`
     (``pessimism`` lowers the desired mode's latent h_{k*} there).
