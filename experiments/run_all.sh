@@ -152,6 +152,17 @@ $BIN/moderl-ocp sweep --scenario obstacle --seeds $S9 --delta 0.1 $SAFE $EXPLOIT
   $MARGIN $REPEAT $DWELL --out runs/s9-obstacle-d0.1-dwell-variance4
 $BIN/moderl-ocp sweep --scenario tip --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
   $MARGIN $REPEAT $DWELL --out runs/s9-screen-tip-d0.1-dwell-variance4
+$BIN/moderl-ocp sweep --scenario paper --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+  $MARGIN $REPEAT $DWELL --out runs/s9-screen-paper-d0.1-dwell-variance4
+# ... and with gating variance 9: at most 40 episodes, so that a first success up to episode
+# 29 is followed by 10 (the "within 30" count uses the first success's episode)
+DWELL9="--set probe_steps=4 --set gating_variance=9"
+$BIN/moderl-ocp sweep --scenario obstacle --seeds $S9 --delta 0.1 $SAFE --episodes 40 $EXPLOIT \
+  --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL9 --out runs/s9-obstacle-d0.1-dwell-variance9
+$BIN/moderl-ocp sweep --scenario paper --seeds $S9 --delta 0.1 $SAFE $EXPLOIT \
+  --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL9 --out runs/s9-paper-d0.1-dwell-variance9
+$BIN/moderl-ocp sweep --scenario tip --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT \
+  --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL9 --out runs/s9-screen-tip-d0.1-dwell-variance9
 for SC in tip paper obstacle; do
   SEEDS_F="1 2"; [ "$SC" = obstacle ] && SEEDS_F="3 4"
   $BIN/moderl-ocp sweep --scenario $SC --seeds $SEEDS_F --delta 0.1 $SAFE $EXPLOIT \
