@@ -159,7 +159,7 @@ $BIN/moderl-ocp sweep --scenario paper --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT --
 DWELL9="--set probe_steps=4 --set gating_variance=9"
 $BIN/moderl-ocp sweep --scenario obstacle --seeds $S9 --delta 0.1 $SAFE --episodes 40 $EXPLOIT \
   --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL9 --out runs/s9-obstacle-d0.1-dwell-variance9
-$BIN/moderl-ocp sweep --scenario paper --seeds $S9 --delta 0.1 $SAFE $EXPLOIT \
+$BIN/moderl-ocp sweep --scenario paper --seeds $S9 --delta 0.1 $SAFE --episodes 40 $EXPLOIT \
   --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL9 --out runs/s9-paper-d0.1-dwell-variance9
 $BIN/moderl-ocp sweep --scenario tip --seeds 1 2 --delta 0.1 $SAFE $EXPLOIT \
   --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL9 --out runs/s9-screen-tip-d0.1-dwell-variance9
