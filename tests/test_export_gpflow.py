@@ -217,14 +217,14 @@ def test_snapshot_of_mixture_and_gating_sign(desired_mode):
     expected = p0 if desired_mode == 0 else 1.0 - p0
     prob = float(mode_probability(snap, "paper")(s, np.zeros((2, 2))))
     assert abs(prob - expected) < 1e-12
-    # the confidence bounds: sign · μ_h − κ σ_h in place of sign · μ_h (κ < 0: the upper one)
+    # the lower confidence bound: sign · μ_h − κ σ_h in place of sign · μ_h
     sign = 1.0 if desired_mode == 0 else -1.0
-    for kappa in (0.5, 2.0, -1.0):
-        bound = float(ndtr((sign * mu - kappa * np.sqrt(var)) / np.sqrt(1.0 + var)))
+    for kappa in (0.5, 2.0):
+        lcb = float(ndtr((sign * mu - kappa * np.sqrt(var)) / np.sqrt(1.0 + var)))
         got = float(mode_probability(snap, "paper", pessimism=kappa)(s, np.zeros((2, 2))))
-        assert abs(got - bound) < 1e-12 and (got < prob if kappa > 0 else got > prob)
-    with pytest.raises(ValueError, match=r"pessimism must be a finite number.*got inf"):
-        mode_probability(snap, "paper", pessimism=float("inf"))
+        assert abs(got - lcb) < 1e-12 and got < prob
+    with pytest.raises(ValueError, match=r"pessimism must be .*>= 0.*got -1"):
+        mode_probability(snap, "paper", pessimism=-1.0)
 
 
 def test_snapshot_of_real_mixture():

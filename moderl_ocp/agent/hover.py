@@ -24,6 +24,7 @@ def hover_action(
     state = np.asarray(state, dtype=np.float64).reshape(1, -1)
     sobol = qmc.Sobol(d=len(low), scramble=True, seed=seed).random(HOVER_CANDIDATES)
     best = np.clip(np.zeros_like(low), low, high)
+    spacing = 2 * (high - low) / HOVER_CANDIDATES ** (1 / len(low))
     lo, hi = low, high
     for _ in range(2):  # the whole box, then one spacing round the best
         actions = np.vstack([best, lo + sobol * (hi - lo)])
@@ -31,6 +32,5 @@ def hover_action(
             np.hstack([np.repeat(state, len(actions), axis=0), actions])
         )
         best = actions[int(np.argmin(np.linalg.norm(np.asarray(mean)[model.desired_mode], axis=1)))]
-        width = 2 * (high - low) / HOVER_CANDIDATES ** (1 / len(low))  # one spacing
-        lo, hi = np.maximum(best - width / 2, low), np.minimum(best + width / 2, high)
+        lo, hi = np.maximum(best - spacing / 2, low), np.minimum(best + spacing / 2, high)
     return best

@@ -245,6 +245,12 @@ MODEL_FIELDS = (
 )  # fmt: skip
 
 
+def completed_episodes(checkpoint: Path) -> int:
+    """The episodes a checkpoint has completed (its ``state.json``, checked first)."""
+    path = checkpoint / "state.json"
+    return check_state(read_json(path), path)["completed_episodes"]
+
+
 def check_resume(saved: Any, settings: Any, checkpoint: Path | None) -> None:
     """Before a resume changes anything: ValueError when it asks for fewer episodes in total
     than the checkpoint has completed; a warning when it changes a field that only builds
@@ -253,8 +259,7 @@ def check_resume(saved: Any, settings: Any, checkpoint: Path | None) -> None:
     one)."""
     if checkpoint is None:
         return
-    path = checkpoint / "state.json"
-    completed = check_state(read_json(path), path)["completed_episodes"]  # damage first
+    completed = completed_episodes(checkpoint)  # a damaged state.json is refused first
     if settings.episodes < completed:
         raise ValueError(
             f"--episodes {settings.episodes} is fewer than the {completed} episodes the run "

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import itertools
-import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -44,15 +43,14 @@ def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
     """Run (or resume) one cell to completion; returns its metrics. Executed in a Ray worker."""
     import moderl_ocp  # noqa: F401  (environment variables before TensorFlow)
     from moderl_ocp.agent.loop import ModeRLRun
-    from moderl_ocp.agent.rundir import checkpoint_dir
+    from moderl_ocp.agent.rundir import checkpoint_dir, completed_episodes
 
     settings = AgentSettings.from_dict(settings_dict)
     run_dir_p = Path(run_dir)
     ckpt = checkpoint_dir(run_dir_p)
     if (run_dir_p / "settings.json").exists() and ckpt is not None:
-        done = json.loads((ckpt / "state.json").read_text()).get("completed_episodes", 0)
-        episodes = max(settings.episodes, done if isinstance(done, int) else 0)
-        run = ModeRLRun.resume(run_dir_p, episodes=episodes)  # never shortened
+        episodes = max(settings.episodes, completed_episodes(ckpt))  # never shortened
+        run = ModeRLRun.resume(run_dir_p, episodes=episodes)
     else:
         run = ModeRLRun.start(settings, run_dir_p)
     return run.run()

@@ -46,16 +46,15 @@ def mode_probability(
 
     ``sign`` = ``snapshot.gating_sign`` (+1 when k* = 0, as Pr(α = 0 | h) = Φ(h)).
 
-    ``pessimism`` κ > 0 lowers the gating latent by κ epistemic standard deviations:
+    ``pessimism`` κ ≥ 0 lowers the gating latent by κ epistemic standard deviations:
     Φ((sign · μ_h − κ σ_h) / √(1 + σ²_h)), a lower confidence bound that leaves states the
     data pin down alone (σ_h ≈ 0) and pulls unexplored ones (σ_h ≈ 1) towards 0. κ = 0 is
-    the probability itself; κ < 0 raises it (an upper confidence bound: optimism about
-    what the data do not pin down).
+    the probability itself.
 
     K ≥ 3 (softmax gating): :func:`moderl_ocp.export.multimode.softmax_mode_probability`
     (``pessimism`` lowers the desired mode's latent h_{k*} there).
     """
-    finite_number("pessimism", pessimism)
+    finite_number("pessimism", pessimism, low=0)
     snapshot = _check_snapshot(snapshot)
     if variant not in MODE_PROBABILITY_VARIANTS:
         raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
@@ -72,7 +71,7 @@ def mode_probability(
     else:
         m, v, _ = moment_matching_expr(snapshot.gating, mu, psd_guard(Ds)(S_in))
     lower = snapshot.gating_sign * m
-    if pessimism != 0:
+    if pessimism > 0:
         lower = lower - float(pessimism) * ca.sqrt(ca.fmax(v, 0.0))
     prob = normal_cdf(lower / ca.sqrt(1.0 + v))
     return ca.Function(

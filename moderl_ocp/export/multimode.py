@@ -97,12 +97,11 @@ def softmax_mode_probability(
 
     Inputs: ``mean`` (Ds, 1), ``cov`` (Ds, Ds; used by ``integrated`` only, PSD-guarded).
     Output: ``prob`` (1, 1). ``num_nodes``: Gauss–Hermite nodes per latent (default
-    :func:`default_num_nodes`). ``pessimism`` κ > 0 lowers the mean of h_{k*} by κ of its
-    standard deviations (a lower confidence bound, as for K = 2); 0 is the probability;
-    κ < 0 raises it (an upper confidence bound).
+    :func:`default_num_nodes`). ``pessimism`` κ ≥ 0 lowers the mean of h_{k*} by κ of its
+    standard deviations (a lower confidence bound, as for K = 2); 0 is the probability.
     """
-    if isinstance(pessimism, bool) or not np.isfinite(pessimism):
-        raise ValueError(f"pessimism must be a finite number; got {pessimism!r}")
+    if isinstance(pessimism, bool) or not (np.isfinite(pessimism) and pessimism >= 0):
+        raise ValueError(f"pessimism must be a finite number >= 0; got {pessimism!r}")
     snapshot = _check_snapshot(snapshot)
     if variant not in MODE_PROBABILITY_VARIANTS:
         raise ValueError(f"variant must be one of {MODE_PROBABILITY_VARIANTS}; got {variant!r}")
@@ -118,7 +117,7 @@ def softmax_mode_probability(
         m, C, _ = moment_matching_expr(snapshot.gating, mu, psd_guard(Ds)(S_in))
         L = _chol(0.5 * (C + C.T), K)
     k = snapshot.desired_mode
-    if pessimism != 0:
+    if pessimism > 0:
         shift = np.zeros((K, 1))
         shift[k] = float(pessimism)
         m = m - ca.DM(shift) * ca.sqrt(ca.sumsqr(L[k, :]))

@@ -145,9 +145,8 @@ class ModelFunctions:
         Args:
             snapshot: the model snapshot.
             mode_probability: ``paper`` or ``integrated`` (see ``export.mode_probability``).
-            pessimism: κ, the mode probability's confidence bound on the gating latent
-                (``export.mode_probability``): κ > 0 a lower one, 0 the probability
-                itself, κ < 0 an upper one.
+            pessimism: κ ≥ 0, the mode probability's lower confidence bound on the gating
+                latent (``export.mode_probability``); 0 is the probability itself.
         """
         from moderl_ocp import export
 
