@@ -1,7 +1,6 @@
 """Does compiling the rollout pay? The single-shooting rollout with its T stage Jacobians
 (the function IPOPT's Jacobian callback evaluates, ``CachedRollout._value_jac``) on CasADi's
-MX virtual machine against the same Function generated as C and compiled with gcc (issue 12,
-lever 3).
+MX virtual machine against the same Function generated as C and compiled with gcc.
 
     .venv/bin/python benchmarks/codegen_rollout.py            # paper_d0 T = 15, point mass Ds = 4 T = 20
     .venv/bin/python benchmarks/codegen_rollout.py --calls 50 --flags -O1 -O2 -O3

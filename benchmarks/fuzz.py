@@ -1,4 +1,4 @@
-"""Fuzz the public API and the CLI with random inputs, plausible and absurd (issue 11).
+"""Fuzz the public API and the CLI with random inputs, plausible and absurd.
 
 Draws N cases (default 520) of five kinds: trajectory solves on the shipped models
 (``models/paper_d0``, ``models/paper_full``) with random problem fields, solver settings and

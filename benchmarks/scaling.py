@@ -1,4 +1,4 @@
-"""How solve cost grows with horizon, inducing points and state dimension (issue 12).
+"""How solve cost grows with horizon, inducing points and state dimension.
 
     .venv/bin/python benchmarks/scaling.py                 # the whole table (~30-60 min loaded)
     .venv/bin/python benchmarks/scaling.py --quick         # T <= 60, M_f <= 200, 1 repeat

@@ -59,7 +59,7 @@ def build(model: dict[str, Any], fns: dict[str, ca.Function], horizon: int, delt
     step, prob = fns[f"state_step_mode{k}"], fns["mode_probability_paper"]
     # MX, not do-mpc's default SX: the exported Functions are MX graphs with embedded
     # constant matrices. Calling them from SX inlines every operation into scalar nodes;
-    # with SX this MPC was ~8x slower per step and used 3.2 GB of memory (issue 14).
+    # with SX this MPC was ~8x slower per step and used 3.2 GB of memory.
     dm = do_mpc.model.Model("discrete", symvar_type="MX")
     mean = dm.set_variable("_x", "mean", shape=(Ds, 1))
     cov = dm.set_variable("_x", "cov", shape=(Ds * Ds, 1))  # column-major vec of Sigma

@@ -1,6 +1,6 @@
 """How far the gating variance σ²_h shrinks at the data, against an exact probit classifier.
 
-Issue 3 asks for σ²_h far from data ≥ 5× its value at the data. This prints, on the
+The target: σ²_h far from data ≥ 5× its value at the data. This prints, on the
 synthetic two-mode data set (``moderl_ocp.testing.data``) for several sizes N, the
 "far / at data" ratio of the trained mixture (median over 1000 held-out points, for a few
 model seeds) next to the same ratio of GPflow's probit GP classifier fitted to the *true*

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduce the paper's questions Q1–Q5 (App. C configuration) and the README's results table.
+# Reproduce the paper's questions Q1–Q5 (App. C configuration) and the tables of docs/results/.
 # Long: several hours on 2 cores. Every step is a sweep, so rerunning the script resumes
 # the cells that are already done instead of redoing them.
 set -euo pipefail
@@ -25,9 +25,9 @@ $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.4 --set delta_rate=0.75 --episode
 $BIN/moderl-ocp sweep --seeds $SEEDS --delta 0.3 --set delta_rate=0.5 --episodes "$EPISODES" --mpc \
   --out runs/q5-schedule05-mpc
 
-# Safe exploration (issue 9): what δ promises in the closed loop. Every cell runs MPC for at
+# Safe exploration (docs/results/safe_exploration.md): what δ promises in the closed loop. Every cell runs MPC for at
 # most 30 episodes and stops 10 episodes after its first success (reached the target
-# without leaving the desired mode). The README's table is compare_runs.py of these.
+# without leaving the desired mode). The table is compare_runs.py of these.
 S9=${S9_SEEDS:-"1 2 3 4 5"}
 SAFE="--episodes 30 --mpc --set stop_after_success=10 --set solved_consecutive=0"
 EXPLOIT="--set terminal_probe=true --set refresh_inducing=true --set exploit_after=reached"
@@ -45,7 +45,7 @@ $BIN/moderl-ocp sweep --seeds $S9 --delta 0.1 $SAFE $EXPLOIT --set exploit_delta
   --out runs/s9-paper-exploit-d0.1
 # δ = 0.1 with the δ = 0.3 rows' best settings (margin + repeat), on every scenario
 for SC in paper obstacle tip; do
-  SEEDS_D01=$S9; [ "$SC" = tip ] && SEEDS_D01="1 2 3"  # the README's tip row: 3 seeds
+  SEEDS_D01=$S9; [ "$SC" = tip ] && SEEDS_D01="1 2 3"  # the tip row: 3 seeds
   $BIN/moderl-ocp sweep --scenario $SC --seeds $SEEDS_D01 --delta 0.1 $SAFE $EXPLOIT \
     --set exploit_delta=0.03 $MARGIN $REPEAT --out runs/s9-$SC-exploit-margin-repeat-d0.1
 done
@@ -98,11 +98,11 @@ $BIN/python experiments/compare_runs.py "exploit=runs/s9-obstacle-exploit" \
   "+ margin=runs/s9-obstacle-exploit-margin" "+ repeat=runs/s9-obstacle-exploit-margin-repeat" \
   "+ learned gating=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached" \
   "+ exploit margin 0.3=runs/s9-obstacle-exploit-margin-repeat-learned_after_reached-exploit-margin-0.3" \
-  --out docs/figures/s9_obstacle  # the README's obstacle figure
+  --out docs/figures/safe_exploration_obstacle  # the obstacle figure of docs/results
 $BIN/python experiments/exploit_clearance.py runs/s9-obstacle-exploit-margin-repeat \
   runs/s9-tip-exploit-margin-repeat runs/s9-obstacle-exploit-margin-repeat-learned_after_reached \
   runs/s9-tip-exploit-margin-repeat-learned_after_reached
-# Screens (SCREEN_SEEDS, 1–3 seeds each in the README): other levers on the paper task
+# Screens (SCREEN_SEEDS, 1–3 seeds each in docs/results/screens.md): other levers on the paper task
 SCREEN=${SCREEN_SEEDS:-"1 2 3"}
 for K in 0.5 1.0 2.0; do
   $BIN/moderl-ocp sweep --seeds $SCREEN --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
@@ -110,6 +110,8 @@ for K in 0.5 1.0 2.0; do
 done
 $BIN/moderl-ocp sweep --seeds $S9 --delta 0.4 $SAFE $EXPLOIT --set exploit_delta=0.1 \
   --out runs/s9-screen-explore-0.4
+$BIN/moderl-ocp sweep --seeds 1 --delta 0.4 $SAFE $EXPLOIT --set exploit_delta=0.03 \
+  --out runs/s9-screen-explore-0.4-exploit-0.03
 $BIN/moderl-ocp sweep --seeds $SCREEN --delta 0.3 $SAFE $EXPLOIT --set exploit_delta=0.1 \
   --set risk_calibration=0.3 --out runs/s9-screen-per-step-calibration
 # Screens of this round's exploit levers (obstacle and tip)
@@ -169,6 +171,13 @@ for SC in tip paper obstacle; do
     --set exploit_delta=0.03 $MARGIN $REPEAT $DWELL --set explore_target=frontier \
     --out runs/s9-screen-$SC-d0.1-dwell-variance4-frontier
 done
+# The δ = 0.1 rows of the dwell and the larger gating variance (successes counted within 30)
+$BIN/python experiments/compare_runs.py --within 30 \
+  "obstacle δ = 0.1, dwell + gating variance 4=runs/s9-obstacle-d0.1-dwell-variance4" \
+  "paper δ = 0.1, dwell + gating variance 9=runs/s9-paper-d0.1-dwell-variance9" \
+  "obstacle δ = 0.1, dwell + gating variance 9=runs/s9-obstacle-d0.1-dwell-variance9" \
+  "tip δ = 0.1, dwell + gating variance 9=runs/s9-screen-tip-d0.1-dwell-variance9" \
+  --out runs/s9-compare-d0.1
 # The earlier rows (episode risk, joint, the terminal probe), on the planner of their time
 EPISODE="--set risk=episode --set risk_calibration=0.3 --set terminal_probe=true \
   --set refresh_inducing=true --set exploit_after=success"

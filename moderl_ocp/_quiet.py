@@ -1,4 +1,4 @@
-"""Silence TensorFlow's start-up registration noise on stderr (issue 14).
+"""Silence TensorFlow's start-up registration noise on stderr.
 
 TensorFlow 2.18 prints "Unable to register cuDNN/cuFFT/cuBLAS factory" lines (and an absl
 banner) from C++ while ``import tensorflow`` runs, before ``TF_CPP_MIN_LOG_LEVEL`` can take

@@ -126,7 +126,7 @@ def read_metrics(run_dir: str | os.PathLike) -> list[dict]:
     return read_metrics_file(Path(run_dir) / METRICS_FILE)
 
 
-# ------------------------------------------------------------ the run's system (issue 13)
+# ------------------------------------------------------------ the run's system
 #: ``AgentSettings.scenario`` of a run whose env and task were passed in Python
 CUSTOM_SCENARIO = "custom"
 #: the resolved scenario (system, task, world) of a run from a name or a file

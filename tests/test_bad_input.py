@@ -1,4 +1,4 @@
-"""Issue 11: every bad input is refused before work starts with a one-line error naming the
+"""Every bad input is refused before work starts with a one-line error naming the
 argument or file, the value and what is accepted; no traceback on the CLI; no silent
 wrong result; no run directory damaged or overwritten."""
 

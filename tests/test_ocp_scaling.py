@@ -1,4 +1,4 @@
-"""Derivative paths, transcriptions and propagation options agree (issue 12)."""
+"""Derivative paths, transcriptions and propagation options agree."""
 
 from __future__ import annotations
 

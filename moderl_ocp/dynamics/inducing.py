@@ -3,7 +3,7 @@
 The paper samples every inducing set from the initial data D0 and leaves it there. In the
 MBRL loop the agent explores far from D0, and a gating network whose 90 inducing inputs
 all sit in the initial region can hardly represent a boundary found later: one turbulent
-transition 3 units away barely moves it (issue 9). :func:`refresh_gating_inducing` moves
+transition 3 units away barely moves it. :func:`refresh_gating_inducing` moves
 the gating's inducing inputs to a space-filling subset of all visited states and carries
 the current posterior over, so the refresh itself changes no prediction at the new
 inputs; training then continues from there.

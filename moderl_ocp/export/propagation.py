@@ -1,4 +1,4 @@
-"""Cheaper state-propagation steps than exact moment matching (issue 12).
+"""Cheaper state-propagation steps than exact moment matching.
 
 Both have the signature of :func:`moderl_ocp.export.moments.state_propagation_step`:
 ``(mean (Ds, 1), cov (Ds, Ds), action (Du, 1)) -> (mean_next (Ds, 1), cov_next (Ds, Ds))``

@@ -163,7 +163,7 @@ class StagewiseShooting(SingleShooting):
 
 class MultipleShooting(SingleShooting):
     """Means and Cholesky factors of the covariances as variables, with defects on the
-    covariances (``derivatives="casadi"``: plain CasADi AD; the form before issue 12)."""
+    covariances (``derivatives="casadi"``: plain CasADi AD; the earlier form)."""
 
     shifts_multipliers = False
 

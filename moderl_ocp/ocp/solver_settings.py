@@ -41,11 +41,11 @@ class SolverSettings:
             :class:`moderl_ocp.ocp.rollout_callback.CachedRollout`; the Jacobian is built from the T
             per-stage Jacobians of the step, chained in numpy, so its cost is linear in T),
             ``cached`` (the same cache, but the Jacobian is CasADi's forward mode through
-            the whole rollout, cost ∝ T²: the default before issue 12) or ``casadi``
+            the whole rollout, cost ∝ T²: the earlier default) or ``casadi``
             (plain CasADi AD on the expression graph). For multiple shooting:
             ``stagewise`` (stage functions that give CasADi their whole Jacobian, see
-            :mod:`moderl_ocp.ocp.stage_functions`) or ``casadi``/``cached`` (the form before
-            issue 12: defects on the covariances, plain AD). ``stagewise`` and ``cached``
+            :mod:`moderl_ocp.ocp.stage_functions`) or ``casadi``/``cached`` (the earlier
+            form: defects on the covariances, plain AD). ``stagewise`` and ``cached``
             switch to ``casadi`` when ``jit=True``, and for single shooting also when
             ``hessian="exact"``.
         max_iter: IPOPT iteration limit.
