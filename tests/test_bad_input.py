@@ -478,10 +478,12 @@ def test_export_force_never_replaces_a_run_directory(tiny_run, tmp_path):
 
     run = _copy(tiny_run, tmp_path / "run")
     files = sorted(p.relative_to(run) for p in run.rglob("*"))
-    assert run_export(str(run / "snapshots" / "ep_000"), str(run), force=True) == 2
-    assert run_export(str(run / "snapshots" / "ep_000"), str(run / "snapshots"), force=True) == 2
+    for out in (run, run / "snapshots"):
+        with pytest.raises(ValueError, match="holds a ModeRL run or the model being exported"):
+            run_export(str(run / "snapshots" / "ep_000"), str(out), force=True)
     model = run / "checkpoint" / "model"  # a dynamics save exported onto itself
-    assert run_export(str(model), str(model), force=True) == 2
+    with pytest.raises(ValueError, match="holds a ModeRL run or the model being exported"):
+        run_export(str(model), str(model), force=True)
     assert sorted(p.relative_to(run) for p in run.rglob("*")) == files
 
 
@@ -515,3 +517,67 @@ def test_a_sweep_checks_its_settings_at_the_grid_delta_and_reads_old_cells(tmp_p
     _check_existing_cells(tmp_path / "o", [cell])  # the same settings: accepted
     with pytest.raises(ValueError, match=r"other settings \(probe_steps, terminal_probe\)"):
         _check_existing_cells(tmp_path / "o", [cell.replace(terminal_probe=True, probe_steps=2)])
+
+
+# ------------------------------------------------ every CLI error has one form, exit 2
+def _snapshot_copy(tmp_path: Path, scenario) -> Path:
+    """models/paper_d0's snapshot (json + npz) with its scenario record replaced."""
+    d = tmp_path / "model"
+    d.mkdir()
+    shutil.copy(ROOT / "models" / "paper_d0" / "snapshot.npz", d / "snapshot.npz")
+    meta = json.loads((ROOT / "models" / "paper_d0" / "snapshot.json").read_text())
+    meta["scenario"] = scenario
+    (d / "snapshot.json").write_text(json.dumps(meta))
+    return d
+
+
+def _one_error_line(capsys, command: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"moderl-ocp {command}: error: "), err
+    assert "Traceback" not in err and " ERROR " not in err  # no log line, no timestamp
+    return err
+
+
+@pytest.mark.parametrize(
+    "scenario,match",
+    [
+        ("paper", r"scenario must be a dict \(a Scenario or Task record\) or None; got 'paper'"),
+        ([1, 2], r"scenario must be a dict .* got \[1, 2\] \(list\)"),
+        (7, r"scenario must be a dict .* got 7 \(int\)"),
+        ({"regions": 5}, r"snapshot.json: the snapshot's scenario record is neither a Scenario"),
+        ({"name": "paper", "start": [0.0, 0.0]}, r"neither a Scenario .* nor a Task .*missing"),
+    ],
+)
+def test_solve_names_a_malformed_scenario_in_the_snapshot(scenario, match, capsys, tmp_path):
+    model = _snapshot_copy(tmp_path, scenario)
+    assert main(["solve", "--model", str(model)]) == 2
+    assert __import__("re").search(match, _one_error_line(capsys, "solve"))
+
+
+def test_a_whole_task_record_in_the_snapshot_is_the_problem_solved(tmp_path, capsys):
+    """A Task record (what a run on a user system writes) is read as that task."""
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.ocp import load_model
+
+    task = paper_scenario().task
+    moved = {**task.to_dict(), "target": [-1.0, 2.0]}
+    model = load_model(_snapshot_copy(tmp_path, moved))
+    assert model.scenario.target == (-1.0, 2.0) and model.scenario.horizon == task.horizon
+
+
+def test_export_errors_have_the_cli_form(tmp_path, capsys):
+    missing = tmp_path / "missing"
+    assert main(["export", str(missing), "--out", str(tmp_path / "o1")]) == 2
+    assert f"model directory {missing} does not exist" in _one_error_line(capsys, "export")
+    model = _snapshot_copy(tmp_path, "paper")
+    assert main(["export", str(model), "--out", str(tmp_path / "o2")]) == 2
+    err = _one_error_line(capsys, "export")
+    assert f"export of {model} failed: " in err and "scenario must be a dict" in err
+    assert not (tmp_path / "o2").exists()
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "mine.txt").write_text("x")
+    assert main(["export", str(MODEL), "--out", str(busy)]) == 2
+    assert "already exists; pass --force to replace it" in _one_error_line(capsys, "export")
+    assert [p.name for p in busy.iterdir()] == ["mine.txt"]

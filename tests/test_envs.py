@@ -254,7 +254,15 @@ def test_tip_scenario_blocks_the_direct_path_with_a_sharp_tip():
     assert sc.modes_at(line).any()  # the straight way crosses the turbulent wedge
     around = np.array([[1.0, y] for y in np.linspace(-2.5, 2.5, 50)])
     assert not sc.modes_at(around).any()  # a way round the tip stays in mode 0
-    tip, upper, lower = np.array([0.8, 0.0]), np.array([-3.0, 0.6]), np.array([-3.0, -0.6])
-    a, b = upper - tip, lower - tip
-    angle = np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
-    assert angle < 25  # sharp: far below the ~90° corners of the other scenarios
+    # the wedge's sharpest interior angle, from the scenario's own polygon: its tip
+    (wedge,) = sc.regions
+    v = np.array(wedge.vertices)
+    angles = []
+    for i in range(len(v)):
+        a, b = v[i - 1] - v[i], v[(i + 1) % len(v)] - v[i]
+        angles.append(np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))))
+    tip = v[int(np.argmin(angles))]
+    assert min(angles) < 25  # sharp: far below the ~90° corners of the other scenarios
+    assert sum(angles) == pytest.approx(180.0)  # a triangle: the angles are interior ones
+    assert tip[0] > max(sc.start[0], sc.target[0])  # the tip lies right of the direct path
+    assert sc.modes_at(tip[None, :] - [0.05, 0.0]).all()  # just inside the tip: turbulent

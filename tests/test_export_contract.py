@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import logging
 import shutil
 from pathlib import Path
 
@@ -133,15 +132,14 @@ def test_unreadable_casadi_file_names_both_versions(tmp_path, small, monkeypatch
         load_functions(out)
 
 
-def test_existing_export_is_refused_unless_forced(tmp_path, small, caplog):
+def test_existing_export_is_refused_unless_forced(tmp_path, small):
     out = export_model(small, tmp_path / "e", c_code=False)
     before = (out / "model.json").read_bytes()
     with pytest.raises(ValueError, match=r"out_dir .*/e' already exists.*overwrite=True"):
         export_model(small, out, c_code=False)
     save_snapshot(small, tmp_path / "snap")
-    with caplog.at_level(logging.ERROR):
-        assert run_export(str(tmp_path / "snap"), str(out)) == 2
-    assert f"--out {out} already exists; pass --force" in caplog.text
+    with pytest.raises(ValueError, match=f"--out {out} already exists; pass --force"):
+        run_export(str(tmp_path / "snap"), str(out))
     assert (out / "model.json").read_bytes() == before
     (out / "user_file.txt").write_text("mine")
     assert run_export(str(tmp_path / "snap"), str(out), force=True) == 0

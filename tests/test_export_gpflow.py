@@ -15,6 +15,7 @@ from moderl_ocp.export import (  # noqa: E402
     from_gpflow_svgp,
     mode_probability,
     moment_matching_function,
+    numeric,
     snapshot,
     sparse_gp_function,
     sparse_gp_joint_function,
@@ -106,6 +107,25 @@ def test_sparse_gp_matches_predict_f(layout, mean, whiten):
         # relative to the covariance scale (off-diagonal entries may be near zero)
         scale = np.sqrt(np.outer(np.diag(ref_c[p]), np.diag(ref_c[p])))
         assert np.max(np.abs(np.array(c) - ref_c[p]) / scale) < 1e-9
+
+
+@pytest.mark.parametrize("layout,mean,whiten", CASES)
+def test_numeric_predict_matches_predict_f(layout, mean, whiten):
+    """The numpy reference the Monte Carlo tests build on (``numeric.predict`` and
+    ``predict_joint``) equals GPflow's ``predict_f``, marginal and full covariance."""
+    svgp = make_svgp(layout, mean, whiten, seed=3)
+    snap = from_gpflow_svgp(svgp)
+    X = np.random.default_rng(2).uniform(-3.0, 3.0, (40, 3))
+    ref_m, ref_v = (t.numpy() for t in svgp.predict_f(X))
+    m, v = numeric.predict(snap, X)
+    assert m.shape == ref_m.shape and v.shape == ref_v.shape
+    assert _rel(m, ref_m) < 1e-9 and _rel(v, ref_v) < 1e-9
+    ref_m, ref_c = (t.numpy() for t in svgp.predict_f(X, full_cov=True))
+    for p in range(snap.output_dim):
+        mj, cj = numeric.predict_joint(snap, X, output=p)
+        assert _rel(mj, ref_m[:, p]) < 1e-9
+        scale = np.sqrt(np.outer(np.diag(ref_c[p]), np.diag(ref_c[p])))
+        assert np.max(np.abs(cj - ref_c[p]) / scale) < 1e-9
 
 
 def test_builders_accept_gpflow_models_directly():

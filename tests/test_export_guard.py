@@ -12,6 +12,7 @@ from moderl_ocp.export import (
     numeric,
     state_propagation_step,
 )
+from moderl_ocp.export.mode import normal_cdf
 from moderl_ocp.export.moments import moment_matching_expr
 from moderl_ocp.export.psd import psd_guard
 from moderl_ocp.testing.sparse_gps import random_model_snapshot
@@ -72,28 +73,90 @@ def test_spd_values_match_numpy_references(snap, cov):
     assert p == pytest.approx(p_ref, abs=1e-11)
 
 
+def _sym(S_in):
+    return 0.5 * (S_in + S_in.T)
+
+
 def _unguarded_step(snap, k):
     gp = snap.experts[k]
     mu, S_in, a = ca.MX.sym("m", 2, 1), ca.MX.sym("S", 2, 2), ca.MX.sym("a", 2, 1)
-    S = 0.5 * (S_in + S_in.T)
+    S = _sym(S_in)
     m, C, Csd = moment_matching_expr(gp, ca.vertcat(mu, a), S)
     cov = S + C + Csd + Csd.T + ca.DM(np.diag(gp.likelihood_variance))
     return ca.Function("raw", [mu, S_in, a], [mu + m, cov])
 
 
+def _unguarded_moment_matching(snap, k):
+    mu, S_in = ca.MX.sym("m", 4, 1), ca.MX.sym("S", 4, 4)
+    return ca.Function(
+        "raw", [mu, S_in], list(moment_matching_expr(snap.experts[k], mu, _sym(S_in)))
+    )
+
+
+def _unguarded_mode_probability(snap):
+    mu, S_in = ca.MX.sym("m", 2, 1), ca.MX.sym("S", 2, 2)
+    m, v, _ = moment_matching_expr(snap.gating, mu, _sym(S_in))
+    return ca.Function("raw", [mu, S_in], [normal_cdf(snap.gating_sign * m / ca.sqrt(1.0 + v))])
+
+
+def _guarded_and_raw(snap):
+    """Every exported Function with a covariance input, with its unguarded twin and how
+    to lay out its inputs (mean, cov[, action]) around a 2 × 2 state covariance."""
+    step_args = lambda c: ([0.1, -0.2], c, [0.3, 0.1])  # noqa: E731
+    mm_args = lambda c: (
+        [0.1, -0.2, 0.3, 0.1],
+        np.block([[c, np.zeros((2, 2))], [np.zeros((2, 2)), np.diag([0.05, 0.02])]]),
+    )  # noqa: E731, E501
+    prob_args = lambda c: ([0.2, 0.4], c)  # noqa: E731
+    return {
+        "state_step_mode0": (state_propagation_step(snap, 0), _unguarded_step(snap, 0), step_args),
+        "state_step_mode1": (state_propagation_step(snap, 1), _unguarded_step(snap, 1), step_args),
+        "moment_matching_expert0": (moment_matching_function(snap.experts[0]), _unguarded_moment_matching(snap, 0), mm_args),
+        "moment_matching_expert1": (moment_matching_function(snap.experts[1]), _unguarded_moment_matching(snap, 1), mm_args),
+        "mode_probability_integrated": (mode_probability(snap, "integrated"), _unguarded_mode_probability(snap), prob_args),
+    }  # fmt: skip
+
+
+def _with_derivatives(f, sizes):
+    """y (all outputs stacked), dy/dx and the Hessian of λᵀy, as one Function of x."""
+    x = ca.MX.sym("x", sum(n * m for n, m in sizes))
+    args, i = [], 0
+    for n, m in sizes:
+        args.append(ca.reshape(x[i : i + n * m], n, m))
+        i += n * m
+    y = ca.vertcat(*[ca.vec(o) for o in _as_tuple(f(*args))])
+    lam = ca.DM(np.linspace(0.5, 1.5, y.shape[0]))
+    return ca.Function("j", [x], [y, ca.jacobian(y, x), ca.hessian(ca.dot(lam, y), x)[0]])
+
+
 def test_spd_values_and_derivatives_are_bitwise_unchanged(snap):
-    guarded, raw = state_propagation_step(snap, 0), _unguarded_step(snap, 0)
-    x = ca.MX.sym("x", 8)
-    args = (x[:2], ca.reshape(x[2:6], 2, 2), x[6:])
-    outs = []
-    for f in (guarded, raw):
-        y = ca.vertcat(*[ca.vec(o) for o in f(*args)])
-        lam = ca.DM(np.linspace(0.5, 1.5, 6))
-        outs.append(ca.Function("j", [x], [y, ca.jacobian(y, x), ca.hessian(ca.dot(lam, y), x)[0]]))
-    for cov in SPD:
-        xv = np.concatenate([[0.1, -0.2], cov.ravel(order="F"), [0.3, 0.1]])
-        for g_out, r_out in zip(outs[0](xv), outs[1](xv), strict=True):
-            np.testing.assert_allclose(np.array(g_out), np.array(r_out), rtol=1e-14, atol=1e-15)
+    """For every guarded Function, values, first and second derivatives at SPD input are
+    those of the same Function built without the guard."""
+    for name, (guarded, raw, layout) in _guarded_and_raw(snap).items():
+        sizes = [guarded.size_in(i) for i in range(guarded.n_in())]
+        assert sizes == [raw.size_in(i) for i in range(raw.n_in())], name
+        fg, fr = _with_derivatives(guarded, sizes), _with_derivatives(raw, sizes)
+        for cov in SPD:
+            xv = np.concatenate([np.asarray(v, dtype=float).ravel(order="F") for v in layout(cov)])
+            for g_out, r_out in zip(fg(xv), fr(xv), strict=True):
+                np.testing.assert_allclose(
+                    np.array(g_out), np.array(r_out), rtol=1e-14, atol=1e-15, err_msg=name
+                )
+
+
+def test_every_covariance_input_is_guarded(snap):
+    """The table above covers every Function with a covariance input: at an indefinite
+    covariance each guarded Function differs from its unguarded twin (the guard acts)."""
+    cov = INDEFINITE[1]
+    for name, (guarded, raw, layout) in _guarded_and_raw(snap).items():
+        g = np.concatenate([np.array(o).ravel() for o in _as_tuple(guarded(*layout(cov)))])
+        r = np.concatenate([np.array(o).ravel() for o in _as_tuple(raw(*layout(cov)))])
+        assert np.isfinite(g).all(), name
+        assert not np.allclose(g, r, rtol=1e-12, atol=0, equal_nan=False), name
+
+
+def _as_tuple(outs):
+    return outs if isinstance(outs, tuple) else (outs,)
 
 
 def test_guard_is_psd_and_identity_on_psd():

@@ -126,10 +126,13 @@ def test_cli_run_export(tmp_path, small):
     save_snapshot(small, tmp_path / "snap")
     assert run_export(str(tmp_path / "snap"), str(tmp_path / "out")) == 0
     assert (tmp_path / "out" / "moderl_model.c").is_file()
-    assert run_export(str(tmp_path / "missing"), str(tmp_path / "out2")) == 2
+    with pytest.raises(ValueError, match="model directory .*missing does not exist"):
+        run_export(str(tmp_path / "missing"), str(tmp_path / "out2"))
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "snapshot.json").write_text("{}")
-    assert run_export(str(tmp_path / "broken"), str(tmp_path / "out3")) == 1
+    with pytest.raises(ValueError, match="export of .*broken failed: .*snapshot.json"):
+        run_export(str(tmp_path / "broken"), str(tmp_path / "out3"))
+    assert not (tmp_path / "out3").exists()
 
 
 def test_load_and_build_without_tensorflow(tmp_path, small):

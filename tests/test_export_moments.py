@@ -1,7 +1,8 @@
 """Moment matching, state propagation, mode probability and entropies vs Monte Carlo / scipy.
 
 No GPflow here: Monte Carlo references use only the sparse-GP *marginal* predictions
-(``numeric.predict``, itself checked against GPflow's predict_f in test_export_gpflow.py).
+(``numeric.predict``, itself checked against GPflow's predict_f in
+test_export_gpflow.py::test_numeric_predict_matches_predict_f).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import logging
+import sys
 from pathlib import Path
 
 from moderl_ocp.export.codegen import export_model
@@ -10,34 +10,33 @@ from moderl_ocp.export.io import SNAPSHOT_META, load_snapshot
 
 __all__ = ["run_export"]
 
-logger = logging.getLogger(__name__)
-
 
 def run_export(model_dir: str, out_dir: str, force: bool = False) -> int:
-    """Export ``model_dir`` into ``out_dir``; returns a process exit code (0 on success).
+    """Export ``model_dir`` into ``out_dir``, print where, and return 0.
 
     ``model_dir`` is either a snapshot/export directory (``snapshot.json`` present; no
     TensorFlow is loaded) or a dynamics save directory (``moderl_ocp.dynamics.save``; the
     model is loaded with GPflow and snapshotted). An existing, non-empty ``out_dir`` is
-    refused (exit code 2) unless ``force``, which replaces it wholly. The export is written
-    into a new directory and swapped in, so a failure leaves ``out_dir`` as it was.
+    refused unless ``force``, which replaces it wholly. The export is written into a new
+    directory and swapped in, so a failure leaves ``out_dir`` as it was.
+
+    Raises:
+        ValueError: a missing model directory, an ``out_dir`` that may not be replaced, or
+            a model that cannot be read or exported (``moderl-ocp export`` prints it as
+            ``moderl-ocp export: error: …`` and exits with code 2).
     """
     src, out = Path(model_dir), Path(out_dir)
     if not src.is_dir():
-        logger.error("model directory %s does not exist", src)
-        return 2
+        raise ValueError(f"model directory {src} does not exist")
     if out.exists() and not out.is_dir():
-        logger.error("--out %s exists and is not a directory", out)
-        return 2
+        raise ValueError(f"--out {out} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not force:
-        logger.error("--out %s already exists; pass --force to replace it", out)
-        return 2
+        raise ValueError(f"--out {out} already exists; pass --force to replace it")
     if out.is_dir() and force and _holds_more_than_an_export(out, src):
-        logger.error(
-            "--out %s holds a ModeRL run or the model being exported (%s); --force replaces "
-            "only a previous export: choose another --out", out, src,
-        )  # fmt: skip
-        return 2
+        raise ValueError(
+            f"--out {out} holds a ModeRL run or the model being exported ({src}); --force "
+            "replaces only a previous export: choose another --out"
+        )
     try:
         if (src / SNAPSHOT_META).is_file():
             snap = load_snapshot(src)
@@ -48,9 +47,8 @@ def run_export(model_dir: str, out_dir: str, force: bool = False) -> int:
             snap = snapshot(load(src))
         out = export_model(snap, out, overwrite=force)
     except (OSError, ValueError, TypeError) as exc:
-        logger.error("export of %s failed: %s", src, exc)
-        return 1
-    logger.info("exported %s to %s", src, out)
+        raise ValueError(f"export of {src} failed: {exc}") from exc
+    sys.stdout.write(f"exported {src} to {out}\n")
     return 0
 
 

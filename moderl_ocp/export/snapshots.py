@@ -203,6 +203,11 @@ class ModelSnapshot:
         if float(self.gating_sign) not in (1.0, -1.0):
             raise ValueError(f"ModelSnapshot.gating_sign must be +1 or -1; got {self.gating_sign}")
         set_(self, "gating_sign", float(self.gating_sign))
+        if self.scenario is not None and not isinstance(self.scenario, dict):
+            raise TypeError(
+                "ModelSnapshot.scenario must be a dict (a Scenario or Task record) or None; "
+                f"got {self.scenario!r} ({type(self.scenario).__name__})"
+            )
 
     @property
     def num_experts(self) -> int:

@@ -150,14 +150,7 @@ class ModelFunctions:
         """
         from moderl_ocp import export
 
-        scenario = getattr(snapshot, "scenario", None)
-        if isinstance(scenario, dict):
-            from moderl_ocp.envs import Scenario
-
-            try:
-                scenario = Scenario.from_dict(scenario)
-            except (TypeError, ValueError, KeyError):
-                scenario = None
+        scenario = _task_of(getattr(snapshot, "scenario", None))
 
         def prob_builder(variant: str) -> ca.Function:
             return export.mode_probability(snapshot, variant=variant, pessimism=pessimism)
@@ -186,12 +179,49 @@ class ModelFunctions:
         )
 
 
+#: keys of a snapshot's scenario record that only describe it (names, sizes), not a task
+_DESCRIPTIVE_KEYS = frozenset({"name", "dt", "horizon"})
+
+
+def _task_of(record: Any) -> Any:
+    """The Scenario or Task a snapshot's ``scenario`` record describes. A record that only
+    names the task (keys among name, dt, horizon) gives None; any other record must be a
+    whole Scenario or Task record, else a ValueError names what is wrong with it."""
+    if record is None or hasattr(record, "to_dict"):
+        return record
+    if not isinstance(record, dict):
+        raise ValueError(
+            "the snapshot's scenario must be a Scenario or Task record (a JSON object); "
+            f"got {record!r} ({type(record).__name__})"
+        )
+    if set(record) <= _DESCRIPTIVE_KEYS:
+        return None
+    from moderl_ocp.envs import Scenario, Task
+
+    try:
+        return Scenario.from_dict(record)
+    except (TypeError, ValueError, KeyError, AttributeError) as as_scenario:
+        try:
+            return Task.from_dict(record)
+        except (TypeError, ValueError, KeyError, AttributeError) as as_task:
+            raise ValueError(
+                "the snapshot's scenario record is neither a Scenario ("
+                f"{type(as_scenario).__name__}: {as_scenario}) nor a Task ("
+                f"{type(as_task).__name__}: {as_task})"
+            ) from None
+
+
 def load_model(path: str | Path, mode_probability: str = "paper") -> ModelFunctions:
     """:class:`ModelFunctions` of an exported model directory (e.g. ``models/paper_full``)."""
     from moderl_ocp import export
+    from moderl_ocp.export.io import SNAPSHOT_META
 
     p = existing_path("model directory", path, kind="any", error=ValueError)
     snapshot = export.load_snapshot(p)
+    try:
+        _task_of(snapshot.scenario)
+    except ValueError as err:
+        raise ValueError(f"{p / SNAPSHOT_META}: {err}") from None
     fns = ModelFunctions.from_snapshot(snapshot, mode_probability=mode_probability)
     object.__setattr__(fns, "source", str(p))
     fns._cache["snapshot"] = snapshot
