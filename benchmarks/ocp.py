@@ -39,6 +39,7 @@ from moderl_ocp.ocp import (
     TrajectoryOptimizer,
     load_model,
 )
+from moderl_ocp.ocp.warm_start import fake_target_guess
 
 ROOT = Path(__file__).resolve().parents[1]
 SC = paper_scenario()
@@ -236,8 +237,9 @@ def section_slsqp(repeats: int) -> None:
             first = opt.solve()
             # the §5.1 guess, recomputed, is the common starting point
             timings: list[float] = []
-            g, _ = opt._fake_target_guess(np.array(prob.start), np.array(prob.target),
-                                          prob.probability_level, timings)  # fmt: skip
+            level = np.full(prob.horizon, prob.probability_level)
+            g, _ = fake_target_guess(opt._guess_context(), np.array(prob.start),
+                                     np.array(prob.target), level, timings)  # fmt: skip
             t0 = time.perf_counter()
             r = opt.solve(initial_guess=g)
             ipo.append((time.perf_counter() - t0, r.iterations, r.objective, r.max_violation))

@@ -1,8 +1,9 @@
 """The shape of the package, read from its source with ``ast``: no import cycle between
 modules and no import from a lower layer to a higher one (docs/architecture.md).
 
-Every ``import`` counts, at module level or inside a function (a lazy import is still a
-dependency); imports under ``if TYPE_CHECKING:`` do not run and are left out.
+Every ``import`` counts, at module level, inside a function (a lazy import is still a
+dependency) or under ``if TYPE_CHECKING:`` (an import for types only still ties the two
+modules together: a cycle through it is a cycle).
 """
 
 from __future__ import annotations
@@ -35,13 +36,6 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _is_type_checking(node: ast.If) -> bool:
-    test = node.test
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
-    )
-
-
 def _resolve(name: str) -> str:
     """The module a dotted name refers to: itself if it is a module, else its parent."""
     path = PACKAGE.parent / name.replace(".", "/")
@@ -57,10 +51,6 @@ def _imports(path: Path) -> set[str]:
 
     def visit(node: ast.AST) -> None:
         for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _is_type_checking(child):
-                for other in child.orelse:
-                    visit(other)
-                continue
             if isinstance(child, ast.Import):
                 found.update(_resolve(a.name) for a in child.names)
             elif isinstance(child, ast.ImportFrom):
@@ -129,6 +119,8 @@ def test_the_graph_is_read():
     assert "moderl_ocp.dynamics.predictions" in GRAPH["moderl_ocp.dynamics.model"]
     assert "moderl_ocp.agent.rundir" in GRAPH["moderl_ocp.agent.loop"]
     assert "moderl_ocp.runfiles" in GRAPH["moderl_ocp.plotting.figures"]
+    # imports for types only count too
+    assert "moderl_ocp.envs.transitions" in GRAPH["moderl_ocp.dynamics.model"]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 

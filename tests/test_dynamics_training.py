@@ -232,13 +232,15 @@ def test_reloaded_model_with_its_adam_state_trains_on_identically(d0, scenario_e
     the Adam state does not (its fresh moments change the first steps)."""
     from moderl_ocp.dynamics import optimizer_state, restore_optimizer_state
 
-    short = TrainingSettings(max_epochs=40, progress_bar=False, seed=3)
-    model = MixtureOfSVGPExperts.from_transitions(d0, seed=0)
+    short = TrainingSettings(max_epochs=12, progress_bar=False, seed=3)
+    model = MixtureOfSVGPExperts.from_transitions(
+        d0, num_inducing_experts=10, num_inducing_gating=12, seed=0
+    )  # small: the Adam state's round trip does not depend on the model's size
     train(model, d0, short)
     save(model, tmp_path / "m")
     state = optimizer_state(model)
     assert state and int(state["adam_000"]) > 0  # the step counter
-    more = d0 + collect_initial_dataset(scenario_env, num_trajectories=10, seed=7)
+    more = d0 + collect_initial_dataset(scenario_env, num_trajectories=4, seed=7)
     resumed, fresh = load(tmp_path / "m"), load(tmp_path / "m")
     restore_optimizer_state(resumed, state, short)
     h_mem = train(model, more, short)

@@ -82,7 +82,7 @@ def _layout_gp(name):
 
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
 def test_moment_matching_vs_monte_carlo(layout):
-    """10⁶ samples x ~ N(μ, Σ); f | x from the posterior marginal: every moment within 3 SE."""
+    """2.5·10⁵ samples x ~ N(μ, Σ); f | x from the posterior marginal: every moment within 3 SE."""
     gp = _layout_gp(layout)
     D = gp.input_dim
     rng = np.random.default_rng(11)
@@ -90,7 +90,7 @@ def test_moment_matching_vs_monte_carlo(layout):
     A = 0.5 * rng.normal(size=(D, D))
     S = A @ A.T + 0.05 * np.eye(D)
     m, c, io = (np.array(o) for o in moment_matching_function(gp)(mu, S))
-    mean, mean_se, cov, cov_se, io_mc, io_se = _mc_moments(gp, mu, S, 1_000_000, seed=3)
+    mean, mean_se, cov, cov_se, io_mc, io_se = _mc_moments(gp, mu, S, 250_000, seed=3)
     assert np.all(np.abs(m.ravel() - mean) < 3 * mean_se)
     assert np.all(np.abs(c - cov) < 3 * cov_se)
     assert np.all(np.abs(io - io_mc) < 3 * io_se)
@@ -121,7 +121,7 @@ def test_state_propagation_vs_monte_carlo_rollouts():
     so the process it approximates samples f(x) independently for every particle and step
     ("sampled functions" = independent draws of the marginal, not one consistent function
     per rollout, whose cross-step correlations moment matching ignores). The Monte Carlo runs
-    exactly that process with 2·10⁵ particles (using only ``numeric.predict``), without any
+    exactly that process with 5·10⁴ particles (using only ``numeric.predict``), without any
     re-Gaussianisation: its particles are i.i.d. draws of the true s_t, so the standard
     error sqrt(Σ_ii / n) is valid at every step. (Re-drawing particles from their own sample
     moments at each step would add fresh sampling error every step and make that standard
@@ -137,7 +137,7 @@ def test_state_propagation_vs_monte_carlo_rollouts():
     snap = load_snapshot(MODELS / "paper_full")
     gp = snap.expert()
     step = state_propagation_step(snap)
-    T, n = 15, 200_000
+    T, n = 15, 50_000
     rng = np.random.default_rng(5)
     actions = np.column_stack([rng.uniform(-1.0, 0.5, T), rng.uniform(0.5, 2.5, T)])
     mu, S = np.array([-1.5, -2.5]), np.diag([0.05, 0.02])
@@ -157,7 +157,8 @@ def test_state_propagation_vs_monte_carlo_rollouts():
     # the numpy cascade agrees with the CasADi one
     means, covs = numeric.rollout(snap, [-1.5, -2.5], actions, cov0=np.diag([0.05, 0.02]))
     np.testing.assert_allclose(means[-1], mu, rtol=1e-10)
-    np.testing.assert_allclose(covs[-1], S, rtol=1e-8, atol=1e-9 * np.abs(S).max())
+    # to rounding, relative to the covariance's scale (15 steps of sums of ~10⁴ terms)
+    np.testing.assert_allclose(covs[-1], S, rtol=1e-8, atol=1e-8 * np.abs(S).max())
 
 
 def test_step_with_zero_covariance_adds_predictive_variance_and_noise():

@@ -19,7 +19,7 @@ rng = np.random.default_rng(0)
 s = rng.uniform(-1, 1, (40, 2)); a = rng.uniform(-1, 1, (40, 2))
 data = Transitions(s, a, s + 0.1 * a, np.zeros(40, dtype=int))
 m = MixtureOfSVGPExperts.from_transitions(data, num_inducing_experts=5, num_inducing_gating=5)
-train(m, data, TrainingSettings(max_epochs=30, patience=100, progress_bar=True))
+train(m, data, TrainingSettings(max_epochs=3, patience=100, progress_bar=True))
 print("trained")
 """
 

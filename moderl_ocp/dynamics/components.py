@@ -9,6 +9,8 @@ from gpflow.inducing_variables import InducingPoints, SharedIndependentInducingV
 from gpflow.kernels import SeparateIndependent, SquaredExponential
 from gpflow.utilities import set_trainable
 
+from moderl_ocp.dynamics.svgp import inducing_points, latent_kernels
+
 
 def expert_svgp(
     inducing_inputs: np.ndarray,
@@ -89,10 +91,8 @@ def gating_svgp(
 
 
 def gating_inducing_inputs(gating: gpflow.models.SVGP) -> np.ndarray:
-    iv = gating.inducing_variable
-    if isinstance(iv, SharedIndependentInducingVariables):
-        iv = iv.inducing_variable
-    return iv.Z.numpy()
+    """The gating network's inducing inputs (M_h, Ds)."""
+    return inducing_points(gating).Z.numpy()
 
 
 def init_gating_mean(gating: gpflow.models.SVGP, value: float, prior_mean: float) -> None:
@@ -102,8 +102,7 @@ def init_gating_mean(gating: gpflow.models.SVGP, value: float, prior_mean: float
     With ``whiten=True``, u = L v (L = chol K_uu), so v = L⁻¹ ((value − prior_mean) · 1).
     """
     z = gating_inducing_inputs(gating)
-    kern = gating.kernel
-    base = kern.kernels[0] if isinstance(kern, SeparateIndependent) else kern
+    base = latent_kernels(gating)[0]
     kuu = base(z).numpy() + gpflow.config.default_jitter() * np.eye(len(z))
     v = np.linalg.solve(np.linalg.cholesky(kuu), np.full(len(z), value - prior_mean))
     q_mu = np.zeros(gating.q_mu.shape)

@@ -32,18 +32,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import TYPE_CHECKING
 
-import gpflow
 import numpy as np
 import tensorflow as tf
 import tensorflow_probability as tfp
-from gpflow.inducing_variables import SharedIndependentInducingVariables
-from gpflow.kernels import SeparateIndependent
 
-if TYPE_CHECKING:  # for types only, so that model.py can import this module
-    from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
-
+from moderl_ocp.dynamics.protocol import MixtureLike
+from moderl_ocp.dynamics.svgp import stacked_marginals, svgp_marginals
 
 ESTIMATORS = ("auto", "quadrature", "monte_carlo")
 #: Largest tensor-product grid "auto" uses before falling back to Monte Carlo.
@@ -53,7 +48,7 @@ _STD_NORMAL = tfp.distributions.Normal(np.float64(0.0), np.float64(1.0))
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-def resolve_estimator(model: MixtureOfSVGPExperts, estimator: str, num_points: int) -> str:
+def resolve_estimator(model: MixtureLike, estimator: str, num_points: int) -> str:
     """The concrete estimator ("quadrature" or "monte_carlo") for ``model``.
 
     ``"auto"`` picks quadrature for K = 2 when the grid has at most
@@ -76,7 +71,7 @@ def resolve_estimator(model: MixtureOfSVGPExperts, estimator: str, num_points: i
     return "monte_carlo"
 
 
-def log_mode_weights(model: MixtureOfSVGPExperts, h: tf.Tensor) -> tf.Tensor:
+def log_mode_weights(model: MixtureLike, h: tf.Tensor) -> tf.Tensor:
     """log Pr(α = k | h) for gating values h (..., G) → (..., K).
 
     K = 2: [log Φ(h), log Φ(−h)] (stable for large |h|); K > 2: log softmax(h).
@@ -86,98 +81,12 @@ def log_mode_weights(model: MixtureOfSVGPExperts, h: tf.Tensor) -> tf.Tensor:
     return tf.nn.log_softmax(h, axis=-1)
 
 
-def _kernels(svgp: gpflow.models.SVGP) -> list[gpflow.kernels.SquaredExponential]:
-    kern = svgp.kernel
-    return list(kern.kernels) if isinstance(kern, SeparateIndependent) else [kern]
+def experts_marginals(model: MixtureLike, inputs: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:
+    """Means and variances (K, B, P) of q(f_k(ŝ)) at inputs (B, D)."""
+    return stacked_marginals(model.experts, inputs)
 
 
-def _inducing_inputs(svgp: gpflow.models.SVGP) -> tf.Tensor:
-    iv = svgp.inducing_variable
-    if isinstance(iv, SharedIndependentInducingVariables):
-        iv = iv.inducing_variable
-    return iv.Z
-
-
-def _se_parts(svgp: gpflow.models.SVGP) -> tuple[tf.Tensor, ...]:
-    """(Z (L, M, D), lengthscales (L, D), variances (L,), q_mu (L, M), q_sqrt (L, M, M))."""
-    kernels = _kernels(svgp)
-    z = _inducing_inputs(svgp)
-    num = len(kernels)
-    ell = tf.stack([tf.broadcast_to(k.lengthscales, [z.shape[1]]) for k in kernels])
-    var_f = tf.stack([k.variance for k in kernels])
-    return tf.tile(z[None], [num, 1, 1]), ell, var_f, tf.transpose(svgp.q_mu), svgp.q_sqrt
-
-
-def _whitened_se_marginals(
-    z: tf.Tensor,
-    ell: tf.Tensor,
-    var_f: tf.Tensor,
-    q_mu: tf.Tensor,
-    q_sqrt: tf.Tensor,
-    inputs: tf.Tensor,
-) -> tuple[tf.Tensor, tf.Tensor]:
-    """Batched whitened-SVGP marginals of L latent SE GPs: mean, variance (L, B).
-
-    Args: Z (L, M, D), lengthscales (L, D), variances (L,), q_mu (L, M),
-    q_sqrt (L, M, M) lower triangular, inputs (B, D).
-    """
-    zs = z / ell[:, None, :]
-    xs = inputs[None] / ell[:, None, :]
-
-    def sq_dist(a: tf.Tensor, b: tf.Tensor) -> tf.Tensor:
-        a2 = tf.reduce_sum(tf.square(a), axis=-1)[:, :, None]
-        b2 = tf.reduce_sum(tf.square(b), axis=-1)[:, None, :]
-        return tf.maximum(a2 + b2 - 2.0 * tf.matmul(a, b, transpose_b=True), 0.0)
-
-    kuu = var_f[:, None, None] * tf.exp(-0.5 * sq_dist(zs, zs))
-    kuu += gpflow.config.default_jitter() * tf.eye(tf.shape(z)[1], dtype=tf.float64)[None]
-    kuf = var_f[:, None, None] * tf.exp(-0.5 * sq_dist(zs, xs))  # (L, M, B)
-    a = tf.linalg.triangular_solve(tf.linalg.cholesky(kuu), kuf, lower=True)  # (L, M, B)
-    mean = tf.reduce_sum(a * q_mu[:, :, None], axis=1)  # (L, B)
-    sa = tf.matmul(q_sqrt, a, transpose_a=True)  # (L, M, B)
-    var = (
-        var_f[:, None] - tf.reduce_sum(tf.square(a), axis=1) + tf.reduce_sum(tf.square(sa), axis=1)
-    )
-    return mean, var
-
-
-def svgp_marginals(svgp: gpflow.models.SVGP, inputs: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:
-    """Mean and variance (B, L) of a whitened SE-kernel SVGP's latent marginals at (B, D).
-
-    Equal to ``svgp.predict_f(inputs)`` for the model's structures (SE or
-    ``SeparateIndependent`` SE kernels, inducing inputs shared by the L latent GPs,
-    ``whiten=True``), but batched over the L outputs instead of GPflow's ``map_fn``,
-    which makes a training step several times faster.
-    """
-    mean, var = _whitened_se_marginals(*_se_parts(svgp), inputs)
-    mean = tf.transpose(mean)
-    if svgp.mean_function is not None:
-        mean += svgp.mean_function(inputs)
-    return mean, tf.transpose(var)
-
-
-def experts_marginals(
-    model: MixtureOfSVGPExperts, inputs: tf.Tensor
-) -> tuple[tf.Tensor, tf.Tensor]:
-    """Means and variances (K, B, P) of q(f_k(ŝ)) at inputs (B, D).
-
-    When every expert has the same number of inducing points, all K·P latent GPs are
-    computed in one batch.
-    """
-    k, p = model.num_experts, model.state_dim
-    if len(set(model.num_inducing_experts)) != 1:
-        moments = [svgp_marginals(expert, inputs) for expert in model.experts]
-        return tf.stack([m for m, _ in moments]), tf.stack([v for _, v in moments])
-    parts = [_se_parts(expert) for expert in model.experts]
-    mean, var = _whitened_se_marginals(
-        *(tf.concat(c, axis=0) for c in zip(*parts, strict=True)), inputs
-    )
-    consts = tf.stack([e.mean_function.c for e in model.experts])  # (K, P)
-    mean = tf.transpose(tf.reshape(mean, [k, p, -1]), [0, 2, 1]) + consts[:, None, :]
-    return mean, tf.transpose(tf.reshape(var, [k, p, -1]), [0, 2, 1])
-
-
-def gating_marginals(model: MixtureOfSVGPExperts, states: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:
+def gating_marginals(model: MixtureLike, states: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:
     """Mean and variance (B, G) of q(h(s)) at states (B, Ds)."""
     return svgp_marginals(model.gating, states)
 
@@ -188,7 +97,7 @@ def _log_gaussian(y: tf.Tensor, f: tf.Tensor, noise: tf.Tensor) -> tf.Tensor:
 
 
 def _quadrature(
-    model: MixtureOfSVGPExperts,
+    model: MixtureLike,
     targets: tf.Tensor,
     f_mean: tf.Tensor,
     f_var: tf.Tensor,
@@ -227,7 +136,7 @@ def _quadrature(
 
 
 def expected_log_likelihood(
-    model: MixtureOfSVGPExperts,
+    model: MixtureLike,
     inputs: tf.Tensor,
     targets: tf.Tensor,
     *,
@@ -274,13 +183,13 @@ def expected_log_likelihood(
     return tf.reduce_mean(integrand, axis=[0, 1])
 
 
-def prior_kl(model: MixtureOfSVGPExperts) -> tf.Tensor:
+def prior_kl(model: MixtureLike) -> tf.Tensor:
     """Σ_k KL(q(u_k) ‖ p(u_k)) + KL(q(u_h) ‖ p(u_h)) (GPflow's ``prior_kl`` of each SVGP)."""
     return tf.add_n([e.prior_kl() for e in model.experts] + [model.gating.prior_kl()])
 
 
 def elbo(
-    model: MixtureOfSVGPExperts,
+    model: MixtureLike,
     inputs: tf.Tensor,
     targets: tf.Tensor,
     num_data: tf.Tensor | int | None = None,

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import gpflow
 import numpy as np
-from gpflow.inducing_variables import SharedIndependentInducingVariables
-from gpflow.kernels import SeparateIndependent
 
 from moderl_ocp.dynamics._checks import as_matrix, positive_int
 from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
+from moderl_ocp.dynamics.svgp import inducing_points, latent_kernels
 
 
 def farthest_point_subset(points: np.ndarray, size: int, seed: int = 0) -> np.ndarray:
@@ -41,18 +40,6 @@ def farthest_point_subset(points: np.ndarray, size: int, seed: int = 0) -> np.nd
     return np.array(chosen)
 
 
-def _latent_kernels(svgp: gpflow.models.SVGP) -> list[gpflow.kernels.Kernel]:
-    kern = svgp.kernel
-    if isinstance(kern, SeparateIndependent):
-        return list(kern.kernels)
-    return [kern] * svgp.num_latent_gps
-
-
-def _inducing_points(svgp: gpflow.models.SVGP):
-    iv = svgp.inducing_variable
-    return iv.inducing_variable if isinstance(iv, SharedIndependentInducingVariables) else iv
-
-
 def move_inducing_inputs(svgp: gpflow.models.SVGP, new_z: np.ndarray) -> None:
     """Set ``svgp``'s inducing inputs to ``new_z`` (M, D) and project q(u) onto them.
 
@@ -61,7 +48,7 @@ def move_inducing_inputs(svgp: gpflow.models.SVGP, new_z: np.ndarray) -> None:
     are unchanged; elsewhere they change only by what the new set cannot represent.
     The number of inducing points must stay the same (the variables keep their shapes).
     """
-    z_old = _inducing_points(svgp).Z.numpy()
+    z_old = inducing_points(svgp).Z.numpy()
     z = np.asarray(new_z, dtype=np.float64)
     if z.shape != z_old.shape:
         raise ValueError(f"new_z must have shape {z_old.shape}; got {z.shape}")
@@ -76,7 +63,7 @@ def move_inducing_inputs(svgp: gpflow.models.SVGP, new_z: np.ndarray) -> None:
     q_mu = np.zeros_like(mean)
     q_sqrt = np.zeros_like(cov)
     m = len(z)
-    for latent, kern in enumerate(_latent_kernels(svgp)):
+    for latent, kern in enumerate(latent_kernels(svgp)):
         chol = np.linalg.cholesky(kern(z).numpy() + jitter * np.eye(m))
         q_mu[:, latent] = np.linalg.solve(chol, mean[:, latent])
         inv = np.linalg.solve(chol, np.eye(m))
@@ -85,7 +72,7 @@ def move_inducing_inputs(svgp: gpflow.models.SVGP, new_z: np.ndarray) -> None:
         w, v = np.linalg.eigh(s)
         s = (v * np.clip(w, 1e-10, None)) @ v.T
         q_sqrt[latent] = np.linalg.cholesky(s + 1e-12 * np.eye(m))
-    _inducing_points(svgp).Z.assign(z)
+    inducing_points(svgp).Z.assign(z)
     svgp.q_mu.assign(q_mu)
     svgp.q_sqrt.assign(q_sqrt)
 
@@ -103,7 +90,7 @@ def refresh_gating_inducing(
     m = model.num_inducing_gating
     candidates = np.unique(s, axis=0)
     if len(candidates) < m:
-        old = _inducing_points(model.gating).Z.numpy()
+        old = inducing_points(model.gating).Z.numpy()
         candidates = np.unique(np.vstack([candidates, old]), axis=0)
     z = candidates[farthest_point_subset(candidates, m, seed=seed)]
     move_inducing_inputs(model.gating, z)

@@ -7,46 +7,40 @@ numpy arrays.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import tensorflow as tf
 from scipy.special import ndtr
 
 from moderl_ocp.dynamics._checks import as_matrix, positive_int
-from moderl_ocp.dynamics.elbo import experts_marginals, gating_marginals
-
-if TYPE_CHECKING:  # for types only, so that model.py can import this module
-    from moderl_ocp.dynamics.model import MixtureOfSVGPExperts
+from moderl_ocp.dynamics.protocol import MixtureLike
+from moderl_ocp.dynamics.svgp import stacked_marginals, svgp_marginals
 
 
-def experts_f(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def experts_f(model: MixtureLike, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Latent f_k at ŝ: mean and *epistemic* variance, both (K, N, P) (= GPflow's ``predict_f``)."""
     x = as_matrix("inputs", inputs, model.input_dim)
-    mean, var = experts_marginals(model, tf.constant(x))
+    mean, var = stacked_marginals(model.experts, tf.constant(x))
     return mean.numpy(), var.numpy()
 
 
-def experts_delta(model: MixtureOfSVGPExperts, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def experts_delta(model: MixtureLike, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Δs under each expert: mean (K, N, P) and total variance (K, N, P) = epistemic + σ²_k.
 
-    The aleatoric part alone is :attr:`MixtureOfSVGPExperts.noise_variances` (K, P).
+    The aleatoric part alone is :attr:`MixtureLike.noise_variances` (K, P).
     """
     mean, var = experts_f(model, inputs)
     return mean, var + model.noise_variances[:, None, :]
 
 
-def gating_moments(
-    model: MixtureOfSVGPExperts, states: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def gating_moments(model: MixtureLike, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gating function(s) h at s: mean and (epistemic) variance, both (N, G) (= ``predict_f``)."""
     s = as_matrix("states", states, model.state_dim)
-    mean, var = gating_marginals(model, tf.constant(s))
+    mean, var = svgp_marginals(model.gating, tf.constant(s))
     return mean.numpy(), var.numpy()
 
 
 def mode_probability(
-    model: MixtureOfSVGPExperts,
+    model: MixtureLike,
     states: np.ndarray,
     num_samples: int = 2000,
     seed: int = 0,
@@ -73,7 +67,7 @@ def mode_probability(
     return probs / num_samples
 
 
-def mode_entropy(model: MixtureOfSVGPExperts, states: np.ndarray, **kwargs) -> np.ndarray:
+def mode_entropy(model: MixtureLike, states: np.ndarray, **kwargs) -> np.ndarray:
     """(N,) entropy −Σ_k p_k log p_k (nats) of the mode indicator: its aleatoric uncertainty."""
     p = mode_probability(model, states, **kwargs)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -82,7 +76,7 @@ def mode_entropy(model: MixtureOfSVGPExperts, states: np.ndarray, **kwargs) -> n
 
 
 def _state_action_inputs(
-    model: MixtureOfSVGPExperts, states: np.ndarray, actions: np.ndarray
+    model: MixtureLike, states: np.ndarray, actions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     s = as_matrix("states", states, model.state_dim)
     a = as_matrix("actions", actions, model.action_dim)
@@ -94,7 +88,7 @@ def _state_action_inputs(
 
 
 def next_state_moments(
-    model: MixtureOfSVGPExperts, states: np.ndarray, actions: np.ndarray, **kwargs
+    model: MixtureLike, states: np.ndarray, actions: np.ndarray, **kwargs
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mean and variance (N, Ds) of s' = s + Δs under the full mixture (per dimension).
 
@@ -110,7 +104,7 @@ def next_state_moments(
 
 
 def sample_next_state(
-    model: MixtureOfSVGPExperts,
+    model: MixtureLike,
     states: np.ndarray,
     actions: np.ndarray,
     rng: np.random.Generator | int | None = None,
@@ -131,7 +125,7 @@ def sample_next_state(
 
 
 def responsibilities(
-    model: MixtureOfSVGPExperts,
+    model: MixtureLike,
     states: np.ndarray,
     actions: np.ndarray,
     next_states: np.ndarray,

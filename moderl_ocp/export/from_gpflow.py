@@ -94,24 +94,21 @@ def from_gpflow_svgp(svgp: Any) -> SparseGPSnapshot:
     """
     import gpflow
 
+    from moderl_ocp.dynamics.svgp import inducing_points, latent_kernels
+
     if not isinstance(svgp, gpflow.models.SVGP):
         raise TypeError(f"svgp must be a gpflow.models.SVGP; got {type(svgp).__name__}")
-    iv = svgp.inducing_variable
-    if isinstance(iv, gpflow.inducing_variables.SharedIndependentInducingVariables):
-        iv = iv.inducing_variable
-    if type(iv) is not gpflow.inducing_variables.InducingPoints:
-        raise TypeError(
-            "inducing_variable must be InducingPoints or "
-            f"SharedIndependentInducingVariables(InducingPoints); got {type(iv).__name__}"
-        )
-    Z = np.asarray(iv.Z.numpy(), dtype=np.float64)
+    Z = np.asarray(inducing_points(svgp).Z.numpy(), dtype=np.float64)
     M, D = Z.shape
     q_mu = np.asarray(svgp.q_mu.numpy(), dtype=np.float64)
     P = q_mu.shape[1]
     q_sqrt = np.asarray(svgp.q_sqrt.numpy(), dtype=np.float64)
     if q_sqrt.ndim == 2:  # q_diag: (M, P) standard deviations
         q_sqrt = np.stack([np.diag(q_sqrt[:, p]) for p in range(P)])
-    params = _kernel_params(svgp.kernel, D, P)
+    kernels = latent_kernels(svgp)
+    if len(kernels) != P:
+        raise ValueError(f"the kernel has {len(kernels)} outputs but q_mu has {P} columns")
+    params = [_se_params(k, D) for k in kernels]
     variance = np.array([v for v, _ in params])
     lengthscales = np.stack([ls for _, ls in params])
     mean_constant = _mean_constant(svgp.mean_function, P)
@@ -133,26 +130,6 @@ def from_gpflow_svgp(svgp: Any) -> SparseGPSnapshot:
         whiten=whiten,
         jitter=jitter,
     )
-
-
-def _kernel_params(kern: Any, D: int, P: int) -> list[tuple[float, np.ndarray]]:
-    """(variance, (D,) lengthscales) of each of the P outputs' SE kernels."""
-    import gpflow
-
-    if isinstance(kern, gpflow.kernels.SeparateIndependent):
-        params = [_se_params(k, D) for k in kern.kernels]
-    elif isinstance(kern, gpflow.kernels.SharedIndependent):
-        params = [_se_params(kern.kernel, D)] * P
-    elif isinstance(kern, gpflow.kernels.MultioutputKernel):
-        raise TypeError(
-            f"multi-output kernel {type(kern).__name__} is not supported; use SharedIndependent "
-            "or SeparateIndependent of SquaredExponential kernels"
-        )
-    else:
-        params = [_se_params(kern, D)] * P
-    if len(params) != P:
-        raise ValueError(f"the kernel has {len(params)} outputs but q_mu has {P} columns")
-    return params
 
 
 def _mean_constant(mf: Any, P: int) -> np.ndarray:

@@ -43,6 +43,37 @@ class NLPParts:
     start_probability: ca.Function
 
 
+@dataclass(frozen=True)
+class NLPHandles:
+    """The handles of one NLP a transcription poses its objective and constraints on (the
+    optimizer owns the ``Opti``; the transcription gets these, nothing else).
+
+    Attributes:
+        problem: the problem.
+        model: the model's functions (with the problem's probability and propagation).
+        parts: the shared symbolic pieces (:func:`build_parts`).
+        objective_scale: the factor the objective is multiplied by.
+        actions: the decision variable of the actions (Du, T).
+        start, target: the parameters s_0 and the target (Ds,).
+        beta: the parameter β.
+        level: the parameter of the per-step bounds 1 − δ_t (1, T).
+        budget: the parameter of the summed-risk bound (``risk="episode"``).
+        margin: the parameter of the mode margin r.
+    """
+
+    problem: OCPProblem
+    model: ModelFunctions
+    parts: NLPParts
+    objective_scale: float
+    actions: ca.MX
+    start: ca.MX
+    target: ca.MX
+    beta: ca.MX
+    level: ca.MX
+    budget: ca.MX
+    margin: ca.MX
+
+
 def build_parts(problem: OCPProblem, model: ModelFunctions) -> NLPParts:
     """The shared symbolic pieces of ``problem`` under ``model``."""
     T, ds, du = problem.horizon, problem.state_dim, problem.action_dim

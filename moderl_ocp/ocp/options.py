@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from moderl_ocp.ocp.problem import constraint_level, validate_delta
+
 SOLVERS: tuple[str, ...] = ("ipopt", "sqpmethod")
 """The NLP solvers the transcription supports."""
 
@@ -297,6 +299,45 @@ def probability_levels(level: Any, horizon: int) -> np.ndarray:
             f"probability_level must be a number or {horizon} numbers in [0, 1); got {level!r}"
         )
     return arr
+
+
+def levels_and_budget(
+    problem: Any, delta: Any, probability_level: Any, risk_budget: Any
+) -> tuple[float, np.ndarray, float]:
+    """(δ, per-step levels (T,), summed-risk budget) of one solve of ``problem`` (an
+    :class:`~moderl_ocp.ocp.problem.OCPProblem`), from its overrides, checked."""
+    T = problem.horizon
+    d = problem.delta if delta is None else validate_delta(delta)
+    level = probability_levels(
+        constraint_level(d, T, problem.risk) if probability_level is None else probability_level,
+        T,
+    )
+    if risk_budget is not None and problem.risk != "episode":
+        raise ValueError(f"risk_budget applies to risk='episode' only; got risk={problem.risk!r}")
+    budget = d if risk_budget is None else float(risk_budget)
+    if not (np.isfinite(budget) and budget > 0):
+        raise ValueError(f"risk_budget must be a finite number > 0; got {risk_budget!r}")
+    return d, level, budget
+
+
+def start_checked_levels(
+    problem: Any, s0: np.ndarray, level: np.ndarray, delta: float, p0: float | None
+) -> np.ndarray:
+    """``level`` with the terminal level applied, after checking that the start's mode
+    probability ``p0`` (None: unconstrained) meets the first level (ValueError if not)."""
+    if not problem.constrained:
+        return level
+    if p0 < level[0]:
+        raise ValueError(
+            f"start state {s0.tolist()} already violates the mode constraint: "
+            f"Pr(alpha = {problem.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f} "
+            f"(delta={delta}, risk={problem.risk!r})"
+        )
+    if problem.terminal_delta is not None:
+        # after the start-state check: the start is held to the per-step level only
+        level = level.copy()
+        level[-1] = max(level[-1], 1.0 - problem.terminal_delta)
+    return level
 
 
 def mode_margin_value(value: Any, problem: Any) -> float:

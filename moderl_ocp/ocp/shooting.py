@@ -13,18 +13,26 @@ and ``SolverSettings.derivatives``:
 * :class:`MultipleShooting` — the same variables with plain CasADi AD and defects on
   the covariances (``transcription="multiple", derivatives="casadi"``).
 
-Each poses the objective and every constraint after the action box on the optimizer's
-``Opti``, using its parameters (start, target, β, levels, budget, margin) and actions.
+Each is handed the NLP's handles (:class:`~moderl_ocp.ocp.nlp_parts.NLPHandles`: the
+problem, the model, the action variable and the parameters start, target, β, levels,
+budget and margin) and poses the objective and every constraint on the ``Opti`` it is
+given; it never sees the optimizer itself.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.ocp.nlp_parts import NLPParts, build_parts, constraint_blocks, constraint_rows
+from moderl_ocp.ocp.nlp_parts import (
+    NLPHandles,
+    NLPParts,
+    build_parts,
+    constraint_blocks,
+    constraint_rows,
+)
 from moderl_ocp.ocp.rollout_callback import CachedRollout
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stage_functions import (
@@ -35,15 +43,12 @@ from moderl_ocp.ocp.stage_functions import (
 )
 from moderl_ocp.ocp.stagewise import StagewiseNLP
 
-if TYPE_CHECKING:  # for types only: transcription.py imports this module
-    from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
-
-def _pose_action_box(opt: TrajectoryOptimizer, opti: ca.Opti) -> None:
-    prob, T = opt.problem, opt.problem.horizon
+def _pose_action_box(nlp: NLPHandles, opti: ca.Opti) -> None:
+    prob, T = nlp.problem, nlp.problem.horizon
     lo = np.repeat(np.array(prob.action_low)[:, None], T, axis=1)
     hi = np.repeat(np.array(prob.action_high)[:, None], T, axis=1)
-    opti.subject_to(opti.bounded(lo, opt._A, hi))
+    opti.subject_to(opti.bounded(lo, nlp.actions, hi))
 
 
 def _pose_rows(opti: ca.Opti, rows: list[tuple[str, ca.MX, Any, Any]]) -> None:
@@ -55,16 +60,16 @@ def _pose_rows(opti: ca.Opti, rows: list[tuple[str, ca.MX, Any, Any]]) -> None:
 
 
 def _pose_trajectory(
-    opt: TrajectoryOptimizer, opti: ca.Opti, parts: NLPParts, means_next: Any, covs_next: Any
+    nlp: NLPHandles, opti: ca.Opti, parts: NLPParts, means_next: Any, covs_next: Any
 ) -> None:
     """The scaled objective, the action box and the constraint rows on the predicted
     means and covariances of s_1..s_T."""
     _, _, cost, ent, probs = parts.trajectory(
-        opt._p_s0, opt._p_target, opt._A, means_next, covs_next, opt._p_margin
+        nlp.start, nlp.target, nlp.actions, means_next, covs_next, nlp.margin
     )
-    opti.minimize(opt.objective_scale * (cost - opt._p_beta * ent))
-    _pose_action_box(opt, opti)
-    rows = constraint_rows(opt.problem, means_next, covs_next, probs, opt._p_level, opt._p_budget)
+    opti.minimize(nlp.objective_scale * (cost - nlp.beta * ent))
+    _pose_action_box(nlp, opti)
+    rows = constraint_rows(nlp.problem, means_next, covs_next, probs, nlp.level, nlp.budget)
     _pose_rows(opti, rows)
 
 
@@ -77,28 +82,29 @@ class SingleShooting:
     #: settings' own)
     warm_start_constr_viol_tol: float | None = None
 
-    def __init__(self, opt: TrajectoryOptimizer) -> None:
-        self.opt = opt
+    def __init__(self, nlp: NLPHandles) -> None:
+        self.handles = nlp
 
     def rollout(self, opti: ca.Opti, parts: NLPParts) -> tuple[ca.MX, ca.MX]:
         """(means (Ds, T), stacked covariances (Ds, Ds T)) of s_1..s_T."""
-        opt = self.opt
-        return parts.rollout(
-            opt._p_s0, ca.MX.zeros(opt.problem.state_dim, opt.problem.state_dim), opt._A
-        )
+        h = self.handles
+        ds = h.problem.state_dim
+        return parts.rollout(h.start, ca.MX.zeros(ds, ds), h.actions)
 
     def build(self, opti: ca.Opti, parts: NLPParts) -> None:
-        opt = self.opt
+        """Pose the objective and the constraints on ``opti``."""
         means_next, covs_next = self.rollout(opti, parts)
-        _pose_trajectory(opt, opti, parts, means_next, covs_next)
+        _pose_trajectory(self.handles, opti, parts, means_next, covs_next)
 
     def set_initial(self, opti: ca.Opti, s0: np.ndarray, actions: np.ndarray) -> None:
-        opti.set_initial(self.opt._A, actions.T)
+        """Start the next solve from ``actions`` (T, Du) (and, where the transcription has
+        state variables, their rollout from ``s0``)."""
+        opti.set_initial(self.handles.actions, actions.T)
 
     def multiplier_blocks(self) -> list[int]:
         """Rows per step of each constraint block in the order this NLP poses them
         (:func:`.nlp_parts.constraint_blocks`), for the MPC's multiplier shift."""
-        return constraint_blocks(self.opt.problem)
+        return constraint_blocks(self.handles.problem)
 
 
 class PlainShooting(SingleShooting):
@@ -109,26 +115,19 @@ class CachedShooting(SingleShooting):
     """Single shooting through a cached rollout callback (``derivatives="cached"``)."""
 
     def rollout(self, opti: ca.Opti, parts: NLPParts) -> tuple[ca.MX, ca.MX]:
-        opt = self.opt
-        self.cached = CachedRollout(opt.model.step, opt.problem.horizon, jacobian="chain")
-        return self.cached.split(self.cached(opt._A, opt._p_s0))
+        h = self.handles
+        self.cached = CachedRollout(h.model.step, h.problem.horizon, jacobian="chain")
+        return self.cached.split(self.cached(h.actions, h.start))
 
 
 class StagewiseShooting(SingleShooting):
     """Single shooting through one :class:`StagewiseNLP` node (``derivatives="stagewise"``)."""
 
     def build(self, opti: ca.Opti, parts: NLPParts) -> None:
-        opt = self.opt
-        prob, fns = opt.problem, opt.model
+        h = self.handles
+        prob, fns = h.problem, h.model
         T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
-        params = ca.vertcat(
-            opt._p_s0,
-            opt._p_target,
-            opt._p_beta,
-            ca.vec(opt._p_level),
-            opt._p_budget,
-            opt._p_margin,
-        )
+        params = ca.vertcat(h.start, h.target, h.beta, ca.vec(h.level), h.budget, h.margin)
         p = ca.MX.sym("p", params.numel())
         s0, tgt, beta = p[:ds], p[ds : 2 * ds], p[2 * ds]
         level = p[2 * ds + 1 : 2 * ds + 1 + T].T
@@ -144,12 +143,12 @@ class StagewiseShooting(SingleShooting):
         outputs = ca.Function(
             "nlp_outputs",
             [y, A, p],
-            [opt.objective_scale * (cost - beta * ent), ca.vertcat(ca.MX(0, 1), *g)],
+            [h.objective_scale * (cost - beta * ent), ca.vertcat(ca.MX(0, 1), *g)],
         )
         self.nlp = StagewiseNLP(fns.step, T, outputs, ca.Function("start", [p], [s0]))
-        out = self.nlp(opt._A, params)
+        out = self.nlp(h.actions, params)
         opti.minimize(out[0])
-        _pose_action_box(opt, opti)
+        _pose_action_box(h, opti)
         offset = 1
         for kind, e, lo_b, hi_b in rows:
             n = int(e.numel())
@@ -168,8 +167,8 @@ class MultipleShooting(SingleShooting):
     shifts_multipliers = False
 
     def rollout(self, opti: ca.Opti, parts: NLPParts) -> tuple[ca.MX, ca.MX]:
-        opt = self.opt
-        T, ds = opt.problem.horizon, opt.problem.state_dim
+        h = self.handles
+        T, ds = h.problem.horizon, h.problem.state_dim
         rows, cols = np.tril_indices(ds)
         to_cov = cholesky_to_cov(ds).map(T)
         S = ca.MX.sym("S", ds, ds)
@@ -180,9 +179,9 @@ class MultipleShooting(SingleShooting):
         X = opti.variable(ds, T)
         Lv = opti.variable(rows.size, T)
         covs = to_cov(Lv)  # (ds, ds T)
-        prev_means = ca.horzcat(opt._p_s0, X[:, : T - 1])
+        prev_means = ca.horzcat(h.start, X[:, : T - 1])
         prev_covs = ca.horzcat(ca.MX.zeros(ds, ds), covs[:, : ds * (T - 1)])
-        mn, cn = opt.model.step.map(T)(prev_means, prev_covs, opt._A)
+        mn, cn = h.model.step.map(T)(prev_means, prev_covs, h.actions)
         opti.subject_to(X - mn == 0)
         opti.subject_to(tril_map(covs) - tril_map(cn) == 0)
         diag = [k for k, (i, j) in enumerate(zip(rows, cols, strict=True)) if i == j]
@@ -193,15 +192,16 @@ class MultipleShooting(SingleShooting):
     def _rollout_guess(self, s0: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, ...]:
         """(means (Ds, T), Cholesky columns (n, T), covariances (Ds, Ds T)) of s_1..s_T
         rolled out under ``actions`` (T, Du)."""
-        opt = self.opt
-        ds = opt.problem.state_dim
-        out = opt._parts.evaluate(s0, np.zeros_like(s0), actions.T, opt._margin)
+        h = self.handles
+        ds = h.problem.state_dim
+        # the means and covariances do not depend on the target or the mode margin
+        out = h.parts.evaluate(s0, np.zeros_like(s0), actions.T, 0.0)
         means, covs = np.array(out[0])[:, 1:], np.array(out[1])[:, ds:]
         return means, cholesky_columns(covs, ds), covs
 
     def set_initial(self, opti: ca.Opti, s0: np.ndarray, actions: np.ndarray) -> None:
         """The actions, and the means and Cholesky factors of their rollout."""
-        opti.set_initial(self.opt._A, actions.T)
+        opti.set_initial(self.handles.actions, actions.T)
         means, lv, _ = self._rollout_guess(s0, actions)
         opti.set_initial(self._X, means)
         opti.set_initial(self._L, lv)
@@ -227,12 +227,12 @@ class StagewiseMultipleShooting(MultipleShooting):
 
     def multiplier_blocks(self) -> list[int]:
         """The defect block (Ds + Ds(Ds+1)/2 rows per step), then the constraint blocks."""
-        ds = self.opt.problem.state_dim
-        return [ds + ds * (ds + 1) // 2, *constraint_blocks(self.opt.problem)]
+        ds = self.handles.problem.state_dim
+        return [ds + ds * (ds + 1) // 2, *constraint_blocks(self.handles.problem)]
 
     def build(self, opti: ca.Opti, parts: NLPParts) -> None:
-        opt = self.opt
-        fns, prob = opt.model, opt.problem
+        h = self.handles
+        fns, prob = h.model, h.problem
         T, ds = prob.horizon, prob.state_dim
         n = ds * (ds + 1) // 2
         step = with_stage_jacobian(fns.step)
@@ -240,18 +240,18 @@ class StagewiseMultipleShooting(MultipleShooting):
         prob_fn = with_stage_jacobian(fns.mode_probability)
         parts = build_parts(prob, fns._replaced(mode_probability=prob_fn))
         Z = opti.variable(ds + n, T)
-        prev = ca.horzcat(ca.vertcat(opt._p_s0, ca.MX.zeros(n)), Z[:, : T - 1])
-        opti.subject_to(ca.vec(Z - stage.map(T)(prev, opt._A)) == 0)
+        prev = ca.horzcat(ca.vertcat(h.start, ca.MX.zeros(n)), Z[:, : T - 1])
+        opti.subject_to(ca.vec(Z - stage.map(T)(prev, h.actions)) == 0)
         self._Z = Z
         means_next, covs_next = Z[:ds, :], cholesky_to_cov(ds).map(T)(Z[ds:, :])
-        _pose_trajectory(opt, opti, parts, means_next, covs_next)
+        _pose_trajectory(h, opti, parts, means_next, covs_next)
 
     def set_initial(self, opti: ca.Opti, s0: np.ndarray, actions: np.ndarray) -> None:
         """The actions, and the rollout's Cholesky factors and means, the means clipped
         into the state bounds (with their margin and back-off): a rollout that leaves the
         domain (zero actions over a long horizon) would start IPOPT far from feasible."""
-        opt, prob = self.opt, self.opt.problem
-        opti.set_initial(opt._A, actions.T)
+        prob = self.handles.problem
+        opti.set_initial(self.handles.actions, actions.T)
         means, lv, covs = self._rollout_guess(s0, actions)
         if prob.state_low is not None:
             ds = prob.state_dim

@@ -17,31 +17,23 @@ import numpy as np
 
 from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.multipliers import shift_multipliers
-from moderl_ocp.ocp.nlp_parts import (
-    build_parts,
-    objective_scale,
-    plan_violation,
-)
+from moderl_ocp.ocp.nlp_parts import NLPHandles, build_parts, objective_scale, plan_violation
 from moderl_ocp.ocp.options import (
     as_state,
     check_solve_inputs,
     checked_status,
+    levels_and_budget,
     mode_margin_value,
     plain_stats,
-    probability_levels,
+    start_checked_levels,
 )
-from moderl_ocp.ocp.problem import (
-    OCPProblem,
-    constraint_level,
-    validate_beta,
-    validate_delta,
-)
+from moderl_ocp.ocp.problem import OCPProblem, validate_beta
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.shooting import transcription_for
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.stagewise import StagewiseNLP
 from moderl_ocp.ocp.timelimit import TIME_LIMIT_STATUS, CpuClock
-from moderl_ocp.ocp.warm_start import initial_guess_for
+from moderl_ocp.ocp.warm_start import GuessContext, initial_guess_for
 
 _FAILED = "Solver_Exception"
 
@@ -111,7 +103,12 @@ class TrajectoryOptimizer:
         self._p_margin = opti.parameter()  # mode margin r (integrated probability only)
         self._A = opti.variable(du, T)
         self.objective_scale = objective_scale(prob, st)
-        self.transcription = transcription_for(st)(self)
+        handles = NLPHandles(
+            problem=prob, model=self.model, parts=self._parts, objective_scale=self.objective_scale,
+            actions=self._A, start=self._p_s0, target=self._p_target, beta=self._p_beta,
+            level=self._p_level, budget=self._p_budget, margin=self._p_margin,
+        )  # fmt: skip
+        self.transcription = transcription_for(st)(handles)
         self.transcription.build(opti, self._parts)
 
         plugin: dict[str, Any] = {"print_time": False, "detect_simple_bounds": True}
@@ -151,9 +148,6 @@ class TrajectoryOptimizer:
         opti.set_value(self._p_budget, self._budget)
         opti.set_value(self._p_margin, self._margin)
 
-    def _set_initial(self, s0: np.ndarray, actions: np.ndarray) -> None:
-        self.transcription.set_initial(self.opti, s0, actions)
-
     def _clip(self, actions: np.ndarray) -> np.ndarray:
         return np.clip(actions, self.problem.action_low, self.problem.action_high)
 
@@ -189,6 +183,35 @@ class TrajectoryOptimizer:
 
     def _violation(self, ev: dict, actions: np.ndarray, level: float | np.ndarray) -> float:
         return plan_violation(self.problem, ev, actions, level, self._budget)
+
+    def _warm_optimizer(self) -> TrajectoryOptimizer:
+        """The greedy problem at the warm-start tolerances (self without warm_start_tol)."""
+        st = self.settings
+        if st.warm_start_tol is None:
+            return self
+        if self._warm is None:
+            changes = dict(
+                tol=st.warm_start_tol, max_iter=st.warm_start_max_iter, acceptable_iter=0
+            )
+            if self.transcription.warm_start_constr_viol_tol is not None:
+                changes["constr_viol_tol"] = self.transcription.warm_start_constr_viol_tol
+            greedy = self.problem.with_(strategy="greedy", beta=0.0)
+            self._warm = type(self)(self.model, greedy, st.with_(**changes))
+        return self._warm
+
+    def _guess_context(self) -> GuessContext:
+        """What the §5.1 warm start (:mod:`.warm_start`) needs of this optimizer."""
+
+        def violation(actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: Any) -> float:
+            return self._violation(self.evaluate(actions, s0, tg), actions, level)
+
+        def greedy_solve(s0: np.ndarray, fake: np.ndarray, guess: np.ndarray) -> tuple:
+            actions, stats, _ = self._warm_optimizer()._run(
+                s0, fake, 0.0, 0.0, guess, deadline=self._deadline
+            )
+            return actions, stats
+
+        return GuessContext(self.problem, self.settings, self._clip, violation, greedy_solve)
 
     @property
     def previous(self) -> OCPResult | None:
@@ -230,7 +253,7 @@ class TrajectoryOptimizer:
         seconds; None: this optimizer's own ``solve()`` deadline); returns
         (actions (T, Du), stats, lam_g)."""
         self._set_parameters(s0, target, beta, level)
-        self._set_initial(s0, guess)
+        self.transcription.set_initial(self.opti, s0, guess)
         if lam_g is not None and lam_g.size == self.opti.ng:
             self.opti.set_initial(self.opti.lam_g, lam_g)
         else:
@@ -320,9 +343,11 @@ class TrajectoryOptimizer:
         limit = self.settings.max_cpu_time
         self._deadline = None if limit is None else time.process_time() + float(limit)
         timings: list[float] = []
+        previous = None if self._previous is None else (self._previous, self._previous_lam_g)
         guess, source, lam_g, extra = initial_guess_for(
-            self, s0, tg, level, initial_guess, lam_g, repair_guess, timings
-        )
+            self._guess_context(), s0, tg, level, initial_guess, lam_g, previous, repair_guess,
+            timings,
+        )  # fmt: skip
         actions, stats, lam = self._run(s0, tg, b, level, guess, lam_g)
         actions = np.where(np.isfinite(actions), actions, guess)
         ev = self._result_parts(actions, s0, tg, level, b)
@@ -357,33 +382,12 @@ class TrajectoryOptimizer:
     ) -> tuple[np.ndarray, float]:
         """(per-step levels (T,), summed-risk budget) of one solve, checked; sets the
         budget and margin parameters. Raises ValueError when s0 is already below the level."""
-        prob, T = self.problem, self.problem.horizon
-        d = prob.delta if delta is None else validate_delta(delta)
-        level = probability_levels(
-            constraint_level(d, T, prob.risk) if probability_level is None else probability_level,
-            T,
-        )
-        if risk_budget is not None and prob.risk != "episode":
-            raise ValueError(f"risk_budget applies to risk='episode' only; got risk={prob.risk!r}")
-        budget = d if risk_budget is None else float(risk_budget)
-        if not (np.isfinite(budget) and budget > 0):
-            raise ValueError(f"risk_budget must be a finite number > 0; got {risk_budget!r}")
-        self._budget = budget
+        prob = self.problem
+        d, level, self._budget = levels_and_budget(prob, delta, probability_level, risk_budget)
         if margin is not None:
             self._margin = mode_margin_value(margin, prob)
-        if prob.constrained:
-            p0 = self.start_probability(s0)
-            if p0 < level[0]:
-                raise ValueError(
-                    f"start state {s0.tolist()} already violates the mode constraint: "
-                    f"Pr(alpha = {prob.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f} "
-                    f"(delta={d}, risk={prob.risk!r})"
-                )
-        if prob.terminal_delta is not None and prob.constrained:
-            # after the start-state check: the start is held to the per-step level only
-            level = level.copy()
-            level[-1] = max(level[-1], 1.0 - prob.terminal_delta)
-        return level, budget
+        p0 = self.start_probability(s0) if prob.constrained else None
+        return start_checked_levels(prob, s0, level, d, p0), self._budget
 
     def _result_parts(
         self, actions: np.ndarray, s0: np.ndarray, tg: np.ndarray, level: np.ndarray, beta: float
