@@ -102,12 +102,18 @@ def _unguarded_mode_probability(snap):
 def _guarded_and_raw(snap):
     """Every exported Function with a covariance input, with its unguarded twin and how
     to lay out its inputs (mean, cov[, action]) around a 2 × 2 state covariance."""
-    step_args = lambda c: ([0.1, -0.2], c, [0.3, 0.1])  # noqa: E731
-    mm_args = lambda c: (
-        [0.1, -0.2, 0.3, 0.1],
-        np.block([[c, np.zeros((2, 2))], [np.zeros((2, 2)), np.diag([0.05, 0.02])]]),
-    )  # noqa: E731, E501
-    prob_args = lambda c: ([0.2, 0.4], c)  # noqa: E731
+
+    def step_args(c):
+        return [0.1, -0.2], c, [0.3, 0.1]
+
+    def mm_args(c):
+        return [0.1, -0.2, 0.3, 0.1], np.block(
+            [[c, np.zeros((2, 2))], [np.zeros((2, 2)), np.diag([0.05, 0.02])]]
+        )
+
+    def prob_args(c):
+        return [0.2, 0.4], c
+
     return {
         "state_step_mode0": (state_propagation_step(snap, 0), _unguarded_step(snap, 0), step_args),
         "state_step_mode1": (state_propagation_step(snap, 1), _unguarded_step(snap, 1), step_args),
