@@ -308,9 +308,11 @@ def run_case(case: dict) -> tuple[str, str]:
             from moderl_ocp.agent.settings import AgentSettings
 
             if case["as_strings"]:
-                AgentSettings().with_overrides([f"{k}={v}" for k, v in case["fields"].items()])
+                AgentSettings.from_preset("paper").with_overrides(
+                    [f"{k}={v}" for k, v in case["fields"].items()]
+                )
             else:
-                AgentSettings(**case["fields"])
+                AgentSettings.from_preset("paper", **case["fields"])
             return "success", ""
         if kind == "solve":
             from moderl_ocp.ocp import SolverSettings, TrajectoryOptimizer, load_model

@@ -92,9 +92,20 @@ def _scenario(text: str) -> str:
     return text
 
 
+def _add_preset(p: argparse.ArgumentParser) -> None:
+    from moderl_ocp.agent.presets import DEFAULT_PRESET, PRESET_NAMES
+
+    p.add_argument(
+        "--preset", default=None, choices=PRESET_NAMES,
+        help=f"the settings to start from (default {DEFAULT_PRESET}: safe exploration; strict "
+        "for small δ; paper: the paper's settings); --set changes any field on top",
+    )  # fmt: skip
+
+
 def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None) -> None:
     from moderl_ocp.envs.scenario_file import SHIPPED_SCENARIO_NAMES
 
+    _add_preset(p)
     p.add_argument(
         "--scenario", default=None, type=_scenario, metavar="NAME|PATH",
         help=f"a shipped scenario ({', '.join(SHIPPED_SCENARIO_NAMES)}; default paper) or a "
@@ -124,7 +135,8 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
     p.add_argument(
         "--mpc",
         action="store_true",
-        help="execute plans with MPC (shrinking horizon; --set mpc_horizon=receding)",
+        help="execute plans with MPC (the safe and strict presets do; the paper preset runs "
+        "open loop; --set mpc_horizon=receding)",
     )
     p.add_argument(
         "--out",
@@ -178,6 +190,7 @@ def _add_sweep(sub: Any) -> None:
     p = sub.add_parser(
         "sweep", help="run a grid of seeds × δ as Ray tasks, then aggregate and plot"
     )
+    _add_preset(p)
     p.add_argument("--seeds", type=_seed, nargs="+", default=[1, 2, 3, 4, 5])
     p.add_argument("--delta", type=_unit_interval, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5])
     p.add_argument("--strategy", nargs="+", default=["moderl"], choices=STRATEGIES)

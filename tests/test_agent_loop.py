@@ -21,7 +21,9 @@ TINY = [
     "max_epochs=150", "num_inducing_experts=20", "num_inducing_gating=30",
     "num_initial_trajectories=20", "solved_consecutive=0",
 ]  # fmt: skip
-TINY_SETTINGS = AgentSettings(progress=False, solved_consecutive=0).with_overrides(TINY)
+TINY_SETTINGS = AgentSettings.from_preset(
+    "paper", progress=False, solved_consecutive=0
+).with_overrides(TINY)
 CLI = [sys.executable, "-m", "moderl_ocp.cli"]
 
 
@@ -168,7 +170,7 @@ def test_resume_warns_about_settings_an_older_version_did_not_write(tmp_path, ca
     with caplog.at_level("WARNING", logger="moderl_ocp.agent.loop"):
         run = ModeRLRun.resume(tmp_path / "old")
     assert "beta_after_reached, state_margin" in caplog.text
-    assert run.settings.state_margin == AgentSettings().state_margin
+    assert run.settings.state_margin == AgentSettings.from_preset("paper").state_margin
 
 
 def test_resume_warns_that_a_checkpoint_keeps_its_model(tmp_path, caplog):

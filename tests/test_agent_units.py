@@ -19,7 +19,7 @@ from moderl_ocp.cli import build_parser
 
 
 def test_beta_schedule_matches_paper_decay():
-    s = AgentSettings().beta_schedule  # β0 = 10, rate 0.96 every 10 episodes
+    s = AgentSettings.from_preset("paper").beta_schedule  # β0 = 10, rate 0.96 every 10 episodes
     assert s(0) == 10.0
     assert s(10) == pytest.approx(9.6)
     assert s(25) == pytest.approx(10 * 0.96**2.5)
@@ -28,10 +28,12 @@ def test_beta_schedule_matches_paper_decay():
 
 
 def test_delta_schedule_tightens_and_is_clipped():
-    s = AgentSettings(delta=0.4, delta_rate=0.5, delta_steps=10, delta_min=0.1).delta_schedule
+    s = AgentSettings.from_preset(
+        "paper", delta=0.4, delta_rate=0.5, delta_steps=10, delta_min=0.1
+    ).delta_schedule
     assert s(0) == 0.4 and s(10) == pytest.approx(0.2)
     assert s(100) == 0.1
-    assert AgentSettings().delta_schedule(50) == 0.3  # constant by default
+    assert AgentSettings.from_preset("paper").delta_schedule(50) == 0.3  # constant by default
 
 
 @pytest.mark.parametrize(
@@ -57,11 +59,11 @@ def test_delta_schedule_tightens_and_is_clipped():
 )
 def test_settings_validation(field, value, match):
     with pytest.raises(ValueError, match=match):
-        AgentSettings(**{field: value})
+        AgentSettings.from_preset("paper", **{field: value})
 
 
 def test_settings_round_trip_and_unknown_fields():
-    s = AgentSettings(strategy="myopic", delta=0.2, use_mpc=True)
+    s = AgentSettings.from_preset("paper", strategy="myopic", delta=0.2, use_mpc=True)
     assert AgentSettings.from_dict(json.loads(json.dumps(s.to_dict()))) == s
     with pytest.raises(ValueError, match="unknown AgentSettings fields"):
         AgentSettings.from_dict({**s.to_dict(), "typo": 1})
@@ -191,7 +193,7 @@ def test_resume_rejects_settings_flags(tmp_path, capsys):
 def test_sweep_refuses_a_cell_with_other_settings(tmp_path):
     from moderl_ocp.agent.sweep import _check_existing_cells, cell_name
 
-    cell = AgentSettings(seed=1, delta=0.3, progress=False)
+    cell = AgentSettings.from_preset("paper", seed=1, delta=0.3, progress=False)
     d = tmp_path / cell_name(cell)
     d.mkdir()
     atomic_write_json(d / "settings.json", cell.replace(beta=1.0, episodes=5).to_dict())
@@ -209,7 +211,10 @@ def test_planner_recovers_from_an_infeasible_warm_start_and_from_a_failed_solve(
     from moderl_ocp.ocp import TrajectoryOptimizer
 
     snap = load_snapshot("models/paper_d0")
-    planner = Planner(paper_scenario(), AgentSettings(beta=0.0, strategy="greedy_constrained"))
+    planner = Planner(
+        paper_scenario(),
+        AgentSettings.from_preset("paper", beta=0.0, strategy="greedy_constrained"),
+    )
     # straight up through the unexplored region: violates Pr >= 0.7 under the D0 model
     bad = np.tile([0.0, 5.5], (15, 1))
     plan = planner.plan(snap, beta=0.0, delta=0.3, warm_start=bad)
@@ -240,7 +245,7 @@ def test_planner_problem_carries_the_domain_back_off():
     from moderl_ocp.agent.planning import Planner
     from moderl_ocp.envs import paper_scenario
 
-    settings = AgentSettings(state_margin=0.2, state_backoff=1.5, risk="joint")
+    settings = AgentSettings.from_preset("paper", state_margin=0.2, state_backoff=1.5, risk="joint")
     prob = Planner(paper_scenario(), settings)._problem(beta=2.0, delta=0.25)
     assert (prob.state_margin, prob.state_backoff) == (0.2, 1.5)
     assert (prob.beta, prob.delta, prob.risk) == (2.0, 0.25, "joint")
@@ -248,14 +253,21 @@ def test_planner_problem_carries_the_domain_back_off():
 
 
 def test_beta_after_reached_replaces_the_schedule_once_reached():
-    s = AgentSettings(beta_after_reached=0.0)
+    s = AgentSettings.from_preset("paper", beta_after_reached=0.0)
     assert s.beta_for(12, reached_before=False) == s.beta_schedule(12) > 9
     assert s.beta_for(12, reached_before=True) == 0.0
-    assert AgentSettings().beta_for(12, reached_before=True) == s.beta_schedule(12)
-    assert AgentSettings().with_overrides(["beta_after_reached=0.5"]).beta_after_reached == 0.5
+    assert AgentSettings.from_preset("paper").beta_for(12, reached_before=True) == s.beta_schedule(
+        12
+    )
+    assert (
+        AgentSettings.from_preset("paper")
+        .with_overrides(["beta_after_reached=0.5"])
+        .beta_after_reached
+        == 0.5
+    )
     assert s.with_overrides(["beta_after_reached=none"]).beta_after_reached is None
     with pytest.raises(ValueError, match="beta_after_reached"):
-        AgentSettings(beta_after_reached=-1.0)
+        AgentSettings.from_preset("paper", beta_after_reached=-1.0)
 
 
 def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
@@ -278,7 +290,7 @@ def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
     def variance(model):
         return float(model.gating.kernel.variance.numpy())
 
-    s = AgentSettings(gating_kernel="lengthscales_after_reached", **kw)
+    s = AgentSettings.from_preset("paper", gating_kernel="lengthscales_after_reached", **kw)
     model, _, status = retrain(None, data, s, 0, tmp_path, 0, reached_before=False)
     assert status == "ok" and model.fix_gating_kernel
     np.testing.assert_allclose(lengthscales(model), 0.8, rtol=0, atol=1e-12)
@@ -288,14 +300,14 @@ def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
     assert abs(variance(model) - 1.0) < 1e-12
     save(model, tmp_path / "m")
     assert load(tmp_path / "m").fix_gating_variance
-    s = AgentSettings(gating_kernel="learned_after_reached", **kw)
+    s = AgentSettings.from_preset("paper", gating_kernel="learned_after_reached", **kw)
     model, _, status = retrain(model, data, s, 2, tmp_path, 0, reached_before=True)
     assert status == "ok" and not model.fix_gating_kernel and not model.fix_gating_variance
     assert abs(variance(model) - 1.0) > 1e-4
-    assert AgentSettings(gating_kernel="learned").learns_gating_kernel(False)
-    assert not AgentSettings().learns_gating_kernel(True)  # fixed: the paper
+    assert AgentSettings.from_preset("paper", gating_kernel="learned").learns_gating_kernel(False)
+    assert not AgentSettings.from_preset("paper").learns_gating_kernel(True)  # fixed: the paper
     with pytest.raises(ValueError, match="gating_kernel"):
-        AgentSettings(gating_kernel="sometimes")
+        AgentSettings.from_preset("paper", gating_kernel="sometimes")
 
 
 def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
@@ -310,7 +322,7 @@ def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
               progress=False)  # fmt: skip
     latent = {}
     for v in (1.0, 9.0):
-        model, _, status = retrain(None, data, AgentSettings(gating_variance=v, **kw), 0,
+        model, _, status = retrain(None, data, AgentSettings.from_preset("paper", gating_variance=v, **kw), 0,
                                    tmp_path / str(v), 0, reached_before=False)  # fmt: skip
         assert status == "ok" and model.fix_gating_kernel
         assert float(model.gating.kernel.variance.numpy()) == v
@@ -318,10 +330,13 @@ def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
         mean, _ = model.gating.predict_f(data.states)
         latent[v] = float(np.max(np.abs(mean.numpy())))
     assert latent[9.0] > 1.5 * latent[1.0]
-    assert AgentSettings().with_overrides(["gating_variance=4"]).gating_variance == 4.0
+    assert (
+        AgentSettings.from_preset("paper").with_overrides(["gating_variance=4"]).gating_variance
+        == 4.0
+    )
     for bad in (0.0, -1.0, float("nan"), 1e3):
         with pytest.raises(ValueError, match="gating_variance"):
-            AgentSettings(gating_variance=bad)
+            AgentSettings.from_preset("paper", gating_variance=bad)
 
 
 def test_gating_kernel_learned_after_violation_waits_for_an_inferred_violation(tmp_path):
@@ -331,13 +346,13 @@ def test_gating_kernel_learned_after_violation_waits_for_an_inferred_violation(t
     from moderl_ocp.agent.retrain import retrain
     from moderl_ocp.testing.data import synthetic_two_mode
 
-    s = AgentSettings(gating_kernel="learned_after_violation", max_epochs=10, patience=10,
+    s = AgentSettings.from_preset("paper", gating_kernel="learned_after_violation", max_epochs=10, patience=10,
                       num_inducing_experts=10, num_inducing_gating=10, progress=False)  # fmt: skip
     assert not s.learns_gating_kernel(reached_before=True, violated_before=False)
     assert s.learns_gating_kernel(reached_before=False, violated_before=True)
-    assert not AgentSettings(gating_kernel="learned_after_reached").learns_gating_kernel(
-        False, violated_before=True
-    )
+    assert not AgentSettings.from_preset(
+        "paper", gating_kernel="learned_after_reached"
+    ).learns_gating_kernel(False, violated_before=True)
     data = synthetic_two_mode(100, seed=0)
     model, _, status = retrain(None, data, s, 0, tmp_path, 0, reached_before=True)
     assert status == "ok" and model.fix_gating_kernel
@@ -385,7 +400,9 @@ def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
     from moderl_ocp.agent.episode import execute_episode
     from moderl_ocp.agent.system import build_system
 
-    settings = AgentSettings(terminal_probe=True, probe_steps=3, progress=False)
+    settings = AgentSettings.from_preset(
+        "paper", terminal_probe=True, probe_steps=3, progress=False
+    )
     system = build_system("paper", settings.probe_count)
     task, T = system.task, system.task.horizon
     system.env.reset(seed=0)
@@ -399,12 +416,12 @@ def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
         np.testing.assert_array_equal(tr.actions[T:], np.tile(hold, (kept, 1)))
         np.testing.assert_array_equal(tr.states[T + 1 :], tr.next_states[T : T + kept - 1])
         np.testing.assert_array_equal(ex["mpc"]["probe_state"], tr.next_states[-1])
-    assert AgentSettings(terminal_probe=True).probe_count == 1
-    assert AgentSettings(progress=False).probe_count == 0
+    assert AgentSettings.from_preset("paper", terminal_probe=True).probe_count == 1
+    assert AgentSettings.from_preset("paper", progress=False).probe_count == 0
     with pytest.raises(ValueError, match=r"probe_steps=3 needs terminal_probe=True"):
-        AgentSettings(probe_steps=3)
+        AgentSettings.from_preset("paper", probe_steps=3)
     with pytest.raises(ValueError, match=r"probe_steps must be an integer in \[1, 50\]"):
-        AgentSettings(terminal_probe=True, probe_steps=0)
+        AgentSettings.from_preset("paper", terminal_probe=True, probe_steps=0)
 
 
 class _LinearDrift:
@@ -437,9 +454,14 @@ def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     off = _LinearDrift(np.eye(2), np.array([-3.0, -3.0]))  # a box away from 0: optimum (3, 3)
     np.testing.assert_allclose(hover_action(off, np.zeros(2), np.zeros(2), np.full(2, 4.0)),
                                [3.0, 3.0], atol=0.02)  # fmt: skip
-    settings = AgentSettings(terminal_probe=True, probe_steps=3, progress=False)
+    settings = AgentSettings.from_preset(
+        "paper", terminal_probe=True, probe_steps=3, progress=False
+    )
     system = build_system("paper", settings.probe_count)
-    assert probe_hover(AgentSettings(terminal_probe=True), model, system.task) is None
+    assert (
+        probe_hover(AgentSettings.from_preset("paper", terminal_probe=True), model, system.task)
+        is None
+    )
     hover = probe_hover(settings, model, system.task)
     T = system.task.horizon
     system.env.reset(seed=0)

@@ -56,13 +56,17 @@ BOX = dict(action_low=(-1.0, -1.0), action_high=(1.0, 1.0))
 )
 def test_agent_settings_refused_up_front(changes, match):
     with pytest.raises(ValueError, match=match):
-        AgentSettings(**changes)
+        AgentSettings.from_preset("paper", **changes)
 
 
 def test_a_tightening_delta_schedule_is_accepted():
-    s = AgentSettings(delta_rate=0.5, episodes=200)  # clamps at delta_min, stays in (0, 1)
+    s = AgentSettings.from_preset(
+        "paper", delta_rate=0.5, episodes=200
+    )  # clamps at delta_min, stays in (0, 1)
     assert all(0 < s.delta_schedule(i) < 1 for i in range(200))
-    s = AgentSettings(delta=0.3, delta_rate=1.05, episodes=30)  # 0.3·1.05^2.9 < 1
+    s = AgentSettings.from_preset(
+        "paper", delta=0.3, delta_rate=1.05, episodes=30
+    )  # 0.3·1.05^2.9 < 1
     assert s.delta_schedule(29) < 1
 
 
@@ -282,7 +286,7 @@ def tiny_run(tmp_path_factory) -> Path:
     from moderl_ocp.agent.loop import ModeRLRun
 
     run_dir = tmp_path_factory.mktemp("tiny") / "run"
-    run = ModeRLRun.start(AgentSettings(**TINY), run_dir)
+    run = ModeRLRun.start(AgentSettings.from_preset("paper", **TINY), run_dir)
     run.run()
     run.close()
     return run_dir
@@ -427,12 +431,12 @@ def test_a_failed_start_leaves_no_directory_behind(tmp_path, monkeypatch):
     monkeypatch.setattr(loop, "collect_initial_dataset", boom)
     out = tmp_path / "new" / "run"
     with pytest.raises(ValueError, match="D0 collection failed"):
-        loop.ModeRLRun.start(AgentSettings(**TINY), out)
+        loop.ModeRLRun.start(AgentSettings.from_preset("paper", **TINY), out)
     assert not (tmp_path / "new").exists()
     existing = tmp_path / "empty"
     existing.mkdir()
     with pytest.raises(ValueError, match="D0 collection failed"):
-        loop.ModeRLRun.start(AgentSettings(**TINY), existing)
+        loop.ModeRLRun.start(AgentSettings.from_preset("paper", **TINY), existing)
     assert existing.is_dir()  # the user's directory stays; only what the start made goes
 
 
@@ -442,7 +446,7 @@ def test_start_refuses_a_directory_that_holds_a_run(tiny_run, tmp_path):
     run = _copy(tiny_run, tmp_path / "run")
     before = (run / "settings.json").read_bytes()
     with pytest.raises(ValueError, match="already holds a run"):
-        ModeRLRun.start(AgentSettings(**TINY), run)
+        ModeRLRun.start(AgentSettings.from_preset("paper", **TINY), run)
     assert (run / "settings.json").read_bytes() == before
 
 
@@ -508,7 +512,7 @@ def test_a_sweep_checks_its_settings_at_the_grid_delta_and_reads_old_cells(tmp_p
     argv = ["sweep", "--delta", "0.6", "--set", "delta_min=0.5", "--seeds", "1", "1"]
     assert main(argv + ["--out", str(tmp_path / "s")]) == 2
     assert "share the run directory" in capsys.readouterr().err  # past the δ checks
-    cell = AgentSettings(delta=0.3, seed=1, progress=False)
+    cell = AgentSettings.from_preset("paper", delta=0.3, seed=1, progress=False)
     old = {k: v for k, v in cell.to_dict().items() if k not in ("probe_steps", "explore_target")}
     (tmp_path / "o" / cell_name(cell)).mkdir(parents=True)
     (tmp_path / "o" / cell_name(cell) / "settings.json").write_text(json.dumps(old))

@@ -176,12 +176,12 @@ def test_agent_settings_hand_the_mode_margin_to_every_plan():
     from moderl_ocp.envs.scenario import SCENARIOS
 
     with pytest.raises(ValueError, match=r"mode_margin=0.2 needs mode_probability='integrated'"):
-        AgentSettings(mode_margin=0.2)
+        AgentSettings.from_preset("paper", mode_margin=0.2)
     with pytest.raises(
         ValueError, match=r"mode_margin must be a finite number in \[0, 10\]; got -1"
     ):
-        AgentSettings(mode_margin=-1.0, mode_probability="integrated")
-    settings = AgentSettings(mode_margin=0.2, mode_probability="integrated")
+        AgentSettings.from_preset("paper", mode_margin=-1.0, mode_probability="integrated")
+    settings = AgentSettings.from_preset("paper", mode_margin=0.2, mode_probability="integrated")
     planner = Planner(SCENARIOS["paper"](), settings)
     assert planner._problem(beta=1.0, delta=0.3).mode_margin == 0.2
 
@@ -195,9 +195,9 @@ def test_the_exploit_phase_plans_with_its_own_margin():
     from moderl_ocp.envs.scenario import SCENARIOS
 
     with pytest.raises(ValueError, match=r"exploit_margin=0.4 needs mode_probability='integrated'"):
-        AgentSettings(exploit_margin=0.4)
+        AgentSettings.from_preset("paper", exploit_margin=0.4)
     with pytest.raises(ValueError, match=r"exploit_margin must be a finite number in \[0, 10\]"):
-        AgentSettings(exploit_margin=-0.1, mode_probability="integrated")
+        AgentSettings.from_preset("paper", exploit_margin=-0.1, mode_probability="integrated")
     settings = AgentSettings(
         mode_margin=0.2, exploit_margin=0.4, mode_probability="integrated",
         exploit_after="reached", exploit_delta=0.1,
@@ -225,13 +225,15 @@ def test_agent_settings_hand_the_pessimism_to_every_plan():
     from moderl_ocp.testing.models import synthetic_snapshot
 
     with pytest.raises(ValueError, match=r"mode_pessimism must be a finite number in \[0, 10\]"):
-        AgentSettings(mode_pessimism=-0.5)
+        AgentSettings.from_preset("paper", mode_pessimism=-0.5)
     snap = synthetic_snapshot()
     s = np.array([0.4, -0.3])
-    plain = Planner(SCENARIOS["paper"](), AgentSettings())._optimizer(snap, 0.0, 0.3)
-    lcb = Planner(SCENARIOS["paper"](), AgentSettings(mode_pessimism=1.5))._optimizer(
+    plain = Planner(SCENARIOS["paper"](), AgentSettings.from_preset("paper"))._optimizer(
         snap, 0.0, 0.3
     )
+    lcb = Planner(
+        SCENARIOS["paper"](), AgentSettings.from_preset("paper", mode_pessimism=1.5)
+    )._optimizer(snap, 0.0, 0.3)
     m, v = (float(x) for x in sparse_gp_function(snap.gating)(s))
     sign = snap.gating_sign
     p0 = float(plain.model.mode_probability(s, np.zeros((2, 2))))
@@ -263,7 +265,7 @@ def test_a_start_state_below_the_level_is_planned_with_the_recovery_level(caplog
 
     snap = synthetic_snapshot()  # Pr(k*) is high near D0 around (2, −2.5), ½ far away
     far = dataclasses.replace(paper_scenario(), start=(-2.5, 2.0))
-    planner = Planner(far, AgentSettings(strategy="greedy_constrained"))
+    planner = Planner(far, AgentSettings.from_preset("paper", strategy="greedy_constrained"))
     opt = planner._optimizer(snap, 0.0, 0.3)
     p0 = opt.start_probability(far.start)
     assert 0.0 < p0 < 0.7  # the plain solve would refuse this start
@@ -282,20 +284,20 @@ def test_exploit_plans_from_both_starts_keep_the_better_one():
     from moderl_ocp.envs import paper_scenario
     from moderl_ocp.testing.models import synthetic_snapshot
 
-    s = AgentSettings(exploit_starts="both", exploit_after="reached")
+    s = AgentSettings.from_preset("paper", exploit_starts="both", exploit_after="reached")
     assert s.plans_both_starts(exploit=True, repeat=False)
     assert not s.plans_both_starts(exploit=True, repeat=True)  # a repeat keeps its plan
     assert not s.plans_both_starts(exploit=False, repeat=False)
-    assert not AgentSettings().plans_both_starts(exploit=True, repeat=False)
+    assert not AgentSettings.from_preset("paper").plans_both_starts(exploit=True, repeat=False)
     with pytest.raises(ValueError, match="exploit_starts"):
-        AgentSettings(exploit_starts="all")
+        AgentSettings.from_preset("paper", exploit_starts="all")
     # without an exploit phase the exploit settings would do nothing: refused, named
     for field, value in (("exploit_starts", "both"), ("exploit_model", "success"),
                          ("exploit_delta", 0.1)):  # fmt: skip
         with pytest.raises(ValueError, match=rf"{field}=.*needs exploit_after"):
-            AgentSettings(**{field: value})
+            AgentSettings.from_preset("paper", **{field: value})
     snap = synthetic_snapshot()
-    planner = Planner(paper_scenario(), AgentSettings())
+    planner = Planner(paper_scenario(), AgentSettings.from_preset("paper"))
     poor = np.random.default_rng(0).uniform(-3.0, 3.0, size=(15, 2))  # a poor last plan
     kw = {"beta": 10.0, "delta": 0.3}
     from_last = planner.plan(snap, warm_start=poor, **kw)
@@ -319,12 +321,12 @@ def test_frontier_target_steers_exploring_plans_to_where_the_optimistic_route_le
     from moderl_ocp.testing.models import synthetic_snapshot
 
     snap, task = synthetic_snapshot(), paper_scenario()
-    settings = AgentSettings(explore_target="frontier", progress=False)
+    settings = AgentSettings.from_preset("paper", explore_target="frontier", progress=False)
     planner = Planner(task, settings)
     plan = planner.plan(snap, beta=10.0, delta=0.3)
-    route = Planner(task, AgentSettings(strategy="greedy_constrained", progress=False)).plan(
-        snap, beta=0.0, delta=1 - settings.frontier_level
-    )
+    route = Planner(
+        task, AgentSettings.from_preset("paper", strategy="greedy_constrained", progress=False)
+    ).plan(snap, beta=0.0, delta=1 - settings.frontier_level)
     assert route.success and plan.success and plan.target is not None
     below = np.nonzero(route.mode_probs[1:] < 0.7 - 1e-6)[0]
     assert len(below) > 0  # the route leaves the 0.7 region of this model
@@ -341,6 +343,6 @@ def test_frontier_target_steers_exploring_plans_to_where_the_optimistic_route_le
     # an episode level (0.4) below the route's: the whole route is known, so the target
     assert planner.plan(snap, beta=10.0, delta=0.6).target is None
     with pytest.raises(ValueError, match=r"frontier_level=0.75 must lie below .* 0.7"):
-        AgentSettings(explore_target="frontier", frontier_level=0.75)
+        AgentSettings.from_preset("paper", explore_target="frontier", frontier_level=0.75)
     with pytest.raises(ValueError, match="explore_target"):
-        AgentSettings(explore_target="edge")
+        AgentSettings.from_preset("paper", explore_target="edge")

@@ -7,6 +7,7 @@ import logging
 import time
 from pathlib import Path
 
+from moderl_ocp.agent.presets import DEFAULT_PRESET
 from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
@@ -14,17 +15,15 @@ log = logging.getLogger(__name__)
 #: `make demo`: a short run that finishes in minutes on a 2-core machine.
 DEMO_EPISODES = 16
 
-#: What `moderl-ocp demo` changes from the AgentSettings defaults (any flag or --set wins):
-#: the obstacle scenario with MPC, exploring until the target is first reached and then
-#: exploiting with β = 0 and δ = 0.1, stopping at the first success.
-DEMO_SETTINGS = {
-    "scenario": "obstacle", "use_mpc": True, "exploit_after": "reached", "exploit_delta": 0.1,
-    "terminal_probe": True, "refresh_inducing": True, "solved_consecutive": 1,
-}  # fmt: skip
+#: What `moderl-ocp demo` changes from its preset (default safe; any flag or --set wins):
+#: the obstacle scenario, stopping at the first success.
+DEMO_SETTINGS = {"scenario": "obstacle", "solved_consecutive": 1}
 
 
 def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
-    s = AgentSettings().replace(**DEMO_SETTINGS) if demo else AgentSettings()
+    s = AgentSettings.from_preset(args.preset or DEFAULT_PRESET)
+    if demo:
+        s = s.replace(**DEMO_SETTINGS)
     changes = {
         "scenario": args.scenario or s.scenario,
         "strategy": args.strategy or s.strategy,
@@ -69,7 +68,7 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         fixed = {
             "--scenario": args.scenario, "--strategy": args.strategy, "--delta": args.delta,
             "--delta-schedule": args.delta_schedule, "--beta": args.beta, "--seed": args.seed,
-            "--mpc": args.mpc or None, "--out": args.out,
+            "--mpc": args.mpc or None, "--out": args.out, "--preset": args.preset,
         }  # fmt: skip
         given = [flag for flag, value in fixed.items() if value is not None]
         if given:
@@ -133,8 +132,12 @@ def sweep_command(args: argparse.Namespace) -> int:
     """``moderl-ocp sweep``."""
     from moderl_ocp.agent.sweep import run_sweep
 
-    base = AgentSettings(  # at the grid's δ, so that δ-dependent checks see a real cell
-        scenario=args.scenario, episodes=args.episodes, use_mpc=args.mpc, delta=args.delta[0]
+    preset = AgentSettings.from_preset(args.preset or DEFAULT_PRESET)
+    base = preset.replace(  # at the grid's δ, so that δ-dependent checks see a real cell
+        scenario=args.scenario,
+        episodes=args.episodes,
+        use_mpc=args.mpc or preset.use_mpc,
+        delta=args.delta[0],
     ).with_overrides(args.overrides)
     md = run_sweep(
         args.seeds, args.delta, args.strategy, base=base, out=args.out,

@@ -214,17 +214,17 @@ def resumed_settings(
 ) -> tuple[Any, Any]:
     """(saved, resumed) AgentSettings of a run: the saved ones with the overrides and the new
     total of episodes; fields an older version did not write get their defaults, named."""
-    from dataclasses import fields
+    from moderl_ocp.agent.settings import missing_field_values
 
-    from moderl_ocp.agent.settings import AgentSettings
-
-    missing = sorted({f.name for f in fields(AgentSettings)} - set(read_json(path)))
-    if missing:
-        log.warning(
-            "%s was written by an older version without %s; the resumed run uses their "
-            "defaults (%s)", path, ", ".join(missing),
-            ", ".join(f"{k}={getattr(AgentSettings(), k)!r}" for k in missing),
-        )  # fmt: skip
+    raw = read_json(path)
+    if isinstance(raw, dict):
+        missing = missing_field_values(raw, raw.get("format_version", 1))
+        if missing:
+            log.warning(
+                "%s was written by an older version without %s; the resumed run uses the "
+                "values of its time (%s)", path, ", ".join(sorted(missing)),
+                ", ".join(f"{k}={v!r}" for k, v in sorted(missing.items())),
+            )  # fmt: skip
     _, saved = read_settings(path)
     settings = saved.with_overrides(list(overrides or []))
     if episodes is not None:

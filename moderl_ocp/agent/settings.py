@@ -1,9 +1,11 @@
-"""Settings of a ModeRL run (Algorithm 1), as one frozen, documented dataclass."""
+"""Settings of a ModeRL run (Algorithm 1), as one frozen, documented dataclass; the field
+defaults are the ``safe`` preset (:mod:`moderl_ocp.agent.presets`)."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+from moderl_ocp.agent.presets import PAPER, preset_fields
 from moderl_ocp.agent.schedules import ExponentialSchedule
 from moderl_ocp.agent.validation import (
     check_agent_settings,
@@ -23,11 +25,25 @@ _KIND_WORDS = {
 }
 
 
+#: the version of ``settings.json`` this code writes (1: no ``format_version`` key, written
+#: before the presets; its missing fields take the values of that time, not the safe preset)
+SETTINGS_FORMAT_VERSION = 2
+
+#: the values a version-1 settings.json meant for fields it may lack: the defaults of its time
+_V1_DEFAULTS: dict = {**PAPER, "preset": "custom", "budget_guard": False, "footing_guard": False}
+
+
 @dataclass(frozen=True)
 class AgentSettings:
     """Everything that defines a ModeRL run; saved as ``settings.json`` in the run directory.
 
+    ``AgentSettings()`` is the ``safe`` preset; :meth:`from_preset` builds the others
+    (``strict``, ``paper``), and any field can be changed on top of a preset.
+
     Attributes:
+        preset: the preset these settings were built from (``safe``, ``strict``,
+            ``paper``; ``custom`` for a run written before the presets). Recorded in
+            settings.json, so a resumed run keeps it; it selects nothing by itself.
         scenario: a shipped scenario (``paper``, ``obstacle``, ``tip``, ``point_mass``), a
             path to a JSON/TOML scenario file (docs/scenarios.md), or ``custom``: the env and
             task were handed to ``ModeRLRun.start`` in Python.
@@ -161,8 +177,25 @@ class AgentSettings:
         state_margin: the plan's predicted means keep this distance from the domain edge
             (the environment terminates an episode that leaves the domain).
         state_backoff: and, in addition, this many predicted standard deviations.
+        budget_guard: keep the promise when the task is not solved: the agent counts the
+            episodes it inferred (from the model's responsibilities, without labels) to have
+            left the desired mode; once one more would take that count above
+            ⌊δ0 · episodes⌋, it stops exploring. Every later episode repeats a success of its
+            own if it has one (``exploit_model="success"``), and otherwise holds at the start
+            with the hover action (no training, no plan), marked ``held`` in the metrics.
+        footing_guard: a run that has lost its footing falls back instead of executing
+            infeasible iterates: an MPC step whose solve failed with a violated constraint
+            executes the last feasible plan's next action (the hover when there is none);
+            an episode whose retrained model puts the start state below the level holds
+            at the start. Such episodes are marked ``lost_footing``; after
+            ``max_lost_episodes`` of them the run stops exploring (held episodes, as for
+            the budget guard) and says so.
+        max_lost_episodes: see ``footing_guard`` (an episode has lost its footing when its
+            start was refused or at least half of its MPC steps fell back).
         progress: print one line per episode (``moderl-ocp run``; sweeps run quietly).
     """
+
+    preset: str = "safe"
 
     scenario: str = "paper"
     strategy: str = "moderl"
@@ -176,10 +209,10 @@ class AgentSettings:
     beta_rate: float = 0.96
     beta_steps: int = 10
     beta_after_reached: float | None = None
-    use_mpc: bool = False
+    use_mpc: bool = True
     mpc_horizon: str = "shrinking"
     solved_distance: float = 0.25
-    solved_consecutive: int = 3
+    solved_consecutive: int = 0
     stop_after_success: int | None = None
     num_initial_trajectories: int = 50
     num_experts: int = 2
@@ -187,28 +220,31 @@ class AgentSettings:
     num_inducing_gating: int = 90
     gating_lengthscale: float = 0.8
     gating_variance: float = 1.0
-    gating_kernel: str = "fixed"
+    gating_kernel: str = "learned_after_reached"
     gating_prior_mean: float = 0.0
     max_epochs: int = 20000
     patience: int = 50
-    mode_probability: str = "paper"
-    mode_margin: float = 0.0
+    mode_probability: str = "integrated"
+    mode_margin: float = 0.2
     mode_pessimism: float = 0.0
     risk: str = "per_step"
     risk_calibration: float = 0.0
     terminal_delta: float | None = None
-    refresh_inducing: bool = False
-    terminal_probe: bool = False
+    refresh_inducing: bool = True
+    terminal_probe: bool = True
     probe_steps: int = 1
-    exploit_after: str | None = None
-    exploit_delta: float | None = None
+    exploit_after: str | None = "reached"
+    exploit_delta: float | None = 0.1
     exploit_margin: float | None = None
-    exploit_model: str = "latest"
-    exploit_starts: str = "previous"
+    exploit_model: str = "success"
+    exploit_starts: str = "both"
     explore_target: str = "target"
     frontier_level: float = 0.499
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
+    budget_guard: bool = True
+    footing_guard: bool = True
+    max_lost_episodes: int = 3
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -285,16 +321,33 @@ class AgentSettings:
             self.delta, self.delta_rate, self.delta_steps, minimum=self.delta_min
         )
 
+    @classmethod
+    def from_preset(cls, name: str = "safe", **changes) -> AgentSettings:
+        """The settings of preset ``name`` (``safe``, ``strict``, ``paper``), with ``changes``
+        to any field on top (``AgentSettings.from_preset("paper", episodes=10)``)."""
+        return cls(**{**preset_fields(name), **changes})
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings.json content: every field plus ``format_version``."""
+        return {"format_version": SETTINGS_FORMAT_VERSION, **asdict(self)}
 
     @classmethod
     def from_dict(cls, data: dict) -> AgentSettings:
+        """Inverse of :meth:`to_dict`. A file without ``format_version`` (version 1, written
+        before the presets) gets the values of its time for the fields it lacks
+        (:func:`missing_field_values`); a newer version than this code reads is refused."""
+        data = dict(data)
+        version = data.pop("format_version", 1)
+        if version not in (1, SETTINGS_FORMAT_VERSION):
+            raise ValueError(
+                f"settings format_version {version!r} is not one this version reads "
+                f"(1 or {SETTINGS_FORMAT_VERSION}); upgrade moderl_ocp to read it"
+            )
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"unknown AgentSettings fields: {sorted(unknown)}")
-        return cls(**data)
+        return cls(**{**missing_field_values(data, version), **data})
 
     def with_overrides(self, overrides: list[str]) -> AgentSettings:
         """Apply ``FIELD=VALUE`` strings (the CLI's ``--set``), converting to each field's type."""
@@ -333,6 +386,18 @@ class AgentSettings:
         return self.replace(**changes)
 
     def replace(self, **changes) -> AgentSettings:
-        data = self.to_dict()
+        """A copy with ``changes`` (validated like a new instance)."""
+        data = asdict(self)
         data.update(changes)
         return AgentSettings(**data)
+
+
+def missing_field_values(data: dict, version: int) -> dict:
+    """The values a settings.json of ``version`` meant for the fields it does not hold: the
+    defaults of its time for version 1 (the paper's values where the safe preset changed
+    them), the current defaults otherwise."""
+    known = {f.name: f.default for f in fields(AgentSettings)}
+    missing = {k: v for k, v in known.items() if k not in data}
+    if version == 1:
+        missing.update({k: v for k, v in _V1_DEFAULTS.items() if k in missing})
+    return missing

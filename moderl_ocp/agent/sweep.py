@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.agent.settings import AgentSettings, missing_field_values
 
 log = logging.getLogger(__name__)
 
@@ -183,13 +183,15 @@ def _check_existing_cells(out: Path, cells: Sequence[AgentSettings]) -> None:
     """Refuse to resume a cell whose saved settings differ from the requested ones."""
     import json
 
-    ignored = {"episodes", "progress"}
+    ignored = {"episodes", "progress", "format_version"}
     for c in cells:
         path = out / cell_name(c) / "settings.json"
         if not path.exists():
             continue
-        raw = json.loads(path.read_text())  # fields an older version did not write: defaults
-        saved = {**AgentSettings().to_dict(), **raw} if isinstance(raw, dict) else {}
+        raw = json.loads(path.read_text())  # fields an older version did not write: its values
+        saved = {}
+        if isinstance(raw, dict):
+            saved = {**missing_field_values(raw, raw.get("format_version", 1)), **raw}
         wanted = c.to_dict()
         diff = sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
         if diff:

@@ -11,6 +11,7 @@ import math
 from dataclasses import fields
 from typing import Any
 
+from moderl_ocp.agent.presets import PRESET_NAMES
 from moderl_ocp.checks import (
     MAX_BETA,
     MAX_INDUCING,
@@ -57,7 +58,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
 #: field -> the smallest accepted value of the integer fields not checked with a reason below
 _INTEGERS: dict[str, int] = {
     "episodes": 1, "max_epochs": 1, "patience": 1, "solved_consecutive": 0,
-    "stop_after_success": 0,
+    "stop_after_success": 0, "max_lost_episodes": 1,
 }  # fmt: skip
 #: field -> the accepted words
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -69,6 +70,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "exploit_starts": EXPLOIT_STARTS,
     "explore_target": EXPLORE_TARGETS,
     "gating_kernel": GATING_KERNELS,
+    "preset": (*PRESET_NAMES, "custom"),
 }
 
 
