@@ -32,6 +32,8 @@ import numpy as np
 from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
+from moderl_ocp.agent.guards import GuardedPolicy, HoldPolicy, held_plan, hold_reason
+from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
 from moderl_ocp.agent.risk import (
@@ -282,18 +284,31 @@ class ModeRLRun:
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
             log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
         )  # fmt: skip
-        train_time, train_status = self._train(i, reached)
-        snap, warm_start = self._snapshot(i), self.state.last_actions
         repeat = lv.exploit and self.settings.exploit_model == "success"
         repeat = repeat and self.state.agent_success_episode is not None
+        reason = hold_reason(self.settings, self.state.metrics)
+        if reason is not None and not repeat:  # a success of its own is repeated, else hold
+            return self._held_episode(i, lv, reason, lost=False)
+        train_time, train_status = self._train(i, reached)
+        snap, warm_start = self._snapshot(i), self.state.last_actions
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
         both = self.settings.plans_both_starts(lv.exploit, repeat)
+        guard = self.settings.footing_guard
         t0 = time.perf_counter()
-        plan = self.planner.plan(snap, warm_start=warm_start, both_starts=both, **knobs)
+        plan = self.planner.plan(
+            snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
+        )
         solve_time = time.perf_counter() - t0
+        if plan is None or (guard and not self.settings.use_mpc and not plan.usable):
+            why = "the retrained model puts the start outside the desired mode's level"
+            if plan is not None:
+                why = f"the open-loop plan is infeasible ({plan.status})"
+            return self._held_episode(i, lv, why, lost=True, times=(train_time, train_status))
         policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
+        if policy is not None and guard:
+            policy = GuardedPolicy(policy, self._hover(), plan)
         hover = probe_hover(self.settings, self.model, self.scenario)
         executed = execute_episode(
             self.env, self.scenario, plan, policy, self.settings.probe_count, hover
@@ -306,15 +321,57 @@ class ModeRLRun:
             i, self.scenario, self.settings.solved_distance, plan, executed, lv.beta, lv.delta,
             train_time, train_status, solve_time, len(self.data),
         )  # fmt: skip
+        fallbacks = policy.fallbacks if isinstance(policy, GuardedPolicy) else []
         metrics.update(
             inferred_violation=inferred, exploit=lv.exploit, mode_margin=lv.margin,
-            risk_budget=None if lv.budget is None else float(lv.budget),
+            risk_budget=None if lv.budget is None else float(lv.budget), held=False,
+            lost_footing=isinstance(policy, GuardedPolicy) and policy.lost_footing,
+            fallback_steps=int(sum(fallbacks)), hold_reason=None,
         )  # fmt: skip
         atomic_write_npz(
             self.run_dir / "episodes" / f"ep_{i:03d}.npz",
             actions=plan.actions, pred_means=plan.means, pred_covs=plan.covariances,
             pred_mode_probs=plan.mode_probs, states=executed["states"],
             executed_actions=executed["actions"], modes=executed["modes"], **executed["mpc"],
+        )  # fmt: skip
+        self._record(metrics, plan, inferred, lv.target_delta)
+        return metrics
+
+    def _hover(self):
+        """State → the hover action under the current model, on the task's action box."""
+        low, high = np.asarray(self.scenario.action_low), np.asarray(self.scenario.action_high)
+        return lambda state: hover_action(self.model, state, low, high)
+
+    def _held_episode(
+        self, i: int, lv: EpisodeLevels, reason: str, *, lost: bool,
+        times: tuple[float, str] = (0.0, "skipped (held)"),
+    ) -> dict:  # fmt: skip
+        """An episode that holds at the start with the hover action: no plan, no new data
+        (a guard's fallback: ``AgentSettings.budget_guard``, ``footing_guard``)."""
+        if not any(m.get("held") for m in self.state.metrics) or lost:
+            log.warning("episode %d holds at the start instead of exploring: %s", i, reason)
+        if not lost:  # the model of the last episode (trained once if there is none yet)
+            if self.model is None:
+                times = self._train(i, False)
+            self._snapshot(i)  # every episode has its snapshot (figures, resume checks)
+        sc = self.scenario
+        plan = held_plan(sc.horizon, len(sc.action_low), "held")
+        executed = execute_episode(self.env, sc, plan, HoldPolicy(self._hover()))
+        inferred = inferred_violation(self.model, executed["transitions"])
+        metrics = episode_metrics(
+            i, sc, self.settings.solved_distance, plan, executed, 0.0, lv.delta, times[0],
+            times[1], 0.0, len(self.data),
+        )  # fmt: skip
+        metrics.update(
+            inferred_violation=inferred, exploit=lv.exploit, mode_margin=lv.margin,
+            risk_budget=None, held=True, lost_footing=lost, fallback_steps=0, hold_reason=reason,
+        )  # fmt: skip
+        atomic_write_npz(
+            self.run_dir / "episodes" / f"ep_{i:03d}.npz",
+            actions=executed["actions"], pred_means=np.zeros((0, len(sc.start))),
+            pred_covs=np.zeros((0, len(sc.start), len(sc.start))), pred_mode_probs=np.zeros(0),
+            states=executed["states"], executed_actions=executed["actions"],
+            modes=executed["modes"], **executed["mpc"],
         )  # fmt: skip
         self._record(metrics, plan, inferred, lv.target_delta)
         return metrics

@@ -124,7 +124,8 @@ class Planner:
         risk_budget=None,
         margin: float | None = None,
         both_starts: bool = False,
-    ) -> Plan:
+        refuse_unsafe_start: bool = False,
+    ) -> Plan | None:
         """Solve from s0; ``warm_start`` is the last successful (T, Du) plan or None;
         ``risk_budget`` is the summed-risk budget of ``risk="episode"`` (None: δ);
         ``margin`` the mode margin r (None: ``AgentSettings.mode_margin``).
@@ -134,6 +135,10 @@ class Planner:
         fake-target repair). If that solve fails, or always with ``both_starts``, the §5.1
         warm start is tried too and the better result is kept (feasible first, then
         successful, then lower objective).
+
+        When the retrained model puts the start below the level, the episode is planned at
+        the start's own probability (the MPC's recovery), or, with ``refuse_unsafe_start``,
+        not at all: None is returned.
         """
         target = None
         if self.settings.explore_target == "frontier" and beta > 0:
@@ -142,7 +147,11 @@ class Planner:
         opt = self._optimizer(snapshot, beta, delta, margin, **changes)
         self._last = (snapshot, opt)
         tol = 1e-4
-        kw = {"risk_budget": risk_budget, "probability_level": self._recovery_level(opt, delta)}
+        level = self._recovery_level(opt, delta)
+        if level is not None and refuse_unsafe_start:
+            log.warning("the start is below the level under the retrained model: no plan")
+            return None
+        kw = {"risk_budget": risk_budget, "probability_level": level}
 
         def rank(r) -> tuple:
             return (r.max_violation > tol, not r.success, r.objective)
