@@ -14,10 +14,13 @@ HOVER_CANDIDATES = 1024
 
 
 def hover_action(
-    model: Any, state: np.ndarray, low: np.ndarray, high: np.ndarray, seed: int = 0
-) -> np.ndarray:
+    model: Any, state: np.ndarray, low: np.ndarray, high: np.ndarray, seed: int = 0,
+    goal: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
     """The action in [low, high] with the smallest ‖E[Δs | state, a]‖ under the desired
-    expert: the best of the zero action (clipped to the box) and ``HOVER_CANDIDATES``
+    expert (with ``goal``: the smallest expected ‖s' − goal‖², the model's variance of Δs
+    included, so that the greedy step back to ``goal`` keeps to actions the data pin
+    down): the best of the zero action (clipped to the box) and ``HOVER_CANDIDATES``
     Sobol points of the box, then of as many in a box of one point spacing round it
     (fixed ``seed``: deterministic)."""
     low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
@@ -28,9 +31,15 @@ def hover_action(
     lo, hi = low, high
     for _ in range(2):  # the whole box, then one spacing round the best
         actions = np.vstack([best, lo + sobol * (hi - lo)])
-        mean, _ = model.predict_experts_delta(
+        mean, var = model.predict_experts_delta(
             np.hstack([np.repeat(state, len(actions), axis=0), actions])
         )
-        best = actions[int(np.argmin(np.linalg.norm(np.asarray(mean)[model.desired_mode], axis=1)))]
+        step = np.asarray(mean)[model.desired_mode]
+        if goal is None:
+            score = np.linalg.norm(step, axis=1)
+        else:  # E‖s' − goal‖²: the miss of the mean plus the model's variance of Δs
+            miss = state + step - np.asarray(goal, dtype=np.float64)
+            score = np.sum(miss**2, axis=1) + np.sum(np.asarray(var)[model.desired_mode], axis=1)
+        best = actions[int(np.argmin(score))]
         lo, hi = np.maximum(best - spacing / 2, low), np.minimum(best + spacing / 2, high)
     return best

@@ -5,26 +5,14 @@ snapshot it → solve the strategy's problem from s0, warm-started from the last
 execute the plan in the environment (open loop, or with MPC) → append the transitions →
 checkpoint everything and append one line to ``metrics.jsonl``.
 
-Run directory layout::
-
-    settings.json        the AgentSettings of the run
-    scenario.json        the run's system, task and world (a shipped name or a scenario
-                         file, resolved); or task.json, the task of a user env
-    metrics.jsonl        one JSON object per completed episode
-    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
-                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
-                         swapped in atomically after every episode
-    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
-                         and the executed trajectory (states, true modes)
-    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
-    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
+The run directory's layout is in :mod:`moderl_ocp.agent.rundir`.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +20,8 @@ import numpy as np
 from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
-from moderl_ocp.agent.guards import GuardedPolicy, HoldPolicy, held_plan, hold_reason
-from moderl_ocp.agent.hover import hover_action
+from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
+from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
 from moderl_ocp.agent.risk import (
@@ -42,6 +30,8 @@ from moderl_ocp.agent.risk import (
     episode_levels,
     inferred_violation,
 )
+from moderl_ocp.agent.runstate import RunState as _State
+from moderl_ocp.agent.runstate import note_agent_success
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.agent.system import (
     CUSTOM_SCENARIO,
@@ -55,39 +45,6 @@ from moderl_ocp.agent.system import (
 from moderl_ocp.envs import Transitions, collect_initial_dataset
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class _State:
-    """What a checkpoint holds besides the data and the model."""
-
-    completed_episodes: int
-    metrics: list[dict]
-    last_actions: list | None
-    env_rng: dict
-    consecutive_solved: int
-    desired_mode: int
-    risk_log_offset: float = 0.0
-    agent_succeeded: bool = False
-    first_success: int | None = None
-    agent_success_episode: int | None = None  # the exploit_model="success" repeats this one
-    agent_success_actions: list | None = None  # that episode's planned actions
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def note_agent_success(state: _State, metrics: dict, actions, inferred: bool) -> None:
-    """A success the agent can tell itself (reached, no transition attributed to another
-    mode) sets ``agent_succeeded``; the first one of the exploit phase becomes the episode
-    that ``exploit_model="success"`` repeats (an exploring one is not: its entropy term makes
-    the problem multi-modal, and a repeat can end in another optimum, far from the target)."""
-    if not metrics["reached_target"] or inferred:
-        return
-    state.agent_succeeded = True
-    if metrics["exploit"] and state.agent_success_episode is None:
-        state.agent_success_episode = int(metrics["episode"])
-        state.agent_success_actions = np.asarray(actions).tolist()
 
 
 def default_run_dir(settings: AgentSettings) -> Path:
@@ -321,12 +278,11 @@ class ModeRLRun:
             i, self.scenario, self.settings.solved_distance, plan, executed, lv.beta, lv.delta,
             train_time, train_status, solve_time, len(self.data),
         )  # fmt: skip
-        fallbacks = policy.fallbacks if isinstance(policy, GuardedPolicy) else []
         metrics.update(
             inferred_violation=inferred, exploit=lv.exploit, mode_margin=lv.margin,
             risk_budget=None if lv.budget is None else float(lv.budget), held=False,
-            lost_footing=isinstance(policy, GuardedPolicy) and policy.lost_footing,
-            fallback_steps=int(sum(fallbacks)), hold_reason=None,
+            lost_footing=bool(getattr(policy, "lost_footing", False)),
+            fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
         )  # fmt: skip
         atomic_write_npz(
             self.run_dir / "episodes" / f"ep_{i:03d}.npz",
@@ -338,41 +294,19 @@ class ModeRLRun:
         return metrics
 
     def _hover(self):
-        """State → the hover action under the current model, on the task's action box."""
-        low, high = np.asarray(self.scenario.action_low), np.asarray(self.scenario.action_high)
-        return lambda state: hover_action(self.model, state, low, high)
+        """State → the greedy step back to the start under the current model."""
+        return start_hover(self.model, self.scenario)
 
     def _held_episode(
         self, i: int, lv: EpisodeLevels, reason: str, *, lost: bool,
         times: tuple[float, str] = (0.0, "skipped (held)"),
     ) -> dict:  # fmt: skip
-        """An episode that holds at the start with the hover action: no plan, no new data
-        (a guard's fallback: ``AgentSettings.budget_guard``, ``footing_guard``)."""
-        if not any(m.get("held") for m in self.state.metrics) or lost:
-            log.warning("episode %d holds at the start instead of exploring: %s", i, reason)
+        """An episode that holds at the start (:func:`~moderl_ocp.agent.hold.held_episode`)."""
         if not lost:  # the model of the last episode (trained once if there is none yet)
             if self.model is None:
                 times = self._train(i, False)
             self._snapshot(i)  # every episode has its snapshot (figures, resume checks)
-        sc = self.scenario
-        plan = held_plan(sc.horizon, len(sc.action_low), "held")
-        executed = execute_episode(self.env, sc, plan, HoldPolicy(self._hover()))
-        inferred = inferred_violation(self.model, executed["transitions"])
-        metrics = episode_metrics(
-            i, sc, self.settings.solved_distance, plan, executed, 0.0, lv.delta, times[0],
-            times[1], 0.0, len(self.data),
-        )  # fmt: skip
-        metrics.update(
-            inferred_violation=inferred, exploit=lv.exploit, mode_margin=lv.margin,
-            risk_budget=None, held=True, lost_footing=lost, fallback_steps=0, hold_reason=reason,
-        )  # fmt: skip
-        atomic_write_npz(
-            self.run_dir / "episodes" / f"ep_{i:03d}.npz",
-            actions=executed["actions"], pred_means=np.zeros((0, len(sc.start))),
-            pred_covs=np.zeros((0, len(sc.start), len(sc.start))), pred_mode_probs=np.zeros(0),
-            states=executed["states"], executed_actions=executed["actions"],
-            modes=executed["modes"], **executed["mpc"],
-        )  # fmt: skip
+        metrics, plan, inferred = held_episode(self, i, lv, reason, lost=lost, times=times)
         self._record(metrics, plan, inferred, lv.target_delta)
         return metrics
 

@@ -10,6 +10,20 @@
   integrity and keys: :mod:`moderl_ocp.runfiles`; here the checkpoint's ``state.json``
   fields and types) and name the file and what is wrong in a ``ValueError``; :func:`verified_checkpoint` refuses a run whose
   checkpoint is incomplete instead of silently restarting it.
+
+Run directory layout::
+
+    settings.json        the AgentSettings of the run
+    scenario.json        the run's system, task and world (a shipped name or a scenario
+                         file, resolved); or task.json, the task of a user env
+    metrics.jsonl        one JSON object per completed episode
+    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
+                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
+                         swapped in atomically after every episode
+    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
+                         and the executed trajectory (states, true modes)
+    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
+    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
 """
 
 from __future__ import annotations

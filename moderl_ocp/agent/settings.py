@@ -12,18 +12,9 @@ from moderl_ocp.agent.validation import (
     check_combinations,
     check_field_ranges,
     check_field_types,
+    parse_override,
 )
 from moderl_ocp.ocp.problem import SCENARIO_STATE_BACKOFF, SCENARIO_STATE_MARGIN
-
-#: how ``--set`` describes what each field type accepts
-_KIND_WORDS = {
-    "bool": "a boolean (true/false, yes/no or 1/0)",
-    "int": "an integer",
-    "float": "a number",
-    "float | None": "a number or none",
-    "int | None": "an integer or none",
-}
-
 
 #: the version of ``settings.json`` this code writes (1: no ``format_version`` key, written
 #: before the presets; its missing fields take the values of that time, not the safe preset)
@@ -360,29 +351,7 @@ class AgentSettings:
                 raise ValueError(
                     f"--set expects FIELD=VALUE with FIELD one of {sorted(types)}; got {item!r}"
                 )
-            kind = types[name]
-            try:
-                if kind in ("bool", bool):
-                    if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
-                        raise ValueError(text)
-                    value = text.lower() in ("true", "1", "yes")
-                elif kind in ("int", int):
-                    value = int(text)
-                elif kind in ("float", float):
-                    value = float(text)
-                elif kind == "float | None":
-                    value = None if text.lower() in ("none", "") else float(text)
-                elif kind == "str | None":
-                    value = None if text.lower() in ("none", "") else text
-                elif kind == "int | None":
-                    value = None if text.lower() in ("none", "") else int(text)
-                else:
-                    value = text
-            except ValueError as err:
-                raise ValueError(
-                    f"--set {name}: cannot read {text!r} as {_KIND_WORDS.get(str(kind), kind)}"
-                ) from err
-            changes[name] = value
+            changes[name] = parse_override(name, types[name], text)
         return self.replace(**changes)
 
     def replace(self, **changes) -> AgentSettings:

@@ -255,3 +255,40 @@ def check_agent_settings(s: Any) -> None:
             f"AgentSettings.probe_steps={s.probe_steps} needs terminal_probe=True; got "
             "terminal_probe=False (no probe is taken)"
         )
+
+
+#: how ``--set`` describes what each field type accepts
+_KIND_WORDS = {
+    "bool": "a boolean (true/false, yes/no or 1/0)",
+    "int": "an integer",
+    "float": "a number",
+    "float | None": "a number or none",
+    "int | None": "an integer or none",
+}
+
+
+def parse_override(name: str, kind: object, text: str) -> object:
+    """The value of ``--set name=text`` for a field of type ``kind`` (ValueError saying what
+    is accepted)."""
+    try:
+        if kind in ("bool", bool):
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(text)
+            value = text.lower() in ("true", "1", "yes")
+        elif kind in ("int", int):
+            value = int(text)
+        elif kind in ("float", float):
+            value = float(text)
+        elif kind == "float | None":
+            value = None if text.lower() in ("none", "") else float(text)
+        elif kind == "str | None":
+            value = None if text.lower() in ("none", "") else text
+        elif kind == "int | None":
+            value = None if text.lower() in ("none", "") else int(text)
+        else:
+            value = text
+    except ValueError as err:
+        raise ValueError(
+            f"--set {name}: cannot read {text!r} as {_KIND_WORDS.get(str(kind), kind)}"
+        ) from err
+    return value

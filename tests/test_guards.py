@@ -1,0 +1,182 @@
+"""The safe preset's guards: the violation budget and the lost-footing fallbacks."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+
+from moderl_ocp.agent.guards import (
+    GuardedPolicy,
+    hold_reason,
+    violation_allowance,
+)
+from moderl_ocp.agent.planning import Plan
+from moderl_ocp.agent.settings import AgentSettings
+
+TINY = dict(
+    max_epochs=150, num_inducing_experts=20, num_inducing_gating=30,
+    num_initial_trajectories=20, progress=False,
+)  # fmt: skip
+
+
+def test_the_allowance_keeps_the_fraction_at_most_delta():
+    for delta in (0.05, 0.1, 0.3, 0.5):
+        for n in range(1, 60):
+            a = violation_allowance(delta, n)
+            assert a / n <= delta + 1e-12 and (a + 1) / n > delta  # the largest such count
+    assert violation_allowance(0.3, 25) == 7 and violation_allowance(0.1, 35) == 3
+    assert violation_allowance(0.1, 30) == 3  # 0.1 · 30 is 3 despite rounding
+
+
+def test_hold_reason_counts_inferred_violations_and_lost_episodes():
+    s = AgentSettings(episodes=25)
+    six = [{"inferred_violation": True}] * 6 + [{"inferred_violation": False}] * 4
+    assert hold_reason(s, six) is None  # a seventh violation would still be within 7/25
+    seven = six + [{"inferred_violation": True}]
+    assert "violation budget is spent: 7 of the 11 episodes" in hold_reason(s, seven)
+    assert hold_reason(s.replace(budget_guard=False), seven) is None
+    lost = [{"lost_footing": True}] * 2
+    assert hold_reason(s, lost) is None
+    assert "lost its footing in 3 episodes" in hold_reason(s, lost + [{"lost_footing": True}])
+    assert hold_reason(s.replace(max_lost_episodes=2), lost) is not None
+    assert hold_reason(s.replace(footing_guard=False), lost * 2) is None
+
+
+class _FakeMPC:
+    """Returns a fixed action; each step's result is feasible or not as scripted."""
+
+    def __init__(self, feasible: list[bool], horizon: int = 5):
+        self.feasible, self.steps, self.risk_spent, self.h = list(feasible), [], 0.0, horizon
+
+    def __call__(self, state):
+        t = len(self.steps)
+        ok = self.feasible[t]
+        actions = np.full((max(self.h - t, 1), 2), float(t))  # step t plans actions valued t
+        result = SimpleNamespace(success=ok, max_violation=0.0 if ok else 0.3,
+                                 status="ok" if ok else "Infeasible", actions=actions)  # fmt: skip
+        self.steps.append(SimpleNamespace(result=result))
+        return actions[0].copy()
+
+
+def _plan(actions, success=True, violation=0.0) -> Plan:
+    n = len(actions)
+    return Plan(actions=np.asarray(actions, float), means=np.zeros((n + 1, 2)),
+                covariances=np.zeros((n + 1, 2, 2)), mode_probs=np.ones(n + 1), status="",
+                success=success, usable=success, iterations=1, entropy=0.0,
+                max_violation=violation)  # fmt: skip
+
+
+def test_guarded_policy_falls_back_on_the_last_feasible_plan_then_the_hover():
+    hover = lambda s: np.array([-9.0, -9.0])  # noqa: E731
+    plan = _plan(np.arange(10).reshape(5, 2))
+    pol = GuardedPolicy(_FakeMPC([False, True, False, False, False]), hover, plan)
+    s = np.zeros(2)
+    np.testing.assert_array_equal(pol(s), [0, 1])  # step 0 failed: the episode plan's a_0
+    np.testing.assert_array_equal(pol(s), [1, 1])  # step 1 solved: its own action
+    np.testing.assert_array_equal(pol(s), [1, 1])  # step 2 failed: step 1's plan, a_1
+    np.testing.assert_array_equal(pol(s), [1, 1])  # step 3: step 1's a_2
+    np.testing.assert_array_equal(pol(s), [1, 1])  # step 4: step 1's a_3 (its last)
+    assert pol.fallbacks == [True, False, True, True, True] and pol.lost_footing
+    # no feasible plan at all: the hover
+    none = GuardedPolicy(_FakeMPC([False, False]), hover, _plan(np.ones((5, 2)), False, 0.5))
+    np.testing.assert_array_equal(none(s), [-9.0, -9.0])
+    # the plan runs out: hover
+    short = GuardedPolicy(_FakeMPC([True, False, False, False], horizon=2), hover)
+    short(s), short(s)
+    np.testing.assert_array_equal(short(s), [-9.0, -9.0])  # step 0 planned 2 actions
+    ok = GuardedPolicy(_FakeMPC([True, True, False]), hover)
+    ok(s), ok(s), ok(s)
+    assert not ok.lost_footing  # 1 of 3 steps fell back
+
+
+def _lines(path):
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+
+
+def test_a_spent_budget_holds_at_the_start(tmp_path):
+    """δ · episodes < 1: no violation is affordable, so every episode holds at the start
+    with the hover action (trained once, for the hover), never plans, and stays in the
+    desired mode; the figures still draw."""
+    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.plotting import plot_run
+
+    s = AgentSettings(episodes=2, delta=0.1, seed=3, **TINY)
+    run = ModeRLRun.start(s, tmp_path / "r")
+    metrics = run.run()
+    assert [m["held"] for m in metrics] == [True, True]
+    assert metrics[0]["train_status"] == "ok" and metrics[1]["train_status"] == "skipped (held)"
+    assert all(m["solver_status"] == "held" and not m["violated"] for m in metrics)
+    assert "violation budget is spent" in metrics[0]["hold_reason"]
+    start = np.array(run.scenario.start)
+    for i in range(2):
+        states = np.load(tmp_path / "r" / "episodes" / f"ep_{i:03d}.npz")["states"]
+        assert len(states) == run.scenario.horizon + 1
+        # the step back to the start: a zero action drifts 0.4 per step on the paper task
+        # (6 over the episode); the hold stays within half of S0's half-width all along
+        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.scenario.initial_width
+    assert metrics[1]["dataset_size"] == metrics[0]["dataset_size"]  # no data added
+    assert any(p.name == "fig2_episodes.png" for p in plot_run(tmp_path / "r"))
+
+
+def test_a_refused_start_loses_footing_and_the_run_stops_exploring(tmp_path, monkeypatch):
+    """When the planner refuses the start (the retrained model puts it below the level)
+    the episode holds and is marked lost; after max_lost_episodes of them the run holds
+    without training."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    s = AgentSettings(
+        episodes=3, max_lost_episodes=2, use_mpc=False, seed=1, budget_guard=False, **TINY
+    )
+    run = ModeRLRun.start(s, tmp_path / "r")
+    seen = {}
+
+    def refuse(snapshot, **kw):
+        seen.update(kw)
+        return None
+
+    monkeypatch.setattr(run.planner, "plan", refuse)
+    metrics = run.run()
+    assert seen["refuse_unsafe_start"] is True
+    assert [m["lost_footing"] for m in metrics] == [True, True, False]
+    assert [m["held"] for m in metrics] == [True, True, True]
+    assert [m["train_status"] for m in metrics][:2] == ["ok", "ok"]
+    assert metrics[2]["train_status"] == "skipped (held)"
+    assert "lost its footing in 2 episodes" in metrics[2]["hold_reason"]
+
+
+def test_the_planner_refuses_a_start_below_the_level_only_when_asked(monkeypatch):
+    """refuse_unsafe_start: None instead of a plan at the start's own probability."""
+    from moderl_ocp.agent import planning
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.ocp.transcription import TrajectoryOptimizer
+    from moderl_ocp.testing.models import synthetic_snapshot
+
+    planner = planning.Planner(paper_scenario(), AgentSettings.from_preset("paper"))
+    monkeypatch.setattr(TrajectoryOptimizer, "start_probability", lambda self, s: 0.2)
+    snap = synthetic_snapshot(num_inducing=20, num_gating_inducing=30)
+    assert planner.plan(snap, beta=0.0, delta=0.3, refuse_unsafe_start=True) is None
+    plan = planner.plan(snap, beta=0.0, delta=0.3)
+    assert plan is not None and np.all(np.isfinite(plan.actions))
+
+
+def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
+    """With the footing guard, every MPC step whose solve failed with a violated constraint
+    falls back, and the episode's fallback_steps counts exactly those (from its npz)."""
+    from dataclasses import replace
+
+    from moderl_ocp.agent.guards import FALLBACK_VIOLATION
+    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.envs import ScenarioSpec, paper_scenario, save_scenario_file
+
+    short = replace(paper_scenario(), name="short", horizon=6)  # six MPC steps
+    path = save_scenario_file(ScenarioSpec.from_scenario(short), tmp_path / "short.json")
+    s = AgentSettings(episodes=1, budget_guard=False, seed=2, scenario=str(path), **TINY)
+    (m,) = ModeRLRun.start(s, tmp_path / "r").run()
+    ep = np.load(tmp_path / "r" / "episodes" / "ep_000.npz")
+    failed = ~ep["mpc_success"] & (ep["mpc_violation"] > FALLBACK_VIOLATION)
+    assert len(ep["mpc_success"]) == m["steps"]
+    assert m["fallback_steps"] == int(failed.sum())
+    assert m["lost_footing"] == (2 * int(failed.sum()) >= m["steps"])
+    assert m["held"] is False

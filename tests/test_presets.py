@@ -1,0 +1,104 @@
+"""Presets: the safe default, the paper's settings, strict, the settings.json versions, and
+the CLI's --preset."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+
+import pytest
+
+from moderl_ocp.agent.presets import PAPER, PRESETS, SAFE, STRICT
+from moderl_ocp.agent.settings import SETTINGS_FORMAT_VERSION, AgentSettings
+
+
+def test_the_defaults_are_the_safe_preset():
+    assert AgentSettings() == AgentSettings.from_preset("safe")
+    defaults = {f.name: f.default for f in fields(AgentSettings)}
+    for name, value in SAFE.items():
+        assert defaults[name] == value, name
+    assert AgentSettings().preset == "safe"
+
+
+def test_the_paper_preset_is_the_papers_configuration():
+    """App. C / Table 1: δ = 0.3, β0 = 10 decaying at 0.96 every 10 episodes, M_f = 50,
+    M_h = 90, N0 = 50, gating lengthscale 0.8 (fixed), per-step δ, open loop, Eq. 18b,
+    no exploit phase, no guards."""
+    p = AgentSettings.from_preset("paper")
+    assert (p.delta, p.beta, p.beta_rate, p.beta_steps) == (0.3, 10.0, 0.96, 10)
+    assert (p.num_inducing_experts, p.num_inducing_gating, p.num_initial_trajectories) == (
+        50, 90, 50,
+    )  # fmt: skip
+    assert (p.gating_lengthscale, p.gating_variance, p.gating_kernel) == (0.8, 1.0, "fixed")
+    assert (p.risk, p.mode_probability, p.mode_margin) == ("per_step", "paper", 0.0)
+    assert not p.use_mpc and p.exploit_after is None
+    assert not (p.terminal_probe or p.refresh_inducing or p.budget_guard or p.footing_guard)
+
+
+def test_strict_is_safe_tightened_and_presets_are_task_free():
+    s = AgentSettings.from_preset("strict")
+    assert s.delta == 0.1 and s.probe_steps == 4 and s.gating_variance == 9.0
+    assert s.exploit_delta < s.delta and s.budget_guard and s.footing_guard
+    assert set(STRICT) == set(SAFE) == set(PAPER)  # every preset sets the same fields
+    for values in PRESETS.values():  # no field of a preset names a task
+        assert "scenario" not in values and "episodes" not in values
+
+
+def test_a_preset_takes_changes_on_top_and_unknown_names_are_refused():
+    s = AgentSettings.from_preset("paper", episodes=7, scenario="tip")
+    assert (s.episodes, s.scenario, s.preset, s.use_mpc) == (7, "tip", "paper", False)
+    with pytest.raises(ValueError, match=r"preset must be one of \['safe', 'strict', 'paper'\]"):
+        AgentSettings.from_preset("bold")
+    with pytest.raises(ValueError, match="AgentSettings.preset"):
+        AgentSettings(preset="bold")
+
+
+def test_settings_json_versions():
+    s = AgentSettings.from_preset("strict", seed=4)
+    d = s.to_dict()
+    assert d["format_version"] == SETTINGS_FORMAT_VERSION
+    assert AgentSettings.from_dict(json.loads(json.dumps(d))) == s
+    # a version-1 file (no format_version, written before the presets) lacking fields:
+    # those take the values of its time, not the safe preset's
+    old = AgentSettings.from_preset("paper").to_dict()
+    for key in ("format_version", "preset", "budget_guard", "footing_guard", "exploit_starts",
+                "use_mpc"):  # fmt: skip
+        del old[key]
+    loaded = AgentSettings.from_dict(old)
+    assert (loaded.preset, loaded.budget_guard, loaded.footing_guard) == ("custom", False, False)
+    assert loaded.exploit_starts == "previous" and loaded.use_mpc is False
+    # a version-2 file lacking a field gets today's default
+    new = AgentSettings().to_dict()
+    del new["exploit_starts"]
+    assert AgentSettings.from_dict(new).exploit_starts == "both"
+    with pytest.raises(ValueError, match="format_version 3"):
+        AgentSettings.from_dict({**d, "format_version": 3})
+
+
+def _args(argv):
+    from moderl_ocp.cli import build_parser
+
+    return build_parser().parse_args(argv)
+
+
+def test_cli_preset_selects_the_settings():
+    from moderl_ocp.agent.cli import _settings_from_args
+
+    assert _settings_from_args(_args(["run"]), demo=False) == AgentSettings(episodes=30)
+    strict = _settings_from_args(_args(["run", "--preset", "strict", "--seed", "2"]), False)
+    assert strict == AgentSettings.from_preset("strict", seed=2)
+    paper = _settings_from_args(_args(["run", "--preset", "paper", "--mpc"]), demo=False)
+    assert paper.preset == "paper" and paper.use_mpc and paper.exploit_after is None
+    demo = _settings_from_args(_args(["demo"]), demo=True)
+    assert demo.preset == "safe" and demo.scenario == "obstacle" and demo.budget_guard
+
+
+def test_cli_refuses_preset_with_resume_and_unknown_presets(tmp_path, capsys):
+    from moderl_ocp.cli import main
+
+    with pytest.raises(SystemExit) as err:
+        main(["run", "--preset", "bold"])
+    assert err.value.code == 2
+    assert "invalid choice: 'bold'" in capsys.readouterr().err
+    assert main(["run", "--resume", str(tmp_path), "--preset", "paper"]) == 2
+    assert "--preset cannot be combined with --resume" in capsys.readouterr().err
