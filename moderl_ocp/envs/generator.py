@@ -103,9 +103,17 @@ def _detour(vertices: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, 
     return best, sides
 
 
+#: the start region S0 and the target keep this far from every region
+CLEARANCE = 0.1
+
+
 def _clear(vertices: np.ndarray, centre: np.ndarray, width: float) -> bool:
-    """No point of the box centre ± width (inside the domain) lies in the polygon."""
-    g = np.linspace(-width, width, 13)
+    """The box centre ± (width + CLEARANCE), inside the domain, misses the polygon: no
+    polygon vertex in it and none of a dense grid of its points in the polygon."""
+    w = width + CLEARANCE
+    if np.any(np.all(np.abs(vertices - centre) <= w, axis=1)):
+        return False
+    g = np.linspace(-w, w, 41)
     pts = centre + np.array(np.meshgrid(g, g)).reshape(2, -1).T
     pts = pts[np.all(np.abs(pts) <= HALF, axis=1)]
     return not np.any(points_in_polygon(pts, vertices))
