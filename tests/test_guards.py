@@ -180,3 +180,65 @@ def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
     assert m["fallback_steps"] == int(failed.sum())
     assert m["lost_footing"] == (2 * int(failed.sum()) >= m["steps"])
     assert m["held"] is False
+
+
+def _point_mass_checkpoint(tmp_path):
+    """A tiny 4-state model trained on the point mass's D0, written as a run checkpoint."""
+    from moderl_ocp.agent.retrain import retrain, write_checkpoint
+    from moderl_ocp.envs import collect_initial_dataset
+    from moderl_ocp.envs.scenario_file import point_mass_spec
+
+    spec = point_mass_spec()
+    env = spec.make_env()
+    env.reset(seed=0)
+    d0 = collect_initial_dataset(env, num_trajectories=15, seed=0, min_transitions=40)
+    s = AgentSettings(scenario="point_mass", max_epochs=200, num_inducing_experts=15,
+                      num_inducing_gating=20, num_initial_trajectories=15)  # fmt: skip
+    model, _, status = retrain(None, d0, s, 0, tmp_path, 0)
+    assert status == "ok"
+    write_checkpoint(tmp_path, d0, model, {"completed_episodes": 1})
+    return s, d0, model, np.array(spec.task.start)
+
+
+def test_a_retraining_that_disbelieves_its_start_is_redone_without_the_refresh(
+    tmp_path, monkeypatch
+):
+    """A 4-state model whose inducing refresh wrecks the gating at the start (here: the
+    refresh also flips the sign of the gating posterior, as the collapse seen on generated
+    point-mass tasks did) is retrained from the checkpoint without the refresh; if even
+    that model puts the start in another mode, the checkpoint's model is kept."""
+    import moderl_ocp.dynamics as dyn
+    from moderl_ocp.agent.retrain import START_BELIEF, retrain, start_probability
+
+    s, d0, model, start = _point_mass_checkpoint(tmp_path)
+    assert start_probability(model, start) > 0.9
+    real_refresh = dyn.refresh_gating_inducing
+
+    def wrecking_refresh(m, states, seed=0):
+        z = real_refresh(m, states, seed=seed)
+        m.gating.q_mu.assign(-4.0 * np.sign(m.gating.q_mu.numpy() + 1e-12))
+        return z
+
+    monkeypatch.setattr(dyn, "refresh_gating_inducing", wrecking_refresh)
+    tiny = s.replace(max_epochs=2)  # too short to undo the flip
+    wrecked, _, _ = retrain(model, d0, tiny.replace(footing_guard=False), 1, tmp_path, 0,
+                            start=start)  # fmt: skip
+    assert start_probability(wrecked, start) < START_BELIEF  # unguarded: the collapse is kept
+    from moderl_ocp.dynamics import load
+
+    kept, _, status = retrain(load(tmp_path / "checkpoint" / "model"), d0, tiny, 1, tmp_path, 0,
+                              start=start)  # fmt: skip
+    assert status.startswith("retried: the refreshed model put the start at Pr = ")
+    assert start_probability(kept, start) > 0.9
+
+    def flipping_train(m, data, settings):
+        m.gating.q_mu.assign(-np.abs(m.gating.q_mu.numpy()) - 4.0)
+        return [0.0]
+
+    monkeypatch.setattr(dyn, "train", flipping_train)
+    before = load(tmp_path / "checkpoint" / "model")
+    again, _, status = retrain(before, d0, tiny, 2, tmp_path, 0, start=start)
+    assert status.startswith("failed: the retrained model put the start at Pr = ")
+    ref = load(tmp_path / "checkpoint" / "model")
+    for a, b in zip(again.trainable_variables, ref.trainable_variables, strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())  # the checkpoint's model

@@ -343,7 +343,7 @@ class ModeRLRun:
         violated = any(m.get("inferred_violation", False) for m in self.state.metrics)
         self.model, seconds, status = retrain(
             self.model, self.data, self.settings, episode, self.run_dir,
-            self.scenario.desired_mode, reached, violated,
+            self.scenario.desired_mode, reached, violated, start=self.scenario.start,
         )  # fmt: skip
         return seconds, status
 

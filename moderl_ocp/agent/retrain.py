@@ -68,21 +68,71 @@ def restore_optimizer(model: Any, ckpt: Path, settings: AgentSettings) -> None:
         log.warning("%s: %s; training continues with a fresh Adam", path, err)
 
 
+#: a retraining that puts the start state below this Pr(α = k*) has lost its footing
+START_BELIEF = 0.5
+
+
+def start_probability(model: Any, start: Any) -> float:
+    """Pr(α = k* | s0) under the model's gating (the probit of the gating GP's moments for
+    K = 2, the softmax's Monte Carlo mean for K ≥ 3)."""
+    s0 = np.asarray(start, dtype=np.float64).reshape(1, -1)
+    return float(np.asarray(model.predict_mode_probability(s0))[0, model.desired_mode])
+
+
 def retrain(
     model: Any, data: Any, settings: AgentSettings, episode: int, run_dir: Path,
     desired_mode: int, reached_before: bool = False, violated_before: bool = False,
+    start: Any = None,
 ) -> tuple[Any, float, str]:  # fmt: skip
     """(model, seconds, status) after episode ``episode``'s training on ``data``: status
     ``ok``, or ``failed: …`` with the checkpoint's model (or, before any checkpoint, an
     untrained one for mode ``desired_mode``) kept instead. ``reached_before``: whether an
     episode up to this one reached the target, ``violated_before`` whether the agent
-    inferred a violation in one (both for ``gating_kernel``)."""
+    inferred a violation in one (both for ``gating_kernel``).
+
+    With ``start`` (and ``footing_guard``), a retraining whose model puts the start state
+    in another mode (Pr(α = k* | s0) < ½; D0 is collected there, in the desired mode) is
+    not kept: it is redone from the checkpoint's model without the inducing refresh
+    (status ``retried: …``), and if that model disbelieves its start too, the checkpoint's
+    model is kept (status ``failed: …``)."""
+    t0 = time.perf_counter()
+    guard = start is not None and settings.footing_guard and model is not None
+    model, status = _train_once(model, data, settings, episode, run_dir, desired_mode,
+                                reached_before, violated_before, settings.refresh_inducing)  # fmt: skip
+    if guard and status == "ok" and start_probability(model, start) < START_BELIEF:
+        p = start_probability(model, start)
+        log.warning("episode %d: the retrained model puts the start at Pr(mode %d) = %.4f; "
+                    "retraining without the inducing refresh", episode, desired_mode, p)  # fmt: skip
+        ckpt = rundir.checkpoint_dir(run_dir)
+        if ckpt is not None:
+            from moderl_ocp.dynamics import load
+
+            model, status = _train_once(
+                load(ckpt / "model"), data, settings, episode, run_dir, desired_mode,
+                reached_before, violated_before, False,
+            )  # fmt: skip
+            if status == "ok":
+                status = f"retried: the refreshed model put the start at Pr = {p:.4f}"
+            q = start_probability(model, start)
+            if q < START_BELIEF:
+                log.warning("episode %d: the retrained model still puts the start at Pr = "
+                            "%.4f; keeping the previous model", episode, q)  # fmt: skip
+                model = load(ckpt / "model")
+                restore_optimizer(model, ckpt, settings)
+                status = f"failed: the retrained model put the start at Pr = {q:.4f}"
+    return model, time.perf_counter() - t0, status
+
+
+def _train_once(
+    model: Any, data: Any, settings: AgentSettings, episode: int, run_dir: Path,
+    desired_mode: int, reached_before: bool, violated_before: bool, refresh: bool,
+) -> tuple[Any, str]:  # fmt: skip
+    """One retraining (with the inducing refresh if ``refresh``): (model, status)."""
     from moderl_ocp.dynamics import load, train
 
-    t0 = time.perf_counter()
     if model is None:
         model = new_model(settings, data)  # k* is found on D0 by the first training
-    elif settings.refresh_inducing:
+    elif refresh:
         from moderl_ocp.dynamics import refresh_gating_inducing, reset_optimizer_state
 
         visited = np.vstack([data.states, data.next_states])
@@ -107,7 +157,7 @@ def retrain(
             restore_optimizer(model, ckpt, settings)
         else:  # nothing trained yet: start again from an untrained model
             model = new_model(settings, data, desired_mode=desired_mode)
-    return model, time.perf_counter() - t0, status
+    return model, status
 
 
 def write_checkpoint(run_dir: Path, data: Any, model: Any, state: dict) -> None:
