@@ -5,24 +5,18 @@ solved, and the fallbacks of a run that has lost its footing (``AgentSettings.bu
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from moderl_ocp.agent.planning import Plan
+from moderl_ocp.agent.risk import violation_allowance
 
 log = logging.getLogger(__name__)
 
 #: an MPC step whose failed solve leaves a constraint violation above this falls back
 FALLBACK_VIOLATION = 1e-4
-
-
-def violation_allowance(delta: float, episodes: int) -> int:
-    """⌊δ · episodes⌋: the most episodes the agent may infer to have left the desired mode
-    over a run of ``episodes`` and still keep its fraction ≤ δ."""
-    return int(math.floor(delta * episodes + 1e-9))
 
 
 def hold_reason(settings: Any, metrics: list[dict]) -> str | None:

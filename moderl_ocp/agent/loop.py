@@ -240,6 +240,7 @@ class ModeRLRun:
         lv = episode_levels(
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
             log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
+            inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
         )  # fmt: skip
         repeat = lv.exploit and self.settings.exploit_model == "success"
         repeat = repeat and self.state.agent_success_episode is not None

@@ -30,6 +30,7 @@ PAPER: dict[str, Any] = {
     "exploit_model": "latest",
     "exploit_starts": "previous",
     "budget_guard": False,
+    "budget_pacing": False,
     "footing_guard": False,
 }
 
@@ -52,6 +53,7 @@ SAFE: dict[str, Any] = {
     "exploit_model": "success",
     "exploit_starts": "both",
     "budget_guard": True,
+    "budget_pacing": False,
     "footing_guard": True,
 }
 

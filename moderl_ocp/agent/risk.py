@@ -35,6 +35,20 @@ class EpisodeLevels:
     budget: float | None
 
 
+def violation_allowance(delta: float, episodes: int) -> int:
+    """⌊δ · episodes⌋: the most episodes the agent may infer to have left the desired mode
+    over a run of ``episodes`` and still keep its fraction ≤ δ."""
+    return int(math.floor(delta * episodes + 1e-9))
+
+
+def paced_delta(delta: float, allowed: int, inferred: int) -> float:
+    """``budget_pacing``: δ scaled by the share of the violation allowance still unspent,
+    δ · (allowed − inferred) / allowed (δ itself when nothing is allowed or left)."""
+    if allowed <= 0 or inferred <= 0:
+        return float(delta)
+    return float(delta * max(allowed - inferred, 1) / allowed)
+
+
 def episode_levels(
     settings: AgentSettings,
     episode: int,
@@ -43,16 +57,20 @@ def episode_levels(
     agent_succeeded: bool,
     log_offset: float,
     horizon: int,
+    inferred: int = 0,
 ) -> EpisodeLevels:
     """The β, δ, margin and budget of episode ``episode`` under ``settings``, given whether
     an earlier episode reached the target, whether the agent inferred a success of its own,
-    and the calibration's log offset."""
+    the calibration's log offset, and how many episodes it inferred to have violated."""
     after = settings.exploit_after
     exploit = (after == "success" and agent_succeeded) or (after == "reached" and reached_before)
     beta = 0.0 if exploit else settings.beta_for(episode, reached_before)
     target = float(settings.delta_schedule(episode))
     if exploit and settings.exploit_delta is not None:
         target = float(settings.exploit_delta)
+    elif settings.budget_pacing and not exploit:
+        target = paced_delta(target, violation_allowance(settings.delta, settings.episodes),
+                             inferred)  # fmt: skip
     delta = calibrated_delta(settings.risk, target, log_offset, exploit)
     return EpisodeLevels(
         exploit=bool(exploit), beta=float(beta), target_delta=target, delta=delta,

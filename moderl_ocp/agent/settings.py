@@ -21,7 +21,7 @@ from moderl_ocp.ocp.problem import SCENARIO_STATE_BACKOFF, SCENARIO_STATE_MARGIN
 SETTINGS_FORMAT_VERSION = 2
 
 #: the values a version-1 settings.json meant for fields it may lack: the defaults of its time
-_V1_DEFAULTS: dict = {**PAPER, "preset": "custom", "budget_guard": False, "footing_guard": False}
+_V1_DEFAULTS: dict = {**PAPER, "preset": "custom"}
 
 
 @dataclass(frozen=True)
@@ -174,6 +174,10 @@ class AgentSettings:
             ⌊δ0 · episodes⌋, it stops exploring. Every later episode repeats a success of its
             own if it has one (``exploit_model="success"``), and otherwise holds at the start
             with the hover action (no training, no plan), marked ``held`` in the metrics.
+        budget_pacing: while exploring, scale δ by the share of the violation allowance
+            ⌊δ0 · episodes⌋ still unspent: δ · (allowed − inferred) / allowed, so that the
+            plans grow more careful as the agent infers violations (before the budget guard
+            would stop them).
         footing_guard: a run that has lost its footing falls back instead of executing
             infeasible iterates: an MPC step whose solve failed with a violated constraint
             executes the last feasible plan's next action (the hover when there is none);
@@ -234,6 +238,7 @@ class AgentSettings:
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
     budget_guard: bool = True
+    budget_pacing: bool = False
     footing_guard: bool = True
     max_lost_episodes: int = 3
     progress: bool = True
