@@ -6,6 +6,7 @@ import json
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from moderl_ocp.agent.guards import (
     GuardedPolicy,
@@ -242,3 +243,20 @@ def test_a_retraining_that_disbelieves_its_start_is_redone_without_the_refresh(
     ref = load(tmp_path / "checkpoint" / "model")
     for a, b in zip(again.trainable_variables, ref.trainable_variables, strict=True):
         np.testing.assert_array_equal(a.numpy(), b.numpy())  # the checkpoint's model
+
+
+def test_budget_pacing_tightens_exploring_levels_only():
+    from moderl_ocp.agent.risk import episode_levels, paced_delta
+
+    assert paced_delta(0.3, 7, 0) == 0.3 and paced_delta(0.3, 7, 3) == pytest.approx(0.3 * 4 / 7)
+    assert paced_delta(0.3, 7, 7) == pytest.approx(0.3 / 7)  # never zero: one share is left
+    assert paced_delta(0.3, 0, 2) == 0.3
+    s = AgentSettings(episodes=25, budget_pacing=True)
+    kw = dict(agent_succeeded=False, log_offset=0.0, horizon=15)
+    explore = episode_levels(s, 5, reached_before=False, inferred=3, **kw)
+    assert explore.delta == pytest.approx(0.3 * 4 / 7) and explore.beta > 0
+    exploit = episode_levels(s, 5, reached_before=True, inferred=3, **kw)
+    assert exploit.exploit and exploit.delta == s.exploit_delta  # the exploit level as set
+    plain = episode_levels(s.replace(budget_pacing=False), 5, reached_before=False,
+                           inferred=3, **kw)  # fmt: skip
+    assert plain.delta == 0.3
