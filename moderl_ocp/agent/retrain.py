@@ -1,7 +1,10 @@
 """The per-episode retraining of a ModeRL run (Algorithm 1, line 3) and the checkpoint it
 continues from: the model is built on D0 in the first episode; later ones (optionally) move
 the gating's inducing inputs onto the visited states and continue training with Adam's
-state; a failed training falls back to the last checkpoint's model and Adam state."""
+state (kept across the move: a fresh Adam's first steps, about the learning rate on every
+parameter, knocked trained 4-state models out of their optimum, so that the start state
+fell to Pr(k*) = 0.0004); a failed training falls back to the last checkpoint's model and
+Adam state."""
 
 from __future__ import annotations
 
@@ -132,12 +135,11 @@ def _train_once(
 
     if model is None:
         model = new_model(settings, data)  # k* is found on D0 by the first training
-    elif refresh:
-        from moderl_ocp.dynamics import refresh_gating_inducing, reset_optimizer_state
+    elif refresh:  # Adam's state is kept: zeroing it collapsed 4-state models (docs)
+        from moderl_ocp.dynamics import refresh_gating_inducing
 
         visited = np.vstack([data.states, data.next_states])
         refresh_gating_inducing(model, visited, seed=settings.seed + episode)
-        reset_optimizer_state(model)
     fixed, variance_fixed = settings.gating_kernel_fixing(reached_before, violated_before)
     model.set_fix_gating_kernel(fixed, variance=variance_fixed)  # same flags: same trainer
     status = "ok"
