@@ -260,3 +260,26 @@ def test_budget_pacing_tightens_exploring_levels_only():
     plain = episode_levels(s.replace(budget_pacing=False), 5, reached_before=False,
                            inferred=3, **kw)  # fmt: skip
     assert plain.delta == 0.3
+
+
+def test_the_inducing_refresh_keeps_adams_state(tmp_path, monkeypatch):
+    """The refresh before a retraining does not zero Adam (a fresh Adam's first steps of
+    about the learning rate on every parameter collapsed trained 4-state models): the step
+    count carries on from the last training."""
+    import moderl_ocp.dynamics as dyn
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.dynamics import optimizer_state
+
+    s, d0, model, start = _point_mass_checkpoint(tmp_path)
+    steps_before = int(optimizer_state(model)["adam_000"])  # Adam's iteration counter
+    assert steps_before > 0
+    seen = []
+    real = dyn.train
+
+    def counting_train(m, data, settings):
+        seen.append(int(optimizer_state(m)["adam_000"]))  # when training starts
+        return real(m, data, settings)
+
+    monkeypatch.setattr(dyn, "train", counting_train)
+    retrain(model, d0, s.replace(max_epochs=2), 1, tmp_path, 0, start=start)
+    assert seen == [steps_before]  # not zeroed by the refresh
