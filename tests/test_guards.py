@@ -96,16 +96,23 @@ def _lines(path):
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
 
 
-def test_a_spent_budget_holds_at_the_start(tmp_path):
+def test_a_spent_budget_holds_at_the_start(tmp_path, capsys):
     """δ · episodes < 1: no violation is affordable, so every episode holds at the start
     with the hover action (trained once, for the hover), never plans, and stays in the
     desired mode; the figures still draw."""
-    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.cli import main
+    from moderl_ocp.envs import paper_scenario
     from moderl_ocp.plotting import plot_run
 
-    s = AgentSettings(episodes=2, delta=0.1, seed=3, **TINY)
-    run = ModeRLRun.start(s, tmp_path / "r")
-    metrics = run.run()
+    sets = [f"--set={k}={v}" for k, v in TINY.items() if k != "progress"]
+    code = main(["run", "--episodes", "2", "--delta", "0.1", "--seed", "3", "--out",
+                 str(tmp_path / "r"), *sets])  # fmt: skip
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "preset safe" in out and "| held |" in out
+    assert "stopped exploring at episode 0 and held at the start from then on (2 episodes)" in out
+    metrics = _lines(tmp_path / "r" / "metrics.jsonl")
+    run = SimpleNamespace(scenario=paper_scenario())
     assert [m["held"] for m in metrics] == [True, True]
     assert metrics[0]["train_status"] == "ok" and metrics[1]["train_status"] == "skipped (held)"
     assert all(m["solver_status"] == "held" and not m["violated"] for m in metrics)

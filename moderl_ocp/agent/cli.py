@@ -53,7 +53,7 @@ def _episode_line(m: dict) -> str:
     return (
         f"episode {m['episode']:3d} | return {m['return']:10.1f} | "
         f"violated {_yes_no(m['violated']):3s} | distance {m['final_distance']:5.2f} | "
-        f"{'SUCCESS' if m.get('success') else ('exploit' if m.get('exploit') else 'explore')} | "
+        f"{'SUCCESS' if m.get('success') else ('held' if m.get('held') else ('exploit' if m.get('exploit') else 'explore'))} | "
         f"min Pr(k*) {m['min_pred_mode_prob']:.3f} | train {m['train_time_s']:5.1f}s | "
         f"solve {m['solve_time_s']:5.2f}s ({m['solver_status']}) | data {m['dataset_size']}"
     )
@@ -82,7 +82,7 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         out = args.out or (time.strftime("runs/demo-%Y%m%d-%H%M%S") if demo else None)
         run_dir = Path(out) if out else default_run_dir(settings)
         run = ModeRLRun.start(settings, run_dir)
-    print(f"run directory: {run.run_dir}  ({run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
+    print(f"run directory: {run.run_dir}  (preset {run.settings.preset}, {run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
           f"{'MPC' if run.settings.use_mpc else 'open loop'}, {run.settings.episodes} episodes)")  # fmt: skip
     quiet = args.quiet or not run.settings.progress
     run.run(callback=None if quiet else lambda m: print(_episode_line(m), flush=True))  # noqa: T201
@@ -104,6 +104,12 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         f"({100 * summary['violation_fraction']:.0f}%); final distance "
         f"{summary['final_distance_last']:.2f}"
     )
+    held = next((m for m in run.state.metrics if m.get("held")), None)
+    if held is not None:
+        print(  # noqa: T201
+            f"stopped exploring at episode {held['episode']} and held at the start from then on "
+            f"({summary['held_episodes']} episodes): {held['hold_reason']}"
+        )
     print(f"figures in {run.run_dir / 'figures'}:")  # noqa: T201
     for p in figures:
         if p.suffix == ".png":

@@ -91,6 +91,7 @@ def summarise(metrics: list[dict], solved_distance: float = 0.25) -> dict:
         "violation_fraction": float(np.mean(violated)) if n else float("nan"),
         "violations_after_first_success": after,
         "episodes_after_first_success": (n - 1 - first_s) if first_s is not None else None,
+        "held_episodes": sum(bool(m.get("held")) for m in metrics),
         "final_distance_last": metrics[-1]["final_distance"] if n else float("nan"),
         "median_episode_time_s": float(np.median(walls)) if n else float("nan"),
         "mean_train_time_s": float(np.mean([m["train_time_s"] for m in metrics]))
