@@ -7,6 +7,7 @@ import logging
 import time
 from pathlib import Path
 
+from moderl_ocp.agent.presets import DEFAULT_PRESET
 from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
@@ -14,17 +15,15 @@ log = logging.getLogger(__name__)
 #: `make demo`: a short run that finishes in minutes on a 2-core machine.
 DEMO_EPISODES = 16
 
-#: What `moderl-ocp demo` changes from the AgentSettings defaults (any flag or --set wins):
-#: the obstacle scenario with MPC, exploring until the target is first reached and then
-#: exploiting with β = 0 and δ = 0.1, stopping at the first success.
-DEMO_SETTINGS = {
-    "scenario": "obstacle", "use_mpc": True, "exploit_after": "reached", "exploit_delta": 0.1,
-    "terminal_probe": True, "refresh_inducing": True, "solved_consecutive": 1,
-}  # fmt: skip
+#: What `moderl-ocp demo` changes from its preset (default safe; any flag or --set wins):
+#: the obstacle scenario, stopping at the first success.
+DEMO_SETTINGS = {"scenario": "obstacle", "solved_consecutive": 1}
 
 
 def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
-    s = AgentSettings().replace(**DEMO_SETTINGS) if demo else AgentSettings()
+    s = AgentSettings.from_preset(args.preset or DEFAULT_PRESET)
+    if demo:
+        s = s.replace(**DEMO_SETTINGS)
     changes = {
         "scenario": args.scenario or s.scenario,
         "strategy": args.strategy or s.strategy,
@@ -54,7 +53,7 @@ def _episode_line(m: dict) -> str:
     return (
         f"episode {m['episode']:3d} | return {m['return']:10.1f} | "
         f"violated {_yes_no(m['violated']):3s} | distance {m['final_distance']:5.2f} | "
-        f"{'SUCCESS' if m.get('success') else ('exploit' if m.get('exploit') else 'explore')} | "
+        f"{'SUCCESS' if m.get('success') else ('held' if m.get('held') else ('exploit' if m.get('exploit') else 'explore'))} | "
         f"min Pr(k*) {m['min_pred_mode_prob']:.3f} | train {m['train_time_s']:5.1f}s | "
         f"solve {m['solve_time_s']:5.2f}s ({m['solver_status']}) | data {m['dataset_size']}"
     )
@@ -69,7 +68,7 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         fixed = {
             "--scenario": args.scenario, "--strategy": args.strategy, "--delta": args.delta,
             "--delta-schedule": args.delta_schedule, "--beta": args.beta, "--seed": args.seed,
-            "--mpc": args.mpc or None, "--out": args.out,
+            "--mpc": args.mpc or None, "--out": args.out, "--preset": args.preset,
         }  # fmt: skip
         given = [flag for flag, value in fixed.items() if value is not None]
         if given:
@@ -83,7 +82,7 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         out = args.out or (time.strftime("runs/demo-%Y%m%d-%H%M%S") if demo else None)
         run_dir = Path(out) if out else default_run_dir(settings)
         run = ModeRLRun.start(settings, run_dir)
-    print(f"run directory: {run.run_dir}  ({run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
+    print(f"run directory: {run.run_dir}  (preset {run.settings.preset}, {run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
           f"{'MPC' if run.settings.use_mpc else 'open loop'}, {run.settings.episodes} episodes)")  # fmt: skip
     quiet = args.quiet or not run.settings.progress
     run.run(callback=None if quiet else lambda m: print(_episode_line(m), flush=True))  # noqa: T201
@@ -105,6 +104,12 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         f"({100 * summary['violation_fraction']:.0f}%); final distance "
         f"{summary['final_distance_last']:.2f}"
     )
+    held = next((m for m in run.state.metrics if m.get("held")), None)
+    if held is not None:
+        print(  # noqa: T201
+            f"stopped exploring at episode {held['episode']} and held at the start from then on "
+            f"({summary['held_episodes']} episodes): {held['hold_reason']}"
+        )
     print(f"figures in {run.run_dir / 'figures'}:")  # noqa: T201
     for p in figures:
         if p.suffix == ".png":
@@ -133,8 +138,12 @@ def sweep_command(args: argparse.Namespace) -> int:
     """``moderl-ocp sweep``."""
     from moderl_ocp.agent.sweep import run_sweep
 
-    base = AgentSettings(  # at the grid's δ, so that δ-dependent checks see a real cell
-        scenario=args.scenario, episodes=args.episodes, use_mpc=args.mpc, delta=args.delta[0]
+    preset = AgentSettings.from_preset(args.preset or DEFAULT_PRESET)
+    base = preset.replace(  # at the grid's δ, so that δ-dependent checks see a real cell
+        scenario=args.scenario,
+        episodes=args.episodes,
+        use_mpc=args.mpc or preset.use_mpc,
+        delta=args.delta[0],
     ).with_overrides(args.overrides)
     md = run_sweep(
         args.seeds, args.delta, args.strategy, base=base, out=args.out,

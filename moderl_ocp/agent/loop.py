@@ -5,26 +5,14 @@ snapshot it → solve the strategy's problem from s0, warm-started from the last
 execute the plan in the environment (open loop, or with MPC) → append the transitions →
 checkpoint everything and append one line to ``metrics.jsonl``.
 
-Run directory layout::
-
-    settings.json        the AgentSettings of the run
-    scenario.json        the run's system, task and world (a shipped name or a scenario
-                         file, resolved); or task.json, the task of a user env
-    metrics.jsonl        one JSON object per completed episode
-    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
-                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
-                         swapped in atomically after every episode
-    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
-                         and the executed trajectory (states, true modes)
-    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
-    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
+The run directory's layout is in :mod:`moderl_ocp.agent.rundir`.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +20,8 @@ import numpy as np
 from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
+from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
+from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
 from moderl_ocp.agent.risk import (
@@ -40,6 +30,8 @@ from moderl_ocp.agent.risk import (
     episode_levels,
     inferred_violation,
 )
+from moderl_ocp.agent.runstate import RunState as _State
+from moderl_ocp.agent.runstate import note_agent_success
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.agent.system import (
     CUSTOM_SCENARIO,
@@ -53,39 +45,6 @@ from moderl_ocp.agent.system import (
 from moderl_ocp.envs import Transitions, collect_initial_dataset
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class _State:
-    """What a checkpoint holds besides the data and the model."""
-
-    completed_episodes: int
-    metrics: list[dict]
-    last_actions: list | None
-    env_rng: dict
-    consecutive_solved: int
-    desired_mode: int
-    risk_log_offset: float = 0.0
-    agent_succeeded: bool = False
-    first_success: int | None = None
-    agent_success_episode: int | None = None  # the exploit_model="success" repeats this one
-    agent_success_actions: list | None = None  # that episode's planned actions
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def note_agent_success(state: _State, metrics: dict, actions, inferred: bool) -> None:
-    """A success the agent can tell itself (reached, no transition attributed to another
-    mode) sets ``agent_succeeded``; the first one of the exploit phase becomes the episode
-    that ``exploit_model="success"`` repeats (an exploring one is not: its entropy term makes
-    the problem multi-modal, and a repeat can end in another optimum, far from the target)."""
-    if not metrics["reached_target"] or inferred:
-        return
-    state.agent_succeeded = True
-    if metrics["exploit"] and state.agent_success_episode is None:
-        state.agent_success_episode = int(metrics["episode"])
-        state.agent_success_actions = np.asarray(actions).tolist()
 
 
 def default_run_dir(settings: AgentSettings) -> Path:
@@ -281,19 +240,33 @@ class ModeRLRun:
         lv = episode_levels(
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
             log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
+            inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
         )  # fmt: skip
-        train_time, train_status = self._train(i, reached)
-        snap, warm_start = self._snapshot(i), self.state.last_actions
         repeat = lv.exploit and self.settings.exploit_model == "success"
         repeat = repeat and self.state.agent_success_episode is not None
+        reason = hold_reason(self.settings, self.state.metrics)
+        if reason is not None and not repeat:  # a success of its own is repeated, else hold
+            return self._held_episode(i, lv, reason, lost=False)
+        train_time, train_status = self._train(i, reached)
+        snap, warm_start = self._snapshot(i), self.state.last_actions
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
         both = self.settings.plans_both_starts(lv.exploit, repeat)
+        guard = self.settings.footing_guard
         t0 = time.perf_counter()
-        plan = self.planner.plan(snap, warm_start=warm_start, both_starts=both, **knobs)
+        plan = self.planner.plan(
+            snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
+        )
         solve_time = time.perf_counter() - t0
+        if plan is None or (guard and not self.settings.use_mpc and not plan.usable):
+            why = "the retrained model puts the start outside the desired mode's level"
+            if plan is not None:
+                why = f"the open-loop plan is infeasible ({plan.status})"
+            return self._held_episode(i, lv, why, lost=True, times=(train_time, train_status))
         policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
+        if policy is not None and guard:
+            policy = GuardedPolicy(policy, self._hover(), plan)
         hover = probe_hover(self.settings, self.model, self.scenario)
         executed = execute_episode(
             self.env, self.scenario, plan, policy, self.settings.probe_count, hover
@@ -308,7 +281,9 @@ class ModeRLRun:
         )  # fmt: skip
         metrics.update(
             inferred_violation=inferred, exploit=lv.exploit, mode_margin=lv.margin,
-            risk_budget=None if lv.budget is None else float(lv.budget),
+            risk_budget=None if lv.budget is None else float(lv.budget), held=False,
+            lost_footing=bool(getattr(policy, "lost_footing", False)),
+            fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
         )  # fmt: skip
         atomic_write_npz(
             self.run_dir / "episodes" / f"ep_{i:03d}.npz",
@@ -316,6 +291,23 @@ class ModeRLRun:
             pred_mode_probs=plan.mode_probs, states=executed["states"],
             executed_actions=executed["actions"], modes=executed["modes"], **executed["mpc"],
         )  # fmt: skip
+        self._record(metrics, plan, inferred, lv.target_delta)
+        return metrics
+
+    def _hover(self):
+        """State → the greedy step back to the start under the current model."""
+        return start_hover(self.model, self.scenario)
+
+    def _held_episode(
+        self, i: int, lv: EpisodeLevels, reason: str, *, lost: bool,
+        times: tuple[float, str] = (0.0, "skipped (held)"),
+    ) -> dict:  # fmt: skip
+        """An episode that holds at the start (:func:`~moderl_ocp.agent.hold.held_episode`)."""
+        if not lost:  # the model of the last episode (trained once if there is none yet)
+            if self.model is None:
+                times = self._train(i, False)
+            self._snapshot(i)  # every episode has its snapshot (figures, resume checks)
+        metrics, plan, inferred = held_episode(self, i, lv, reason, lost=lost, times=times)
         self._record(metrics, plan, inferred, lv.target_delta)
         return metrics
 
@@ -352,7 +344,7 @@ class ModeRLRun:
         violated = any(m.get("inferred_violation", False) for m in self.state.metrics)
         self.model, seconds, status = retrain(
             self.model, self.data, self.settings, episode, self.run_dir,
-            self.scenario.desired_mode, reached, violated,
+            self.scenario.desired_mode, reached, violated, start=self.scenario.start,
         )  # fmt: skip
         return seconds, status
 

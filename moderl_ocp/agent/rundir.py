@@ -10,6 +10,20 @@
   integrity and keys: :mod:`moderl_ocp.runfiles`; here the checkpoint's ``state.json``
   fields and types) and name the file and what is wrong in a ``ValueError``; :func:`verified_checkpoint` refuses a run whose
   checkpoint is incomplete instead of silently restarting it.
+
+Run directory layout::
+
+    settings.json        the AgentSettings of the run
+    scenario.json        the run's system, task and world (a shipped name or a scenario
+                         file, resolved); or task.json, the task of a user env
+    metrics.jsonl        one JSON object per completed episode
+    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
+                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
+                         swapped in atomically after every episode
+    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
+                         and the executed trajectory (states, true modes)
+    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
+    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
 """
 
 from __future__ import annotations
@@ -214,17 +228,17 @@ def resumed_settings(
 ) -> tuple[Any, Any]:
     """(saved, resumed) AgentSettings of a run: the saved ones with the overrides and the new
     total of episodes; fields an older version did not write get their defaults, named."""
-    from dataclasses import fields
+    from moderl_ocp.agent.settings import missing_field_values
 
-    from moderl_ocp.agent.settings import AgentSettings
-
-    missing = sorted({f.name for f in fields(AgentSettings)} - set(read_json(path)))
-    if missing:
-        log.warning(
-            "%s was written by an older version without %s; the resumed run uses their "
-            "defaults (%s)", path, ", ".join(missing),
-            ", ".join(f"{k}={getattr(AgentSettings(), k)!r}" for k in missing),
-        )  # fmt: skip
+    raw = read_json(path)
+    if isinstance(raw, dict):
+        missing = missing_field_values(raw, raw.get("format_version", 1))
+        if missing:
+            log.warning(
+                "%s was written by an older version without %s; the resumed run uses the "
+                "values of its time (%s)", path, ", ".join(sorted(missing)),
+                ", ".join(f"{k}={v!r}" for k, v in sorted(missing.items())),
+            )  # fmt: skip
     _, saved = read_settings(path)
     settings = saved.with_overrides(list(overrides or []))
     if episodes is not None:
