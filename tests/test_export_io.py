@@ -59,7 +59,7 @@ def test_export_directory_and_c_library(tmp_path, small):
     # load_snapshot accepts the export directory
     assert load_snapshot(out).desired_mode == 1
     fns = load_functions(out)
-    compile_library(out)
+    compile_library(out, flags=("-O0",))  # quick to build; the values are checked below
     args = (np.array([0.3, -0.2]), np.array([[0.02, 0.005], [0.005, 0.01]]), np.array([0.4, 0.1]))
     ref = [np.array(o) for o in state_propagation_step(small)(*args)]
     ext = load_external(out, "state_step_mode1")

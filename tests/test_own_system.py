@@ -16,14 +16,15 @@ from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import POINT_MASS_ID, Task, point_mass_task, point_mass_world
 
-TINY = AgentSettings(
-    progress=False, solved_consecutive=0, num_initial_trajectories=5, num_inducing_experts=15,
-    num_inducing_gating=15, max_epochs=200, episodes=1, state_backoff=0.5,
+TINY = AgentSettings.from_preset(
+    "paper", progress=False, solved_consecutive=0, num_initial_trajectories=4,
+    num_inducing_experts=10, num_inducing_gating=10, max_epochs=60, episodes=1,
+    state_backoff=0.5,
 )  # fmt: skip
 
 
 def _short_task() -> Task:
-    return dataclasses.replace(point_mass_task(), name="pm_short", horizon=8)
+    return dataclasses.replace(point_mass_task(), name="pm_short", horizon=5)
 
 
 def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
@@ -53,15 +54,21 @@ def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
     mpc = np.load(run_dir / "episodes" / "ep_001.npz")["mpc_success"]
     assert len(mpc) == metrics[1]["steps"]  # episode 1 ran closed loop: one solve per step
 
-    # what was recorded is what the point mass did: p' = p + v·dt + ε_p, |ε_p| ~ 1e-3 (mode
-    # 0) or 1e-2 (mode 1); actions within the task's box; the true modes match the world
+    # what was recorded is what the point mass did: p' = p + v·dt + ε_p, v' = v + a·dt + ε_v
+    # with ε ~ N(μ_k, diag σ²_k) of the mode k at s: every residual within 6 σ_k of μ_k
+    # (a sign-flipped or missing a·dt is ≥ 50 σ off whenever |a| ≥ 0.15 in mode 0); actions
+    # within the task's box; the true modes match the world
     world, dt = point_mass_world(), point_mass_world().dt
+    mean, std = np.array(world.noise_mean), np.sqrt(np.array(world.noise_var))
     for ep in (0, 1):
         rec = np.load(run_dir / "episodes" / f"ep_{ep:03d}.npz")
         s, a = rec["states"], rec["executed_actions"]
         assert s.shape[1] == 4 and rec["pred_means"].shape == (task.horizon + 1, 4)
-        np.testing.assert_allclose(s[1:, :2], s[:-1, :2] + s[:-1, 2:] * dt, atol=0.06)
-        np.testing.assert_allclose(s[1:, 2:] - s[:-1, 2:] - a * dt, 0.0, atol=1.0)
+        k = world.modes_at(s[:-1])
+        model = np.hstack([s[:-1, :2] + s[:-1, 2:] * dt, s[:-1, 2:] + a * dt])
+        z = (s[1:] - model - mean[k]) / std[k]
+        assert np.all(np.abs(z) < 6.0), (ep, z)
+        assert np.abs(a).max() > 0.15  # the actions are not all ~0 (else a·dt is unchecked)
         assert np.all(a >= -2) and np.all(a <= 2)
         np.testing.assert_array_equal(rec["modes"], world.modes_at(s))
         assert isinstance(metrics[ep]["violated"], bool)
