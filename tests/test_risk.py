@@ -1,5 +1,6 @@
-"""What δ promises: the per-episode risk budget across MPC re-plans, and the ``episode`` risk
-against Monte Carlo on a model whose mode probability is an exact marginal."""
+"""What δ promises: the per-episode risk budget across MPC re-plans (its ledger, and a Monte
+Carlo of the closed loop), and the ``episode`` risk against Monte Carlo on a model whose
+mode probability is an exact marginal."""
 
 from __future__ import annotations
 
@@ -52,6 +53,36 @@ def test_mpc_spends_one_risk_budget_per_episode(risk, horizon_mode):
             spent += st.committed_risk
         if horizon_mode == "shrinking":  # the plans end with the episode: the budget is used
             assert committed.sum() > 0.5 * PROB.delta
+
+
+@pytest.mark.parametrize("horizon_mode", ["shrinking", "receding"])
+@pytest.mark.parametrize("risk", ["joint", "episode"])
+def test_closed_loop_leaves_the_mode_in_at_most_delta_of_the_episodes(risk, horizon_mode):
+    """A Monte Carlo of the closed loop, independent of the MPC's ledger: episodes of the
+    linear-Gaussian system the model describes exactly (s' = s + 0.2 a + ε, ε ~ N(0, 10⁻³ I)),
+    driven by the MPC from the measured state; at every visited state the mode is drawn
+    from the model's gating (latent h = 1 − x + g, g ~ N(0, ½), α = k* iff h + ε > 0). The
+    fraction of episodes that ever leave the desired mode is at most δ (3 standard errors);
+    with a shrinking horizon the budget is spent, so the bound is not vacuous."""
+    length, episodes, draws = 6, 8, 25_000
+    model = linear_gaussian_model(boundary_offset=1.0)
+    settings = MPCSettings(horizon_mode=horizon_mode, episode_length=length)
+    mpc = MPC(PROB.with_(risk=risk), model, settings)
+    rng = np.random.default_rng(7)
+    left = []
+    for _ in range(episodes):
+        s, xs = np.array(PROB.start), []
+        mpc.reset()
+        for _ in range(length):
+            s = s + 0.2 * mpc(s) + np.sqrt(1e-3) * rng.standard_normal(2)
+            xs.append(s[0])
+        h = 1.0 - np.array(xs)[None, :] + np.sqrt(0.5) * rng.standard_normal((draws, length))
+        left.append(np.any(h + rng.standard_normal((draws, length)) <= 0, axis=1))
+    p = float(np.concatenate(left).mean())
+    se = np.sqrt(PROB.delta * (1 - PROB.delta) / (episodes * draws))
+    assert p <= PROB.delta + 3 * se, p
+    if horizon_mode == "shrinking":
+        assert p > 0.5 * PROB.delta, p
 
 
 def test_a_state_pushed_past_the_level_is_a_recorded_overspend():
