@@ -16,10 +16,12 @@ import pytest
 
 from moderl_ocp.agent.settings import AgentSettings
 
-# small but real: the paper's model structure with fewer inducing points and epochs
+# small but real: the paper's task and model structure with a 10-step horizon
+# (tests/data/paper_short.toml), fewer inducing points and epochs
+SHORT = Path(__file__).resolve().parent / "data" / "paper_short.toml"
 TINY = [
     "max_epochs=150", "num_inducing_experts=20", "num_inducing_gating=30",
-    "num_initial_trajectories=20", "solved_consecutive=0",
+    "num_initial_trajectories=20", "solved_consecutive=0", f"scenario={SHORT}",
 ]  # fmt: skip
 TINY_SETTINGS = AgentSettings.from_preset(
     "paper", progress=False, solved_consecutive=0
@@ -35,7 +37,8 @@ def _lines(path: Path) -> list[dict]:
 
 def test_killed_run_resumes_without_loss_or_duplicates(tmp_path):
     run_dir = tmp_path / "run"
-    args = CLI + ["run", "--episodes", "2", "--out", str(run_dir), "--quiet", "--seed", "4"]
+    args = CLI + ["run", "--preset", "paper", "--episodes", "2", "--out", str(run_dir), "--quiet",
+                  "--seed", "4"]  # fmt: skip
     for item in TINY:
         args += ["--set", item]
     proc = subprocess.Popen(
@@ -98,40 +101,42 @@ def test_resumed_run_repeats_the_uninterrupted_one(tmp_path):
     np.testing.assert_allclose(ea["states"], eb["states"], rtol=1e-9, atol=1e-12)
 
 
-def test_training_and_solver_failures_are_handled(tmp_path, monkeypatch):
+def test_training_and_solver_failures_are_handled(tmp_path, monkeypatch, caplog):
+    """A training that ends in NaN and a solve that really fails (IPOPT stopped after two
+    iterations) are logged, and the episode goes on: the previous model is restored, the
+    best iterate is executed and the failed plan is not the next warm start."""
     import moderl_ocp.dynamics as dyn
+    import moderl_ocp.ocp as ocp_mod
     from moderl_ocp.agent import loop as loop_mod
-    from moderl_ocp.agent.planning import Plan
 
     run = loop_mod.ModeRLRun.start(TINY_SETTINGS.replace(episodes=3), tmp_path / "r")
     m0 = run.run_episode()
     assert m0["train_status"] == "ok"
     params_before = [v.numpy().copy() for v in run.model.trainable_variables]
 
-    real_train = dyn.train
-
     def broken_train(model, data, settings):
         for v in model.trainable_variables:
             v.assign(v * np.nan)
         raise FloatingPointError("loss is NaN")
 
+    class TwoIterations(ocp_mod.TrajectoryOptimizer):
+        def __init__(self, model, problem, settings=None):
+            super().__init__(model, problem, ocp_mod.SolverSettings(max_iter=2))
+
     monkeypatch.setattr(dyn, "train", broken_train)
-    real_plan = run.planner.plan
-
-    def failing_plan(snapshot, **kw):
-        good = real_plan(snapshot, **kw)
-        return Plan(**{**good.__dict__, "status": "Maximum_Iterations_Exceeded", "success": False,
-                       "usable": False, "max_violation": 0.5})  # fmt: skip
-
-    monkeypatch.setattr(run.planner, "plan", failing_plan)
+    monkeypatch.setattr(ocp_mod, "TrajectoryOptimizer", TwoIterations)
     last_actions = run.state.last_actions
-    m1 = run.run_episode()
+    with caplog.at_level("WARNING", logger="moderl_ocp.agent"):
+        m1 = run.run_episode()
     assert m1["train_status"].startswith("failed") and "NaN" in m1["train_status"]
+    assert "training failed (FloatingPointError: loss is NaN)" in caplog.text
     for before, v in zip(params_before, run.model.trainable_variables, strict=True):
         np.testing.assert_array_equal(before, v.numpy())  # previous model restored
     assert m1["solver_status"] == "Maximum_Iterations_Exceeded"
+    assert "solver status Maximum_Iterations_Exceeded" in caplog.text
+    assert "executing the best iterate" in caplog.text
+    assert m1["steps"] > 0  # the episode was executed
     assert run.state.last_actions == last_actions  # the failed plan is not the next warm start
-    monkeypatch.setattr(dyn, "train", real_train)
     lines = _lines(tmp_path / "r" / "metrics.jsonl")
     assert [m["episode"] for m in lines] == [0, 1]
 
@@ -215,12 +220,18 @@ def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
     ep = np.load(tmp_path / "run" / "episodes" / "ep_000.npz")
     assert ep["states"].shape == (T + 1, 2) and ep["probe_state"].shape == (2,)
     assert len(ep["mpc_committed_risk"]) == T
+    planned = 0
     for i, m in enumerate(metrics):
         ep_i = np.load(tmp_path / "run" / "episodes" / f"ep_{i:03d}.npz")
-        assert m["mpc_risk_spent"] == pytest.approx(ep_i["mpc_committed_risk"].sum())
-        # within the budget, unless a step had to be solved from a state already past it
-        assert m["mpc_risk_spent"] <= m["risk_budget"] + 1e-6 or ep_i["mpc_recovered"].any()
+        committed, recovered = ep_i["mpc_committed_risk"], ep_i["mpc_recovered"]
+        assert m["mpc_risk_spent"] == pytest.approx(committed.sum())
+        # every step planned within the budget (no recovery) commits at most what is left
+        # of it; a recovered step (solved from a state already past its level) may overspend
+        left = m["risk_budget"] - np.concatenate([[0.0], np.cumsum(committed)[:-1]])
+        assert np.all(committed[~recovered] <= left[~recovered] + 1e-6), (committed, left)
+        planned += int((~recovered).sum())
         assert m["success"] == (m["reached_target"] and not m["violated"])
+    assert planned > 0  # the budget check is not vacuous
     v0 = float(metrics[0]["inferred_violation"])
     expected = settings.delta * np.exp(eta * (settings.delta - v0) / settings.delta)
     assert metrics[0]["risk_budget"] == pytest.approx(settings.delta)
@@ -321,9 +332,9 @@ def test_the_loop_hands_violations_and_both_starts_to_retrain_and_planner(tmp_pa
     seen = {"violated": [], "both": []}
     real_retrain, real_plan = loop_mod.retrain, run.planner.plan
 
-    def spy_retrain(*args):
+    def spy_retrain(*args, **kwargs):
         seen["violated"].append(args[7])
-        return real_retrain(*args)
+        return real_retrain(*args, **kwargs)
 
     def spy_plan(snapshot, **kw):
         seen["both"].append(kw["both_starts"])
