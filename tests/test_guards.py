@@ -290,3 +290,40 @@ def test_the_inducing_refresh_keeps_adams_state(tmp_path, monkeypatch):
     monkeypatch.setattr(dyn, "train", counting_train)
     retrain(model, d0, s.replace(max_epochs=2), 1, tmp_path, 0, start=start)
     assert seen == [steps_before]  # not zeroed by the refresh
+
+
+def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(monkeypatch):
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.agent.risk import exploit_levels
+    from moderl_ocp.envs import paper_scenario
+
+    sc = paper_scenario()
+    s = AgentSettings(exploit_when_reachable=True)
+    planner = Planner(sc, s)
+    lx = exploit_levels(s, 4, sc.horizon)
+    assert (lx.exploit, lx.beta, lx.delta, lx.margin) == (True, 0.0, 0.1, 0.2)
+    calls = []
+
+    def fake(final, success=True, violation=0.0):
+        def plan(snapshot, **kw):
+            calls.append(kw)
+            p = _plan(np.zeros((sc.horizon, 2)), success, violation)
+            means = np.zeros((sc.horizon + 1, 2))
+            means[-1] = final
+            return Plan(**{**p.__dict__, "means": means})
+
+        return plan
+
+    near = np.array(sc.target) + [0.2, 0.0]
+    monkeypatch.setattr(planner, "plan", fake(near))
+    assert planner.reachable_plan(None, lx) is not None
+    kw = calls[-1]
+    assert (kw["beta"], kw["delta"], kw["margin"], kw["both_starts"]) == (0.0, 0.1, 0.2, True)
+    monkeypatch.setattr(planner, "plan", fake(np.array(sc.target) + [0.3, 0.0]))
+    assert planner.reachable_plan(None, lx) is None  # 0.3 > solved_distance 0.25
+    monkeypatch.setattr(planner, "plan", fake(near, success=False, violation=0.2))
+    assert planner.reachable_plan(None, lx) is None  # infeasible
+    monkeypatch.setattr(planner, "plan", lambda snapshot, **kw: None)
+    assert planner.reachable_plan(None, lx) is None  # the start refused
+    with pytest.raises(ValueError, match="exploit_when_reachable=True set the exploit phase"):
+        AgentSettings.from_preset("paper", exploit_when_reachable=True)

@@ -28,6 +28,7 @@ from moderl_ocp.agent.risk import (
     EpisodeLevels,
     calibration_step,
     episode_levels,
+    exploit_levels,
     inferred_violation,
 )
 from moderl_ocp.agent.runstate import RunState as _State
@@ -251,13 +252,19 @@ class ModeRLRun:
         snap, warm_start = self._snapshot(i), self.state.last_actions
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
-        knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
-        both = self.settings.plans_both_starts(lv.exploit, repeat)
         guard = self.settings.footing_guard
         t0 = time.perf_counter()
-        plan = self.planner.plan(
-            snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
-        )
+        plan = None
+        if self.settings.exploit_when_reachable and not lv.exploit:  # exploit if it can
+            lx = exploit_levels(self.settings, i, self.scenario.horizon)
+            plan = self.planner.reachable_plan(snap, lx, warm_start)
+            lv = lv if plan is None else lx
+        knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
+        if plan is None:
+            both = self.settings.plans_both_starts(lv.exploit, repeat)
+            plan = self.planner.plan(
+                snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
+            )
         solve_time = time.perf_counter() - t0
         if plan is None or (guard and not self.settings.use_mpc and not plan.usable):
             why = "the retrained model puts the start outside the desired mode's level"

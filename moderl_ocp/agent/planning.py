@@ -183,6 +183,24 @@ class Planner:
             target=target,
         )  # fmt: skip
 
+    def reachable_plan(self, snapshot, levels, warm_start=None) -> Plan | None:
+        """``exploit_when_reachable``: the plan at the exploit ``levels`` (an
+        :class:`~moderl_ocp.agent.risk.EpisodeLevels`, β = 0) when it is feasible and its
+        predicted final state lies within ``solved_distance`` of the target; else None
+        (the episode explores)."""
+        plan = self.plan(
+            snapshot, warm_start=warm_start, both_starts=True, beta=0.0, delta=levels.delta,
+            risk_budget=levels.budget, margin=levels.margin,
+            refuse_unsafe_start=self.settings.footing_guard,
+        )  # fmt: skip
+        if plan is None or not plan.success or plan.max_violation > 1e-4:
+            return None
+        miss = float(np.linalg.norm(plan.means[-1] - np.asarray(self.scenario.target)))
+        if miss > self.settings.solved_distance:
+            return None
+        log.info("a plan at the exploit level reaches the target (%.3f): exploiting", miss)
+        return plan
+
     @staticmethod
     def _recovery_level(opt, delta: float) -> np.ndarray | None:
         """None, or the lowered per-step levels when the retrained model already puts the

@@ -79,6 +79,19 @@ def episode_levels(
     )  # fmt: skip
 
 
+def exploit_levels(settings: AgentSettings, episode: int, horizon: int) -> EpisodeLevels:
+    """The levels episode ``episode`` would exploit with (β = 0, ``exploit_delta`` or the
+    schedule's δ, the exploit margin, the uncalibrated budget), whatever its phase."""
+    delta = float(settings.delta_schedule(episode))
+    if settings.exploit_delta is not None:
+        delta = float(settings.exploit_delta)
+    return EpisodeLevels(
+        exploit=True, beta=0.0, target_delta=delta, delta=delta,
+        margin=settings.margin_for(True),
+        budget=risk_budget(settings.risk, delta, 0.0, horizon, True),
+    )  # fmt: skip
+
+
 def risk_budget(
     risk: str, delta: float, log_offset: float, horizon: int, exploit: bool
 ) -> float | None:

@@ -131,6 +131,10 @@ class AgentSettings:
             plans with β = 0, δ = ``exploit_delta`` and (``episode``) the uncalibrated
             budget.
         exploit_delta: δ of the exploit phase (None: the schedule's δ_i).
+        exploit_when_reachable: every exploring episode first solves the exploit phase's
+            problem (β = 0, ``exploit_delta``, the exploit margin); when that plan is
+            feasible and its predicted final state is within ``solved_distance`` of the
+            target, the episode exploits with it (marked ``exploit``) instead of exploring.
         exploit_model: what the exploit phase plans with: ``"latest"`` (the model retrained
             on all data, every episode) or ``"success"`` (once the agent has judged an
             exploit-phase episode a success of its own, every later episode plans, and runs
@@ -230,6 +234,7 @@ class AgentSettings:
     probe_steps: int = 1
     exploit_after: str | None = "reached"
     exploit_delta: float | None = 0.1
+    exploit_when_reachable: bool = False
     exploit_margin: float | None = None
     exploit_model: str = "success"
     exploit_starts: str = "both"

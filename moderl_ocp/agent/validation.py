@@ -133,7 +133,7 @@ def check_field_ranges(s: Any) -> None:
 #: the exploit phase's settings and their defaults (no effect without ``exploit_after``)
 _EXPLOIT_DEFAULTS = {
     "exploit_delta": None, "exploit_margin": None, "exploit_model": "latest",
-    "exploit_starts": "previous",
+    "exploit_starts": "previous", "exploit_when_reachable": False,
 }  # fmt: skip
 
 
