@@ -110,6 +110,7 @@ def test_a_spent_budget_holds_at_the_start(tmp_path, capsys):
     assert code == 0
     out = capsys.readouterr().out
     assert "preset safe" in out and "| held |" in out
+    assert "the violation budget allows no episode that leaves the desired mode" in out
     assert "stopped exploring at episode 0 and held at the start from then on (2 episodes)" in out
     metrics = _lines(tmp_path / "r" / "metrics.jsonl")
     run = SimpleNamespace(scenario=paper_scenario())

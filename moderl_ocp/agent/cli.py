@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from moderl_ocp.agent.presets import DEFAULT_PRESET
+from moderl_ocp.agent.risk import violation_allowance
 from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
@@ -84,6 +85,15 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         run = ModeRLRun.start(settings, run_dir)
     print(f"run directory: {run.run_dir}  (preset {run.settings.preset}, {run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
           f"{'MPC' if run.settings.use_mpc else 'open loop'}, {run.settings.episodes} episodes)")  # fmt: skip
+    if (
+        run.settings.budget_guard
+        and violation_allowance(run.settings.delta, run.settings.episodes) == 0
+    ):
+        print(  # noqa: T201
+            f"note: δ0 · episodes = {run.settings.delta * run.settings.episodes:.2g} < 1, so the "
+            "violation budget allows no episode that leaves the desired mode: every episode "
+            "holds at the start (give more --episodes, or --set budget_guard=false)"
+        )
     quiet = args.quiet or not run.settings.progress
     run.run(callback=None if quiet else lambda m: print(_episode_line(m), flush=True))  # noqa: T201
     from moderl_ocp.agent.sweep import summarise
