@@ -1,6 +1,8 @@
-# moderl_ocp — two commands: `make demo` and `make test`.
-# The virtual environment is reused while it is current: it is (re)installed only
+# moderl_ocp — `make demo`, `make test` and `make docs`, each one command from a clean clone.
+# They install everything (`.[all,dev,docs]`: the core, every extra, the test and docs tools)
+# into .venv. The virtual environment is reused while it is current: it is (re)installed only
 # when it is missing, when pyproject.toml changed, or when the package no longer imports.
+# A light install for users who only solve and run MPC: `pip install moderl_ocp` (the core).
 
 PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV   := .venv
@@ -8,12 +10,12 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_ARGS ?=
 
-.PHONY: demo test venv lint bench clean-venv models
+.PHONY: demo test docs venv lint bench clean-venv clean-docs models
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -e '.[all,dev,docs]'
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -23,7 +25,15 @@ demo: venv
 	$(BIN)/moderl-ocp demo $(DEMO_ARGS)
 
 test: venv
-	$(BIN)/python -m pytest -q -n 2 --durations=15
+	$(BIN)/python -m pytest -q -n 2 --durations=15 -m "not core_only"
+
+# the API reference, the user guide (docs/*.md) and the executed tutorial; warnings are errors
+docs: venv
+	MPLBACKEND=Agg $(BIN)/python -m sphinx -W --keep-going -q -b html docs docs/_build/html
+	@echo "docs/_build/html/index.html"
+
+clean-docs:
+	rm -rf docs/_build docs/api/generated docs/tutorial_gallery
 
 lint: venv
 	$(BIN)/ruff check moderl_ocp tests benchmarks examples

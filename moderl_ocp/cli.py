@@ -239,12 +239,10 @@ def _add_export(sub: Any) -> None:
 
 def _add_rollout(sub: Any) -> None:
     """`moderl-ocp rollout`: D0 and a naive rollout."""
-    from moderl_ocp.envs.scenario import SCENARIOS
-
     p = sub.add_parser("rollout", help="collect D0 and draw a naive rollout (no learning)")
     p.add_argument(
-        "--scenario", default="paper", choices=sorted(SCENARIOS),
-        help="a shipped quadcopter scenario (the rollout drives the quadcopter env)",
+        "--scenario", default="paper", type=_scenario, metavar="NAME|PATH",
+        help="a shipped scenario (any system) or a JSON/TOML scenario file (docs/scenarios.md)",
     )  # fmt: skip
     p.add_argument("--out", default="runs/rollout")
     p.add_argument("--seed", type=_seed, default=0)
@@ -262,10 +260,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.getLogger(noisy).setLevel(logging.WARNING)
     if not args.verbose:  # one line per episode is printed instead
         logging.getLogger("moderl_ocp.dynamics.training").setLevel(logging.WARNING)
+    from moderl_ocp.extras import COMMAND_EXTRAS, check_extras, missing_extra_message
+
     try:
+        check_extras(COMMAND_EXTRAS.get(args.command, ()), "this command")
         return _dispatch(args)
     except (ValueError, TypeError, OSError) as err:  # OSError: FileNotFoundError, permissions
         print(f"moderl-ocp {args.command}: error: {err}", file=sys.stderr)  # noqa: T201
+        return 2
+    except ImportError as err:  # an optional extra is missing: say which and how to install it
+        message = missing_extra_message(err)
+        if message is None:
+            raise
+        print(f"moderl-ocp {args.command}: error: {message}", file=sys.stderr)  # noqa: T201
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)  # noqa: T201

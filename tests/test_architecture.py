@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "moderl_ocp"
 
 #: Layers from the bottom up: a module may import its own layer and the ones below it.
 LAYERS: list[set[str]] = [
-    {"words", "checks", "atomic", "_quiet"},
+    {"words", "checks", "atomic", "_quiet", "extras"},
     {"envs", ""},  # "" is the package root: it registers the environments
     {"dynamics"},
     {"export"},

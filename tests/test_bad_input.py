@@ -81,7 +81,7 @@ def test_a_tightening_delta_schedule_is_accepted():
             ["sweep", "--scenario", "nope.toml"],
             "--scenario: scenario file 'nope.toml' does not exist",
         ),
-        (["rollout", "--scenario", "point_mass"], "--scenario: invalid choice: 'point_mass'"),
+        (["rollout", "--scenario", "nope"], "--scenario: scenario must be one of"),
         (["sweep", "--num-cpus", "0"], "--num-cpus: must be an integer >= 1; got 0"),
     ],
 )

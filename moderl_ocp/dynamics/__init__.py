@@ -21,8 +21,11 @@ import os as _os
 
 _os.environ.setdefault("TF_USE_LEGACY_KERAS", "1")  # before TensorFlow is first imported
 
-import gpflow as _gpflow  # noqa: E402
 import numpy as _np  # noqa: E402
+
+from moderl_ocp.extras import require as _require  # noqa: E402
+
+_gpflow = _require("gpflow", "learn", "moderl_ocp.dynamics (training the dynamics model)")
 
 _gpflow.config.set_default_float(_np.float64)
 

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Polygon, Rectangle
 
-from moderl_ocp.envs.regions import BallRegion, BoxRegion, ModeRegion
-from moderl_ocp.envs.scenario import Scenario
+from moderl_ocp.extras import require
+
+require("matplotlib", "plot", "drawing a scenario")
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
+
+from moderl_ocp.envs.regions import BallRegion, BoxRegion, ModeRegion  # noqa: E402
+from moderl_ocp.envs.scenario import Scenario  # noqa: E402
 
 _REGION_STYLE = {
     "facecolor": (1.0, 0.3, 0.3, 0.18), "edgecolor": "red", "linestyle": "--", "linewidth": 1.5,

@@ -3,9 +3,13 @@
 A scenario file has three top-level entries (schema: ``docs/scenario_schema.json``,
 described in ``docs/scenarios.md``)::
 
+    format_version = 2             # optional; a file without it is version 1
     system = "quadcopter"          # or "point_mass"
     [task]   horizon, start, target, action_low/high, domain_low/high, Q, R, H, ...
     [world]  dt, noise_mean, noise_var, [[world.regions]] (polygon | box | ball)
+
+Write one with :func:`save_scenario_file` (e.g. ``save_scenario_file(ScenarioSpec.from_scenario(
+scenario), "my.json")``); ``Scenario.to_dict()`` is another layout and is refused.
 
 :func:`resolve_scenario` turns a shipped name (``paper``, ``obstacle``, ``tip``,
 ``point_mass``) or a path into a :class:`ScenarioSpec`; every field is checked when the
@@ -35,6 +39,15 @@ from moderl_ocp.envs.world import World
 SYSTEMS = ("quadcopter", "point_mass")
 #: file suffixes :func:`load_scenario_file` reads
 SCENARIO_SUFFIXES = (".json", ".toml")
+#: the version :func:`save_scenario_file` writes (``format_version``; files without it are
+#: version 1, which has the same fields); a reader refuses newer versions (CHANGELOG.md)
+SCENARIO_FORMAT_VERSION = 2
+#: the keys of ``Scenario.to_dict()``, which is not a scenario file's layout
+_SCENARIO_DICT_KEYS = frozenset({"dt", "regions", "noise_mean", "noise_var", "start", "target"})
+_HOW_TO_WRITE = (
+    "write a scenario file with save_scenario_file(ScenarioSpec(system, task, world), path) "
+    "or save_scenario_file(ScenarioSpec.from_scenario(scenario), path) (docs/scenarios.md)"
+)
 
 
 @dataclass(frozen=True)
@@ -83,22 +96,34 @@ class ScenarioSpec:
 
     def to_dict(self) -> dict:
         """The scenario file's content (TypeError if a region is a predicate)."""
-        return {"system": self.system, "task": self.task.to_dict(), "world": self.world.to_dict()}
+        return {
+            "format_version": SCENARIO_FORMAT_VERSION,
+            "system": self.system,
+            "task": self.task.to_dict(),
+            "world": self.world.to_dict(),
+        }
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "scenario") -> ScenarioSpec:
         """Inverse of :meth:`to_dict`; ValueErrors are prefixed by ``where``."""
         if not isinstance(data, dict):
             raise ValueError(f"{where}: must be a table/object with task and world; got {data!r}")
-        known = {"system", "task", "world"}
+        known = {"format_version", "system", "task", "world"}
         unknown = sorted(set(data) - known)
         if unknown:
+            looks_like = (
+                "; this looks like Scenario.to_dict(), which is not a scenario file"
+                if set(unknown) & _SCENARIO_DICT_KEYS
+                else ""
+            )
             raise ValueError(
                 f"{where}: unknown top-level keys {unknown}; accepted: {sorted(known)}"
+                f"{looks_like}; {_HOW_TO_WRITE}"
             )
+        _check_format_version(data.get("format_version", 1), where)
         missing = sorted({"task", "world"} - set(data))
         if missing:
-            raise ValueError(f"{where}: missing the top-level tables {missing}")
+            raise ValueError(f"{where}: missing the top-level tables {missing}; {_HOW_TO_WRITE}")
         try:
             return cls(
                 system=data.get("system", "quadcopter"),
@@ -112,6 +137,17 @@ class ScenarioSpec:
     def from_scenario(cls, scenario: Scenario) -> ScenarioSpec:
         """The spec of a quadcopter :class:`Scenario`."""
         return cls("quadcopter", scenario.task, scenario.world)
+
+
+def _check_format_version(version: Any, where: str) -> None:
+    """ValueError unless ``version`` is a scenario format this reader knows (1..current)."""
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ValueError(f"{where}: format_version must be an integer >= 1; got {version!r}")
+    if version > SCENARIO_FORMAT_VERSION:
+        raise ValueError(
+            f"{where}: format_version {version} is newer than this moderl_ocp reads "
+            f"(1..{SCENARIO_FORMAT_VERSION}); upgrade moderl_ocp (CHANGELOG.md)"
+        )
 
 
 def point_mass_spec() -> ScenarioSpec:
@@ -208,7 +244,13 @@ def _table(d: dict) -> list[str]:
 
 
 def _to_toml(data: dict) -> str:
-    lines = [f"system = {_toml_value(data['system'])}", "", "[task]", *_table(data["task"])]
+    lines = [
+        f"format_version = {_toml_value(data['format_version'])}",
+        f"system = {_toml_value(data['system'])}",
+        "",
+        "[task]",
+        *_table(data["task"]),
+    ]
     world = dict(data["world"])
     regions = world.pop("regions")
     lines += ["", "[world]", *_table(world)]
