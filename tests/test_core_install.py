@@ -64,16 +64,19 @@ print(json.dumps({
     "start": list(sc.start), "action_low": list(sc.action_low),
     "action_high": list(sc.action_high),
     "modules": sorted({m.split(".")[0] for m in sys.modules}),
+    "package": __import__("moderl_ocp").__file__,
 }))
 """
 
 
 @pytest.fixture(scope="module")
-def core_run() -> dict:
-    """The script's output (a fresh interpreter: nothing imported by other tests)."""
+def core_run(tmp_path_factory) -> dict:
+    """The script's output (a fresh interpreter: nothing imported by other tests; run away
+    from the work tree, so that an installed package is the one imported)."""
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT, str(MODEL), "3"],
         check=True, capture_output=True, text=True, timeout=300,
+        cwd=tmp_path_factory.mktemp("core"),
     )  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -83,6 +86,9 @@ def test_planning_mpc_and_export_import_no_optional_module(core_run):
     imported = [m for m in OPTIONAL if m in core_run["modules"]]
     assert imported == [], f"the core work imported {imported}"
     assert {"casadi", "numpy", "moderl_ocp"} <= set(core_run["modules"])  # the list is real
+    import moderl_ocp
+
+    assert core_run["package"] == moderl_ocp.__file__  # the same install as the tests
 
 
 @pytest.mark.core
