@@ -28,6 +28,8 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "sweep": ("ray",),
     "interop": ("do_mpc",),
 }
+#: extras that install others too (pyproject.toml: ``sweep = ["moderl_ocp[learn,plot]", ...]``)
+INCLUDES: dict[str, tuple[str, ...]] = {"sweep": ("learn", "plot")}
 #: what each extra is for, as the messages say it
 PURPOSES: dict[str, str] = {
     "learn": "training the dynamics model",
@@ -39,7 +41,7 @@ PURPOSES: dict[str, str] = {
 COMMAND_EXTRAS: dict[str, tuple[str, ...]] = {
     "run": ("learn", "plot"),
     "demo": ("learn", "plot"),
-    "sweep": ("learn", "plot", "sweep"),
+    "sweep": ("sweep",),
     "plot": ("plot",),
     "rollout": ("plot",),
 }
@@ -58,7 +60,8 @@ class MissingExtraError(ModuleNotFoundError):
         self.extras = (extras,) if isinstance(extras, str) else tuple(extras)
         modules = (modules,) if isinstance(modules, str) else tuple(modules)
         needs = f"{what} needs" if what else f"{PURPOSES[self.extras[0]]} needs"
-        names = " and ".join(f"'{e}'" for e in self.extras)
+        quoted = [f"'{e}'" for e in self.extras]
+        names = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} and {quoted[-1]}"
         plural = "extras" if len(self.extras) > 1 else "extra"
         verb = "are" if len(modules) > 1 else "is"
         super().__init__(
@@ -103,9 +106,11 @@ def require(module: str, extra: str, what: str | None = None) -> ModuleType:
 
 
 def missing_modules(extra: str) -> list[str]:
-    """The modules of ``extra`` that are not installed (found without importing them)."""
+    """The modules of ``extra`` (and of the extras it includes) that are not installed,
+    found without importing them."""
     _check_extra(extra)
-    return [m for m in EXTRAS[extra] if importlib.util.find_spec(m) is None]
+    modules = [m for e in (*INCLUDES.get(extra, ()), extra) for m in EXTRAS[e]]
+    return [m for m in modules if importlib.util.find_spec(m) is None]
 
 
 def check_extras(extras: Sequence[str], what: str) -> None:
@@ -113,8 +118,12 @@ def check_extras(extras: Sequence[str], what: str) -> None:
     (checked without importing anything)."""
     missing = {extra: missing_modules(extra) for extra in extras}
     missing = {extra: modules for extra, modules in missing.items() if modules}
+    missing_set = {m for modules in missing.values() for m in modules}
     if missing:
-        raise MissingExtraError(list(missing), [m[0] for m in missing.values()], what)
+        # one module per extra (and per extra it includes): "tensorflow, matplotlib, ray"
+        groups = [EXTRAS[g] for e in missing for g in (*INCLUDES.get(e, ()), e)]
+        first = [next(m for m in g if m in missing_set) for g in groups if set(g) & missing_set]
+        raise MissingExtraError(list(missing), list(dict.fromkeys(first)), what)
 
 
 def missing_extra_message(err: BaseException) -> str | None:

@@ -83,6 +83,8 @@ def test_the_dynamics_package_says_so_on_import(without):
          "pip install 'moderl_ocp[learn,plot]'"),
         (["sweep", "--seeds", "1"], ("ray",),
          "the 'sweep' extra (ray is not installed): pip install 'moderl_ocp[sweep]'"),
+        (["sweep"], ("tensorflow", "ray"),  # sweep brings learn and plot too
+         "the 'sweep' extra (tensorflow, ray are not installed): pip install 'moderl_ocp[sweep]'"),
         (["plot", "runs/x"], ("matplotlib",),
          "the 'plot' extra (matplotlib is not installed): pip install 'moderl_ocp[plot]'"),
         (["rollout"], ("matplotlib",),
