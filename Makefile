@@ -33,7 +33,7 @@ docs: venv
 	@echo "docs/_build/html/index.html"
 
 clean-docs:
-	rm -rf docs/_build docs/api/generated docs/tutorial_gallery
+	rm -rf docs/_build docs/tutorial_gallery
 
 lint: venv
 	$(BIN)/ruff check moderl_ocp tests benchmarks examples
