@@ -328,3 +328,24 @@ def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(mo
     assert planner.reachable_plan(None, lx) is None  # the start refused
     with pytest.raises(ValueError, match="exploit_when_reachable=True set the exploit phase"):
         AgentSettings.from_preset("paper", exploit_when_reachable=True)
+
+
+def test_a_success_that_fails_when_repeated_is_dropped():
+    """A repeat the agent infers to have violated drops the success it repeated, so the
+    next exploit episode plans anew (and a spent budget holds instead of repeating it)."""
+    from moderl_ocp.agent.runstate import RunState, note_agent_success
+
+    state = RunState(0, [], None, {}, 0, 0)
+    ep = {"episode": 5, "reached_target": True, "exploit": True}
+    note_agent_success(state, ep, np.ones((2, 2)), inferred=False)
+    assert state.agent_success_episode == 5
+    note_agent_success(state, {**ep, "episode": 6}, np.ones((2, 2)), inferred=False)
+    assert state.agent_success_episode == 5  # a safe repeat keeps it
+    note_agent_success(state, {**ep, "episode": 7, "reached_target": False}, np.ones((2, 2)),
+                       inferred=True)  # fmt: skip
+    assert state.agent_success_episode is None and state.agent_success_actions is None
+    note_agent_success(state, {**ep, "episode": 8}, np.zeros((2, 2)), inferred=False)
+    assert state.agent_success_episode == 8  # a new exploit success becomes the one repeated
+    held = {**ep, "episode": 9, "reached_target": False, "held": True}
+    note_agent_success(state, held, np.zeros((2, 2)), inferred=True)
+    assert state.agent_success_episode == 8  # a held episode is no repeat

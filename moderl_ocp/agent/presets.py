@@ -37,7 +37,8 @@ PAPER: dict[str, Any] = {
 
 #: the safe preset (the field defaults): MPC, a probe of the final state, an inducing-input
 #: refresh, a margin round the learned boundary, an exploit phase from the first arrival
-#: that repeats its own successes, and the two guards (violation budget, lost footing)
+#: (or as soon as an exploit-level plan reaches the target) that repeats its own
+#: successes, and the two guards (violation budget, lost footing)
 SAFE: dict[str, Any] = {
     "delta": 0.3,
     "use_mpc": True,
@@ -51,7 +52,7 @@ SAFE: dict[str, Any] = {
     "gating_kernel": "learned_after_reached",
     "exploit_after": "reached",
     "exploit_delta": 0.1,
-    "exploit_when_reachable": False,
+    "exploit_when_reachable": True,
     "exploit_model": "success",
     "exploit_starts": "both",
     "budget_guard": True,

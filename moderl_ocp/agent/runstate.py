@@ -32,7 +32,14 @@ def note_agent_success(state: RunState, metrics: dict, actions, inferred: bool) 
     """A success the agent can tell itself (reached, no transition attributed to another
     mode) sets ``agent_succeeded``; the first one of the exploit phase becomes the episode
     that ``exploit_model="success"`` repeats (an exploring one is not: its entropy term makes
-    the problem multi-modal, and a repeat can end in another optimum, far from the target)."""
+    the problem multi-modal, and a repeat can end in another optimum, far from the target).
+    An exploit episode after it that the agent infers to have left the desired mode drops
+    it: a success that fails when repeated is not repeated again (nor does it exempt the
+    run from the violation budget's hold)."""
+    chosen = state.agent_success_episode
+    repeat = chosen is not None and metrics["episode"] > chosen and metrics["exploit"]
+    if repeat and inferred and not metrics.get("held"):
+        state.agent_success_episode, state.agent_success_actions = None, None
     if not metrics["reached_target"] or inferred:
         return
     state.agent_succeeded = True

@@ -234,7 +234,7 @@ class AgentSettings:
     probe_steps: int = 1
     exploit_after: str | None = "reached"
     exploit_delta: float | None = 0.1
-    exploit_when_reachable: bool = False
+    exploit_when_reachable: bool = True
     exploit_margin: float | None = None
     exploit_model: str = "success"
     exploit_starts: str = "both"
