@@ -24,8 +24,12 @@ from pathlib import Path
 import moderl_ocp  # noqa: F401  (environment variables before TensorFlow)
 from moderl_ocp.agent.presets import PRESET_NAMES
 from moderl_ocp.agent.suite import format_rows, run_suite, suite_cells, suite_rows
-from moderl_ocp.envs.generator import generate_task
-from moderl_ocp.envs.scenario_file import SHIPPED_SCENARIO_NAMES, save_scenario_file
+from moderl_ocp.envs.generator import describe_task, generate_task
+from moderl_ocp.envs.scenario_file import (
+    SHIPPED_SCENARIO_NAMES,
+    load_scenario_file,
+    save_scenario_file,
+)
 
 
 def _seed_list(items: list[str]) -> list[int]:
@@ -88,9 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         path = out / "tasks" / f"{g.spec.name}.json"
         if not path.exists():
             save_scenario_file(g.spec, path)
+        spec = load_scenario_file(path)  # the suite's own file (an older generator's, maybe)
+        kind, detour, _ = describe_task(spec)
         tasks[g.spec.name] = str(path)
-        info[g.spec.name] = (f"{'pm' if g.spec.system == 'point_mass' else 'quad'} "
-                             f"{g.spec.world.num_modes}m {g.kind} {g.detour:.1f}")  # fmt: skip
+        info[g.spec.name] = (f"{'pm' if spec.system == 'point_mass' else 'quad'} "
+                             f"{spec.world.num_modes}m {kind} {detour:.1f}")  # fmt: skip
     try:
         cells = suite_cells(tasks, args.presets, args.delta, args.seeds, args.episodes, out,
                             args.overrides)  # fmt: skip

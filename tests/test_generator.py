@@ -7,7 +7,7 @@ import pytest
 
 from moderl_ocp.agent.suite import row, run_counts, suite_cells
 from moderl_ocp.envs import ScenarioSpec, load_scenario_file, save_scenario_file
-from moderl_ocp.envs.generator import MAX_DETOUR, MIN_DETOUR, generate_task
+from moderl_ocp.envs.generator import MAX_DETOUR, MIN_DETOUR, describe_task, generate_task
 
 SEEDS = range(40)
 
@@ -42,6 +42,7 @@ def test_generated_tasks_have_the_promised_shape(tasks):
         line[:, :2] = start[:2] + np.linspace(0, 1, 400)[:, None] * (target[:2] - start[:2])
         assert np.any(world.modes_at(line) != 0), g.seed  # the direct way is blocked
         assert MIN_DETOUR <= g.detour <= MAX_DETOUR
+        assert describe_task(sp) == (g.kind, g.detour, g.sides)  # read off the file alone
         assert ScenarioSpec.from_dict(sp.to_dict()).to_dict() == sp.to_dict()
 
 

@@ -228,6 +228,16 @@ def _spec(seed, system, v, extra, start, target) -> ScenarioSpec:
     return ScenarioSpec(system, task, world)
 
 
+def describe_task(spec: ScenarioSpec) -> tuple[str, float, int]:
+    """(kind, detour, passable sides) of a generated task, read off its scenario: ``wall``
+    when its first region touches the domain edge, else ``blob``."""
+    v = np.asarray(spec.world.regions[0].vertices, dtype=np.float64)
+    start, target = np.asarray(spec.task.start[:2]), np.asarray(spec.task.target[:2])
+    kind = "wall" if np.isclose(np.max(np.abs(v)), HALF) else "blob"
+    detour, sides = _detour(v, start, target)
+    return kind, float(detour), sides
+
+
 def generate_suite(seeds: range | list[int]) -> list[GeneratedTask]:
     """The tasks of the generator seeds ``seeds``, in order."""
     return [generate_task(int(s)) for s in seeds]
