@@ -13,8 +13,9 @@ from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
 
-#: `make demo`: a short run that finishes in minutes on a 2-core machine.
-DEMO_EPISODES = 16
+#: `make demo`: the safe preset's fixed budget at δ = 0.3 (its violation budget then allows
+#: ⌊0.3 · 25⌋ = 7 violating episodes); the run stops at its first success.
+DEMO_EPISODES = 25
 
 #: What `moderl-ocp demo` changes from its preset (default safe; any flag or --set wins):
 #: the obstacle scenario, stopping at the first success.
