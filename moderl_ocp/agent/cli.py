@@ -8,12 +8,14 @@ import time
 from pathlib import Path
 
 from moderl_ocp.agent.presets import DEFAULT_PRESET
+from moderl_ocp.agent.risk import violation_allowance
 from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
 
-#: `make demo`: a short run that finishes in minutes on a 2-core machine.
-DEMO_EPISODES = 16
+#: `make demo`: the safe preset's fixed budget at δ = 0.3 (its violation budget then allows
+#: ⌊0.3 · 25⌋ = 7 violating episodes); the run stops at its first success.
+DEMO_EPISODES = 25
 
 #: What `moderl-ocp demo` changes from its preset (default safe; any flag or --set wins):
 #: the obstacle scenario, stopping at the first success.
@@ -84,6 +86,15 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         run = ModeRLRun.start(settings, run_dir)
     print(f"run directory: {run.run_dir}  (preset {run.settings.preset}, {run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
           f"{'MPC' if run.settings.use_mpc else 'open loop'}, {run.settings.episodes} episodes)")  # fmt: skip
+    if (
+        run.settings.budget_guard
+        and violation_allowance(run.settings.delta, run.settings.episodes) == 0
+    ):
+        print(  # noqa: T201
+            f"note: δ0 · episodes = {run.settings.delta * run.settings.episodes:.2g} < 1, so the "
+            "violation budget allows no episode that leaves the desired mode: every episode "
+            "holds at the start (give more --episodes, or --set budget_guard=false)"
+        )
     quiet = args.quiet or not run.settings.progress
     run.run(callback=None if quiet else lambda m: print(_episode_line(m), flush=True))  # noqa: T201
     from moderl_ocp.agent.sweep import summarise
