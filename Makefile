@@ -10,7 +10,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_ARGS ?=
 
-.PHONY: demo test docs venv lint bench clean-venv clean-docs models
+.PHONY: demo test test-all docs venv lint bench clean-venv clean-docs models
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -24,7 +24,11 @@ venv: $(STAMP)
 demo: venv
 	$(BIN)/moderl-ocp demo $(DEMO_ARGS)
 
+# make test: the suite without the tests marked slow; make test-all: every test (CI runs it)
 test: venv
+	$(BIN)/python -m pytest -q -n 2 --durations=15 -m "not core_only and not slow"
+
+test-all: venv
 	$(BIN)/python -m pytest -q -n 2 --durations=15 -m "not core_only"
 
 # the API reference, the user guide (docs/*.md) and the executed tutorial; warnings are errors

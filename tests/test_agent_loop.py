@@ -16,7 +16,7 @@ import pytest
 
 from moderl_ocp.agent.settings import AgentSettings
 
-# small but real: the paper's task and model structure with a 10-step horizon
+# small but real: the paper's task and model structure with an 8-step horizon
 # (tests/data/paper_short.toml), fewer inducing points and epochs
 SHORT = Path(__file__).resolve().parent / "data" / "paper_short.toml"
 TINY = [
