@@ -35,6 +35,7 @@ def _lines(path: Path) -> list[dict]:
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
 
 
+@pytest.mark.slow  # subprocesses / Ray workers that each import TensorFlow: make test-all
 def test_killed_run_resumes_without_loss_or_duplicates(tmp_path):
     run_dir = tmp_path / "run"
     args = CLI + ["run", "--preset", "paper", "--episodes", "2", "--out", str(run_dir), "--quiet",
@@ -141,6 +142,7 @@ def test_training_and_solver_failures_are_handled(tmp_path, monkeypatch, caplog)
     assert [m["episode"] for m in lines] == [0, 1]
 
 
+@pytest.mark.slow  # subprocesses / Ray workers that each import TensorFlow: make test-all
 def test_tiny_sweep_on_local_ray(tmp_path):
     from moderl_ocp.agent.sweep import run_sweep
 
