@@ -43,14 +43,19 @@ def test_require_names_the_extra_and_the_pip_command(without):
 def test_require_reports_the_missing_dependency_of_the_module(without):
     """gpflow installed but TensorFlow missing: the message names tensorflow."""
     without("tensorflow")
-    for name in [m for m in sys.modules if m == "gpflow" or m.startswith("gpflow.")]:
-        sys.modules.pop(name)  # restored below: gpflow is imported afresh
+    saved = {  # gpflow is imported afresh here; the loaded one is put back below, so that
+        # later tests' models and ``import gpflow`` keep meaning the same classes
+        m: sys.modules.pop(m)
+        for m in list(sys.modules)
+        if m == "gpflow" or m.startswith("gpflow.")
+    }
     try:
         with pytest.raises(extras.MissingExtraError, match=r"\(tensorflow is not installed\)"):
             extras.require("gpflow", "learn")
     finally:
         for name in [m for m in sys.modules if m == "gpflow" or m.startswith("gpflow.")]:
             sys.modules.pop(name)
+        sys.modules.update(saved)
 
 
 def test_require_returns_the_module_and_checks_its_arguments():
