@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -11,9 +11,13 @@ import numpy as np
 from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.problem import OCPProblem
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.rti import RTIScheme, RTISettings
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 from moderl_ocp.words import HORIZON_MODES
+
+#: The values of ``MPCSettings.scheme``.
+MPC_SCHEMES = ("rti", "ipopt")
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,11 @@ class MPCSettings:
         min_risk_budget: ``risk="episode"``: the smallest summed-risk budget a re-plan is
             given once the episode's δ is (nearly) spent; such a step is marked
             ``recovered``.
+        scheme: ``rti`` (one Gauss–Newton SQP step per MPC step with zero-order
+            uncertainty, its plan checked exactly and re-solved by IPOPT when the check
+            fails; :mod:`moderl_ocp.ocp.rti`) or ``ipopt`` (a full IPOPT re-solve every
+            step). The first step of an episode is an IPOPT solve either way.
+        rti: :class:`~moderl_ocp.ocp.rti.RTISettings` of the ``rti`` scheme.
     """
 
     horizon_mode: Literal["receding", "shrinking"] = "receding"
@@ -67,8 +76,18 @@ class MPCSettings:
     )
     fill: Literal["repeat", "zero"] = "repeat"
     min_risk_budget: float = 1e-3
+    scheme: Literal["rti", "ipopt"] = "ipopt"
+    rti: RTISettings = field(default_factory=RTISettings)
 
     def __post_init__(self) -> None:
+        if self.scheme not in MPC_SCHEMES:
+            raise ValueError(
+                f"MPCSettings.scheme must be one of {list(MPC_SCHEMES)}; got {self.scheme!r}"
+            )
+        if not isinstance(self.rti, RTISettings):
+            raise TypeError(
+                f"MPCSettings.rti must be an RTISettings; got {type(self.rti).__name__}"
+            )
         if self.horizon_mode not in HORIZON_MODES:
             raise ValueError(
                 f"MPCSettings.horizon_mode must be 'receding' or 'shrinking'; got {self.horizon_mode!r}"
@@ -129,6 +148,9 @@ class MPCStep:
             that bounded the next state (``per_step``: δ, ``joint``: δ/T), or
             (``episode``) the plan's own 1 − Pr(α_1 = k*) for the next state.
         risk_budget: ``episode``: what was left of δ when this step was solved; else None.
+        marked: True when the executed plan does not meet its levels (and the other
+            constraints) under exact moment matching to ``RTISettings.check_tol``, after
+            the fallback (``result.stats`` of an RTI step records the check and fallback).
     """
 
     t: int
@@ -140,6 +162,7 @@ class MPCStep:
     result: OCPResult
     committed_risk: float = 0.0
     risk_budget: float | None = None
+    marked: bool = False
 
 
 class MPC:
@@ -214,7 +237,10 @@ class MPC:
         self._t = 0
         self._spent = 0.0
         self._episode_budget: float | None = None
-        self.optimizer(self.problem.horizon)  # build the main optimizer up front
+        self._rti = RTIScheme(self.settings.rti, self.settings.fill)
+        main = self.optimizer(self.problem.horizon)  # build the main optimizer up front
+        if self.settings.scheme == "rti":
+            self._rti.functions(main)
 
     def optimizer(self, horizon: int) -> TrajectoryOptimizer:
         """The (cached) optimizer for a horizon."""
@@ -225,6 +251,8 @@ class MPC:
                 else self.problem.with_(horizon=horizon)
             )
             self._optimizers[horizon] = TrajectoryOptimizer(self.model, prob, self.solver)
+            if self.settings.scheme == "rti":
+                self._rti.functions(self._optimizers[horizon])  # built up front
         return self._optimizers[horizon]
 
     def reset(
@@ -248,6 +276,7 @@ class MPC:
         self._last = None
         for opt in self._optimizers.values():
             opt.reset()
+        self._rti.reset()
         if isinstance(plan, OCPResult):
             plan = plan.actions
         # the first call shifts the plan by one step; prepend a dummy row to cancel that
@@ -284,16 +313,25 @@ class MPC:
         if self.settings.warm_start_multipliers and guess is not None and self._last is not None:
             lam = self._last.shifted_multipliers(horizon)
         level, budget, recovered = self._risk_for_step(opt, s, horizon)
+        rti = self.settings.scheme == "rti"
         t0 = time.perf_counter()
-        result = opt.solve(
-            start=s,
-            initial_guess=guess,
-            lam_g=lam,
-            probability_level=level,
-            risk_budget=budget,
-            repair_guess=self.settings.repair_guess,
-        )
+        if rti and self._rti.ready and guess is not None:
+            if level is not None and not self.settings.recovery:
+                self._check_start(opt, s, level)
+            result = self._rti.step(opt, s, level, budget)
+        else:
+            result = opt.solve(
+                start=s,
+                initial_guess=guess,
+                lam_g=lam,
+                probability_level=level,
+                risk_budget=budget,
+                repair_guess=self.settings.repair_guess,
+            )
+            if rti:
+                self._rti.start(opt, s, result)
         elapsed = time.perf_counter() - t0
+        marked = bool(result.max_violation > self.settings.rti.check_tol)
         self._plan = result.actions
         self._last = opt
         action = result.actions[0].copy()
@@ -306,7 +344,9 @@ class MPC:
                 committed = float(1.0 - (self._full_level() if level is None else level[0]))
         self._spent += committed
         self.steps.append(
-            MPCStep(self._t, s, action, horizon, elapsed, recovered, result, committed, budget)
+            MPCStep(
+                self._t, s, action, horizon, elapsed, recovered, result, committed, budget, marked
+            )
         )
         self._t += 1
         return action
@@ -349,6 +389,17 @@ class MPC:
                 level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
                 recovered = True
         return level, budget, recovered
+
+    @staticmethod
+    def _check_start(opt: TrajectoryOptimizer, state: np.ndarray, level: np.ndarray) -> None:
+        """ValueError when the measured state is already below the first level (as
+        ``TrajectoryOptimizer.solve`` raises)."""
+        p0 = opt.start_probability(state)
+        if p0 < level[0]:
+            raise ValueError(
+                f"start state {state.tolist()} already violates the mode constraint: "
+                f"Pr(alpha = {opt.problem.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f}"
+            )
 
     @property
     def solve_times(self) -> np.ndarray:
