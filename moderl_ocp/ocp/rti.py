@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from moderl_ocp.ocp.nlp_parts import plan_violation
+from moderl_ocp.ocp.problem import OCPProblem
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.rti_functions import RTIFunctions, build_rti_functions
 
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
     from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
 #: The conic solvers the RTI step accepts (all ship with CasADi's wheel).
-QP_SOLVERS = ("qrqp", "osqp", "qpoases", "hpipm")
+QP_SOLVERS = ("daqp", "qpoases", "qrqp", "osqp")
 
 
 @dataclass(frozen=True)
@@ -41,13 +42,21 @@ class RTISettings:
     """How the real-time iteration scheme of the MPC works (``MPCSettings.scheme="rti"``).
 
     Attributes:
-        qp_solver: the CasADi conic solver of the condensed QP: ``qrqp`` (default; an
-            active-set solver that CasADi can write as C), ``osqp``, ``qpoases`` or
-            ``hpipm``.
+        qp_solver: the CasADi conic solver of the condensed QP: ``daqp`` (default; with
+            ``qpoases`` the fastest measured, docs/ocp.md, and silent, where qpOASES
+            prints its licence banner), ``qpoases``, ``qrqp`` (CasADi's own active-set
+            solver, 5–10× slower here; the one CasADi writes as C) or ``osqp``.
         damping: ρ ≥ 0 of the ρ‖ΔU‖² term added to the Gauss–Newton Hessian (it also
             bounds the step the linear entropy term asks for).
         tightening: ε ≥ 0 added to each linearised mode level (and subtracted from the
             summed-risk budget) in the QP, to absorb the linearisation error.
+        trust_region: for the exploring strategies (an entropy term), each action may move
+            by at most this fraction of its range per step (|Δu| ≤ r·(high − low)): the
+            entropy enters the QP only through its gradient. None: no limit.
+        max_iterations: SQP iterations per MPC step (≥ 1): the first from the shifted
+            plan; a plan that fails the check is linearised where it is (its check rollout
+            is that linearisation) and iterated again, up to this many in all, before the
+            fallback. Each costs one QP and one rollout.
         check_tol: a plan passes the exact check when each level Pr(α_t = k*) ≥ 1 − δ_t,
             the budget, the state bounds and the action box hold to this.
         fallback: what a step whose plan fails the check does: ``ipopt`` (re-solve with
@@ -55,9 +64,11 @@ class RTISettings:
             step is still marked).
     """
 
-    qp_solver: str = "qrqp"
+    qp_solver: str = "daqp"
     damping: float = 1e-6
     tightening: float = 0.0
+    trust_region: float | None = 0.1
+    max_iterations: int = 3
     check_tol: float = 1e-3
     fallback: Literal["ipopt", "none"] = "ipopt"
 
@@ -68,21 +79,47 @@ class RTISettings:
             )
         if not ca.has_conic(self.qp_solver):
             raise ValueError(f"RTISettings.qp_solver {self.qp_solver!r} is not in this CasADi")
+        if self.trust_region is not None and not (
+            isinstance(self.trust_region, int | float) and 0 < self.trust_region <= 1
+        ):
+            raise ValueError(
+                f"RTISettings.trust_region must be None or in (0, 1]; got {self.trust_region!r}"
+            )
         for name in ("damping", "tightening", "check_tol"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
                 raise ValueError(f"RTISettings.{name} must be a finite number >= 0; got {v!r}")
+        if (
+            isinstance(self.max_iterations, bool)
+            or not isinstance(self.max_iterations, int)
+            or self.max_iterations < 1
+        ):
+            raise ValueError(
+                f"RTISettings.max_iterations must be an integer >= 1; got {self.max_iterations!r}"
+            )
         if self.fallback not in ("ipopt", "none"):
             raise ValueError(
                 f"RTISettings.fallback must be 'ipopt' or 'none'; got {self.fallback!r}"
             )
 
 
-def _shift_cols(x: np.ndarray, n: int, width: int = 1) -> np.ndarray:
-    """Columns ``width``.. of ``x`` (blocks of ``width`` columns), the last block repeated
-    until there are ``n`` blocks."""
+def expected_cost(
+    prob: OCPProblem, means: np.ndarray, covs: np.ndarray, actions: np.ndarray
+) -> float:
+    """The expected quadratic cost (Eq. 18a) of a plan: means (T+1, Ds), covariances
+    (T+1, Ds, Ds), actions (T, Du)."""
+    Q, R, H = prob.Q_matrix, prob.R_matrix, prob.H_matrix
+    e = means - np.array(prob.target)
+    stage = np.einsum("ti,ij,tj->", e[:-1], Q, e[:-1]) + np.einsum("tii->", Q @ covs[:-1])
+    terminal = e[-1] @ H @ e[-1] + np.trace(H @ covs[-1])
+    return float(stage + terminal + np.einsum("ti,ij,tj->", actions, R, actions))
+
+
+def _shift_cols(x: np.ndarray, n: int, width: int = 1, shift: int = 1) -> np.ndarray:
+    """``n`` blocks of ``width`` columns of ``x`` from block ``shift`` on, the last block
+    repeated where ``x`` has too few."""
     blocks = x.shape[1] // width
-    idx = np.minimum(np.arange(1, n + 1), blocks - 1)
+    idx = np.minimum(np.arange(shift, n + shift), blocks - 1)
     cols = (idx[:, None] * width + np.arange(width)[None, :]).reshape(-1)
     return x[:, cols]
 
@@ -112,8 +149,9 @@ class RTIScheme:
         if T not in self._functions:
             st = self.settings
             self._functions[T] = build_rti_functions(
-                opt.model, opt.problem, T, st.qp_solver, st.damping, st.tightening
-            )
+                opt.model, opt.problem, T, st.qp_solver, st.damping, st.tightening,
+                st.trust_region if opt.problem.entropy_kind else None,
+            )  # fmt: skip
         return self._functions[T]
 
     # ------------------------------------------------------------------ pieces
@@ -124,35 +162,37 @@ class RTIScheme:
         """The rollout of ``actions`` (T, Du) from ``state`` and its linearisation."""
         prob = opt.problem
         fns = self.functions(opt)
-        out = fns.linearise(
-            state, actions.T, self._fill_action(actions), np.array(prob.target), prob.mode_margin
-        )
-        names = ("means", "covs", "jx", "ju", "probs", "grads", "cost", "entropy")
+        out = fns.linearise(state, actions.T, self._fill_action(actions), prob.mode_margin)
+        names = ("means", "covs", "jx", "ju", "probs", "grads")
         lin = {k: np.array(v) for k, v in zip(names, out, strict=True)}
         lin["actions"] = np.array(actions, dtype=np.float64)
         lin["horizon"] = prob.horizon
         return lin
 
-    def _qp_inputs(self, T: int, ds: int, du: int) -> list[np.ndarray]:
-        """The shifted linearisation for a plan of T steps."""
+    def _qp_inputs(self, T: int, ds: int, du: int, shift: int) -> list[np.ndarray]:
+        """The linearisation for a plan of T steps, shifted by ``shift`` (0 or 1) steps."""
         lin = self._lin
         assert lin is not None
         acts = lin["actions"]
-        U = _shift_cols(np.hstack([acts.T, self._fill_action(acts)[:, None]]), T)
-        M = _shift_cols(lin["means"], T + 1)
+        U = _shift_cols(np.hstack([acts.T, self._fill_action(acts)[:, None]]), T, 1, shift)
+        M = _shift_cols(lin["means"], T + 1, 1, shift)
         covs = lin["covs"].reshape(ds, -1, ds)  # (ds, T+2, ds)
         diag = np.sqrt(np.maximum(np.einsum("itj->ti", covs * np.eye(ds)[:, None, :]), 0.0))
-        spread = _shift_cols(diag.T[:, 1:], T)  # new t = 1..T ← old t+1
-        P = _shift_cols(lin["probs"][:, 1:], T)
-        G = _shift_cols(lin["grads"][:, 1:], T)
-        jx = _shift_cols(lin["jx"], T, ds)
-        ju = _shift_cols(lin["ju"], T, du)
+        spread = _shift_cols(diag.T[:, 1:], T, 1, shift)  # new t = 1..T ← old t + shift
+        P = _shift_cols(lin["probs"][:, 1:], T, 1, shift)
+        G = _shift_cols(lin["grads"][:, 1:], T, 1, shift)
+        jx = _shift_cols(lin["jx"], T, ds, shift)
+        ju = _shift_cols(lin["ju"], T, du, shift)
         return [U, M, jx, ju, spread, P, G]
 
-    def _warm_multipliers(self, T: int, du: int, rows_per_step: int, n_rows: int) -> list:
+    def _warm_multipliers(
+        self, T: int, du: int, rows_per_step: int, n_rows: int, shift: int
+    ) -> list:
         if self._lam is None:
             return [np.zeros(du * T), np.zeros(n_rows)]
         lx, la = self._lam
+        if shift == 0 and lx.size == du * T and la.size == n_rows:
+            return [lx, la]
         lx = _shift_cols(lx.reshape(1, -1), T, du).reshape(-1)
         if rows_per_step == 0:
             return [lx, np.zeros(n_rows)]
@@ -194,30 +234,41 @@ class RTIScheme:
         lev = np.full(T, 1.0) * (level if level is not None else 0.0)
         bud = float(prob.delta if budget is None else budget)
         rows_per_step = (1 if prob.constrained else 0) + (ds if prob.state_low is not None else 0)
-        U, M, jx, ju, spread, P, G = self._qp_inputs(T, ds, du)
-        lx0, la0 = self._warm_multipliers(T, du, rows_per_step, fns.n_rows)
-        t0 = time.perf_counter()
-        out = fns.qp_step(state, U, M, jx, ju, spread, P, G, lev[None, :], bud,
-                          np.array(prob.target), prob.beta, lx0, la0)  # fmt: skip
-        t1 = time.perf_counter()
-        actions = np.array(out[0]).T
-        qp_viol = float(out[3])
-        if not np.isfinite(actions).all():
-            actions, qp_viol = U.T.copy(), float("inf")
-        self._lam = (np.array(out[1]).reshape(-1), np.array(out[2]).reshape(-1))
-        lin = self.linearise(opt, state, actions)
-        t2 = time.perf_counter()
-        viol, ev = self._check(opt, lin, actions, lev, bud)
-        t3 = time.perf_counter()
-        passed = viol <= st.check_tol
-        stats: dict[str, Any] = {
-            "scheme": "rti", "t_qp_s": t1 - t0, "t_rollout_s": t2 - t1, "t_check_s": t3 - t2,
-            "t_fallback_s": 0.0, "qp_violation": qp_viol, "rti_violation": viol,
-            "check_passed": bool(passed), "fallback": None,
-        }  # fmt: skip
+        target = np.array(prob.target)
+        stats: dict[str, Any] = {"scheme": "rti", "t_qp_s": 0.0, "t_rollout_s": 0.0,
+                                 "t_check_s": 0.0, "t_fallback_s": 0.0, "fallback": None}  # fmt: skip
+        passed, first = False, None
+        for it in range(st.max_iterations):
+            shift = 1 if it == 0 else 0
+            U, M, jx, ju, spread, P, G = self._qp_inputs(T, ds, du, shift)
+            lx0, la0 = self._warm_multipliers(T, du, rows_per_step, fns.n_rows, shift)
+            t0 = time.perf_counter()
+            out = fns.qp_step(state, U, M, jx, ju, spread, P, G, lev[None, :], bud,
+                              target, prob.beta, lx0, la0)  # fmt: skip
+            t1 = time.perf_counter()
+            actions = np.array(out[0]).T
+            qp_viol = float(out[3])
+            if not np.isfinite(actions).all():
+                actions, qp_viol = U.T.copy(), float("inf")
+            self._lam = (np.array(out[1]).reshape(-1), np.array(out[2]).reshape(-1))
+            lin = self.linearise(opt, state, actions)
+            t2 = time.perf_counter()
+            viol, ev = self._check(opt, lin, actions, lev, bud)
+            t3 = time.perf_counter()
+            self._lin = lin  # the next iteration (or MPC step) linearises here
+            stats["t_qp_s"] += t1 - t0
+            stats["t_rollout_s"] += t2 - t1
+            stats["t_check_s"] += t3 - t2
+            first = actions if first is None else first
+            passed = viol <= st.check_tol
+            if passed:
+                break
+        stats.update(iterations=it + 1, qp_violation=qp_viol, rti_violation=viol,
+                     check_passed=bool(passed))  # fmt: skip
         if passed or st.fallback == "none":
-            self._lin = lin
-            return self._result(prob, actions, ev, lev, viol, passed, t_start, t1 - t0, stats)
+            return self._result(
+                prob, actions, ev, lev, viol, passed, t_start, stats["t_qp_s"], stats
+            )
         t4 = time.perf_counter()
         res = opt.solve(
             start=state,
@@ -239,15 +290,24 @@ class RTIScheme:
         """The exact violation of the plan's constraints and its evaluated parts."""
         prob = opt.problem
         T, ds = prob.horizon, prob.state_dim
+        means = lin["means"][:, : T + 1].T
+        covs = lin["covs"][:, : ds * (T + 1)].reshape(ds, T + 1, ds).transpose(1, 0, 2)
         ev = {
-            "means": lin["means"][:, : T + 1].T,
-            "covariances": lin["covs"][:, : ds * (T + 1)].reshape(ds, T + 1, ds).transpose(1, 0, 2),
+            "means": means,
+            "covariances": covs,
             "mode_probs": lin["probs"][0, : T + 1],
-            "cost": float(lin["cost"]),
-            "entropy": float(lin["entropy"]),
+            "cost": expected_cost(prob, means, covs, actions),
+            "entropy": self._entropy(opt, means),
         }
         viol = plan_violation(prob, ev, actions, lev, bud)
         return (viol if np.isfinite(ev["cost"]) else float("inf")), ev
+
+    def _entropy(self, opt: TrajectoryOptimizer, means: np.ndarray) -> float:
+        """The strategy's entropy over the plan's means (0 without one)."""
+        kind = opt.problem.entropy_kind
+        if kind is None:
+            return 0.0
+        return float(opt.model.entropy_function(kind, means.shape[0])(means.T))
 
     @staticmethod
     def _result(prob, actions, ev, lev, viol, passed, t_start, t_qp, stats) -> OCPResult:
@@ -259,6 +319,6 @@ class RTIScheme:
             probability_level=float(lev.min()) if prob.constrained else prob.probability_level,
             risk_budget=float(stats.get("budget", prob.delta)) if prob.risk == "episode" else None,
             status="RTI_Step" if passed else "RTI_Check_Failed", success=bool(passed),
-            iterations=1, solve_time_s=time.perf_counter() - t_start, solver_time_s=t_qp,
+            iterations=stats["iterations"], solve_time_s=time.perf_counter() - t_start, solver_time_s=t_qp,
             max_violation=viol, warm_start="shifted", stats=stats,
         )  # fmt: skip

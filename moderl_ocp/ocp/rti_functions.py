@@ -75,41 +75,47 @@ def _probability_with_gradient(model: ModelFunctions, ds: int) -> ca.Function:
 def build_linearise(model: ModelFunctions, problem: OCPProblem, horizon: int) -> ca.Function:
     """The ``linearise`` Function of ``horizon`` steps (see the module docstring).
 
+    Inputs: ``s0`` (Ds,), ``actions`` (Du, T), ``fill`` (Du,), ``margin`` (the mode margin r).
     Outputs: ``means`` (Ds, T+2), ``covs`` (Ds, Ds (T+2)), ``jac_mean`` (Ds, Ds (T+1)),
-    ``jac_action`` (Ds, Du (T+1)), ``probs`` (1, T+2), ``prob_grads`` (Ds, T+2), ``cost``
-    (the exact expected cost of the T planned steps) and ``entropy`` (of the strategy, over
-    μ_0..μ_T; 0 without one).
+    ``jac_action`` (Ds, Du (T+1)), ``probs`` (1, T+2) and ``prob_grads`` (Ds, T+2).
     """
     T, ds, du = int(horizon), problem.state_dim, problem.action_dim
-    Q, R, H = (ca.DM(m) for m in (problem.Q_matrix, problem.R_matrix, problem.H_matrix))
     roll = _inline_step(model).mapaccum("rti_roll", T + 1, 2, {})
     prob = _probability_with_gradient(model, ds).map(T + 2)
     s0, A = ca.MX.sym("s0", ds), ca.MX.sym("actions", du, T)
-    fill, tg, r = ca.MX.sym("fill", du), ca.MX.sym("target", ds), ca.MX.sym("margin")
+    fill, r = ca.MX.sym("fill", du), ca.MX.sym("margin")
     mn, cn, jx, ju = roll(s0, ca.MX.zeros(ds, ds), ca.horzcat(A, fill))
     means = ca.horzcat(s0, mn)  # (ds, T+2)
     covs = ca.horzcat(ca.MX.zeros(ds, ds), cn)  # (ds, ds (T+2))
     probs, grads = prob(means, covs, ca.repmat(r, 1, T + 2))
-    cost = ca.MX(0)
-    for t in range(T + 1):
-        e = means[:, t] - tg
-        W = Q if t < T else H
-        cost += ca.bilin(W, e, e) + ca.trace(ca.mtimes(W, covs[:, t * ds : (t + 1) * ds]))
-        if t < T:
-            cost += ca.bilin(R, A[:, t], A[:, t])
-    kind = problem.entropy_kind
-    ent = model.entropy_function(kind, T + 1)(means[:, : T + 1]) if kind else ca.MX(0)
     return ca.Function(
         f"rti_linearise_T{T}",
-        [s0, A, fill, tg, r],
-        [means, covs, jx, ju, probs, grads, cost, ent],
-        ["s0", "actions", "fill", "target", "margin"],
-        ["means", "covs", "jac_mean", "jac_action", "probs", "prob_grads", "cost", "entropy"],
+        [s0, A, fill, r],
+        [means, covs, jx, ju, probs, grads],
+        ["s0", "actions", "fill", "margin"],
+        ["means", "covs", "jac_mean", "jac_action", "probs", "prob_grads"],
     )
 
 
+_P_CLIP = 1e-12
+
+
+def _probit(p: ca.SX, grad: ca.SX | None) -> tuple[ca.SX, ca.SX | None]:
+    """z = Φ⁻¹(p) (p clipped to [1e-12, 1 − 1e-12]) and, given ∇p, ∇z = ∇p / φ(z)."""
+    pc = ca.fmin(ca.fmax(p, _P_CLIP), 1.0 - _P_CLIP)
+    z = np.sqrt(2.0) * ca.erfinv(2.0 * pc - 1.0)
+    if grad is None:
+        return z, None
+    return z, grad / (ca.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi))
+
+
 def _condensed(
-    problem: OCPProblem, T: int, damping: float, tightening: float, model: ModelFunctions
+    problem: OCPProblem,
+    T: int,
+    damping: float,
+    tightening: float,
+    model: ModelFunctions,
+    trust_region: float | None = None,
 ) -> tuple[ca.Function, int]:
     """The SX Function that builds the condensed QP's (H, g, A, lba, uba, lbx, ubx)."""
     ds, du = problem.state_dim, problem.action_dim
@@ -125,6 +131,7 @@ def _condensed(
     c, S = s - M[:, 0], ca.SX.zeros(ds, n)
     Hq, g = ca.SX.zeros(n, n), ca.SX.zeros(n, 1)
     rows, lo, hi = [], [], []
+    mode_rows: list[tuple[ca.SX, ca.SX]] = []
     kind = problem.entropy_kind
     for t in range(T + 1):
         W = Q if t < T else Hm
@@ -133,11 +140,13 @@ def _condensed(
             SW = ca.mtimes(S.T, ca.DM(W))
             Hq += 2 * ca.mtimes(SW, S)
             g += 2 * ca.mtimes(SW, e)
-            if problem.constrained:
-                rows.append(ca.mtimes(G[:, t - 1].T, S))
-                rhs = level[t - 1] + tightening - P[t - 1] - ca.dot(G[:, t - 1], c)
-                lo.append(rhs)
+            if problem.constrained:  # linearised in probit space: Φ⁻¹(p) ≥ Φ⁻¹(level)
+                zbar, gz = _probit(P[t - 1], G[:, t - 1])
+                zlev = _probit(level[t - 1] + tightening, None)[0]
+                rows.append(ca.mtimes(gz.T, S))
+                lo.append(zlev - zbar - ca.dot(gz, c))
                 hi.append(ca.inf)
+                mode_rows.append((ca.mtimes(G[:, t - 1].T, S), -P[t - 1] - ca.dot(G[:, t - 1], c)))
             if problem.state_low is not None:
                 low = np.array(problem.state_low) + problem.state_margin
                 high = np.array(problem.state_high) - problem.state_margin
@@ -156,13 +165,9 @@ def _condensed(
             Snext[:, sl] += ju
             c, S = ca.mtimes(jx, c), Snext
     if problem.constrained and problem.risk == "episode":
-        # Σ_t (1 − P̄_t − ∇P̄_tᵀ(c_t + S_t ΔU)) ≤ budget, accumulated in ``rows`` order
-        total_row, total_rhs = ca.SX.zeros(1, n), ca.SX(0)
-        k = 0
-        for t in range(1, T + 1):
-            total_row += rows[k]
-            total_rhs += lo[k] - level[t - 1] - tightening  # = −P̄_t − ∇P̄_tᵀc_t
-            k += 2 if problem.state_low is not None else 1
+        # Σ_t (1 − P̄_t − ∇P̄_tᵀ(c_t + S_t ΔU)) ≤ budget − ε, linear in the probabilities
+        total_row = sum((r for r, _ in mode_rows), ca.SX.zeros(1, n))
+        total_rhs = sum((k for _, k in mode_rows), ca.SX(0))  # = Σ_t (−P̄_t − ∇P̄_tᵀc_t)
         rows.append(total_row)
         lo.append(T + total_rhs - budget + tightening)
         hi.append(ca.inf)
@@ -173,6 +178,10 @@ def _condensed(
     ubar = ca.vec(U)
     lbx = ca.repmat(ca.DM(problem.action_low), T, 1) - ubar
     ubx = ca.repmat(ca.DM(problem.action_high), T, 1) - ubar
+    if trust_region is not None:  # |Δu| ≤ trust_region · (high − low)
+        width = trust_region * (np.array(problem.action_high) - np.array(problem.action_low))
+        lbx = ca.fmax(lbx, ca.repmat(ca.DM(-width), T, 1))
+        ubx = ca.fmin(ubx, ca.repmat(ca.DM(width), T, 1))
     ins = [s, U, M, Jx, Ju, spread, P, G, level, budget, tg, beta, Gent]
     fn = ca.Function("rti_condense", ins, [Hq, g, Arows, lba, uba, lbx, ubx])
     return fn, Arows.shape[0]
@@ -186,6 +195,7 @@ def build_qp_step(
     damping: float = 1e-6,
     tightening: float = 0.0,
     qp_options: dict[str, Any] | None = None,
+    trust_region: float | None = None,
 ) -> tuple[ca.Function, int]:
     """The ``qp_step`` Function of ``horizon`` steps and its number of constraint rows.
 
@@ -199,7 +209,7 @@ def build_qp_step(
     or the solver failed).
     """
     T, ds, du = int(horizon), problem.state_dim, problem.action_dim
-    cond, n_rows = _condensed(problem, T, damping, tightening, model)
+    cond, n_rows = _condensed(problem, T, damping, tightening, model, trust_region)
     n = du * T
     Hs = ca.Sparsity.dense(n, n)
     As = ca.Sparsity.dense(n_rows, n)
@@ -252,7 +262,10 @@ def build_rti_functions(
     qp_solver: str = "qrqp",
     damping: float = 1e-6,
     tightening: float = 0.0,
+    trust_region: float | None = None,
 ) -> RTIFunctions:
     """Both Functions of one horizon."""
-    qp, rows = build_qp_step(model, problem, horizon, qp_solver, damping, tightening)
+    qp, rows = build_qp_step(
+        model, problem, horizon, qp_solver, damping, tightening, trust_region=trust_region
+    )
     return RTIFunctions(build_linearise(model, problem, horizon), qp, int(horizon), rows)
