@@ -159,3 +159,44 @@ def test_rti_settings_reject_bad_input():
         MPCSettings(scheme="sqp")
     with pytest.raises(TypeError, match="rti"):
         MPCSettings(rti={"qp_solver": "qrqp"})
+
+
+def test_generated_c_controller_matches_python_rti(paper_full, tmp_path):
+    import shutil
+    import subprocess
+
+    import casadi as ca
+
+    from moderl_ocp.ocp.rti_export import pack_memory, write_mpc_c
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc")
+    sc = paper_scenario()
+    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+    src = write_mpc_c(paper_full, prob, tmp_path)
+    lib = tmp_path / "librti_mpc.so"
+    subprocess.run(["gcc", "-O1", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"],
+                   check=True, capture_output=True)  # fmt: skip
+    c_step = ca.external("rti_mpc", str(lib))
+    assert np.loadtxt(tmp_path / "rti_mpc_memory0.txt").size > 0
+    rti = RTISettings(qp_solver="qrqp", max_iterations=1, fallback="none")
+    mpc = MPC(prob, paper_full, MPCSettings(scheme="rti", rti=rti, recovery=False))
+    mpc.reset()
+    s = np.array(prob.start)
+    mpc(s)  # the IPOPT step both start from: the C memory is its linearisation
+    fns = mpc._rti.functions(mpc.optimizer(prob.horizon))
+    memory = pack_memory(mpc._rti._lin, None, prob, fns.n_rows)
+    s = np.array(paper_full.step(s, np.zeros((2, 2)), mpc.steps[0].action)[0]).reshape(-1)
+    rng = np.random.default_rng(1)
+    compared = 0
+    for _ in range(6):
+        if mpc.optimizer(prob.horizon).start_probability(s) < prob.probability_level:
+            break  # the C step has the fixed levels, no recovery
+        a_py = mpc(s)
+        a_c, memory, viol = (np.array(x).reshape(-1) for x in c_step(s, memory))
+        np.testing.assert_allclose(a_c, a_py, atol=1e-6)
+        assert float(viol[0]) <= mpc.steps[-1].result.max_violation + 1e-9
+        mean = np.array(paper_full.step(s, np.zeros((2, 2)), a_py)[0]).reshape(-1)
+        s = mean + 0.01 * rng.standard_normal(2)
+        compared += 1
+    assert compared >= 3

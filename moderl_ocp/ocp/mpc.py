@@ -11,7 +11,7 @@ import numpy as np
 from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.problem import OCPProblem
 from moderl_ocp.ocp.result import OCPResult
-from moderl_ocp.ocp.rti import RTIScheme, RTISettings
+from moderl_ocp.ocp.rti import RTIScheme, RTISettings, check_start
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 from moderl_ocp.words import HORIZON_MODES
@@ -38,8 +38,7 @@ class MPCSettings:
             state raises ``ValueError``.
         recovery_margin: see ``recovery``.
         recovery_steps: how many steps of the plan get the lowered level (≥ 1), or
-            ``None`` (default): the whole horizon. 1 requires the plan to be back inside the
-            δ-region from its second step on (docs/ocp.md compares the two).
+            ``None`` (default): the whole horizon (1: back inside from the second step on).
         repair_guess: if True, a shifted plan that violates the constraint from the new
             state is replaced by the §5.1 fake-target warm start; if False (default,
             faster, docs/ocp.md) it is handed to IPOPT as it is.
@@ -317,7 +316,7 @@ class MPC:
         t0 = time.perf_counter()
         if rti and self._rti.ready and guess is not None:
             if level is not None and not self.settings.recovery:
-                self._check_start(opt, s, level)
+                check_start(opt, s, level)
             result = self._rti.step(opt, s, level, budget)
         else:
             result = opt.solve(
@@ -389,17 +388,6 @@ class MPC:
                 level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
                 recovered = True
         return level, budget, recovered
-
-    @staticmethod
-    def _check_start(opt: TrajectoryOptimizer, state: np.ndarray, level: np.ndarray) -> None:
-        """ValueError when the measured state is already below the first level (as
-        ``TrajectoryOptimizer.solve`` raises)."""
-        p0 = opt.start_probability(state)
-        if p0 < level[0]:
-            raise ValueError(
-                f"start state {state.tolist()} already violates the mode constraint: "
-                f"Pr(alpha = {opt.problem.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f}"
-            )
 
     @property
     def solve_times(self) -> np.ndarray:

@@ -103,6 +103,17 @@ class RTISettings:
             )
 
 
+def check_start(opt: TrajectoryOptimizer, state: np.ndarray, level: np.ndarray) -> None:
+    """ValueError when the measured state is already below the first level (as
+    ``TrajectoryOptimizer.solve`` raises)."""
+    p0 = opt.start_probability(state)
+    if p0 < level[0]:
+        raise ValueError(
+            f"start state {state.tolist()} already violates the mode constraint: "
+            f"Pr(alpha = {opt.problem.desired_mode}) = {p0:.4f} < 1 - delta_t = {level[0]:.4f}"
+        )
+
+
 def expected_cost(
     prob: OCPProblem, means: np.ndarray, covs: np.ndarray, actions: np.ndarray
 ) -> float:
@@ -193,10 +204,11 @@ class RTIScheme:
         lx, la = self._lam
         if shift == 0 and lx.size == du * T and la.size == n_rows:
             return [lx, la]
+        t_old = lx.size // du
         lx = _shift_cols(lx.reshape(1, -1), T, du).reshape(-1)
         if rows_per_step == 0:
             return [lx, np.zeros(n_rows)]
-        steps = la[: (la.size // rows_per_step) * rows_per_step].reshape(1, -1)
+        steps = la[: rows_per_step * t_old].reshape(1, -1)
         shifted = _shift_cols(steps, T, rows_per_step).reshape(-1)
         la_new = np.zeros(n_rows)
         la_new[: shifted.size] = shifted[:n_rows]

@@ -98,12 +98,26 @@ def build_linearise(model: ModelFunctions, problem: OCPProblem, horizon: int) ->
 
 
 _P_CLIP = 1e-12
+_HALLEY_STEPS = 3
 
 
 def _probit(p: ca.SX, grad: ca.SX | None) -> tuple[ca.SX, ca.SX | None]:
     """z = Φ⁻¹(p) (p clipped to [1e-12, 1 − 1e-12]) and, given ∇p, ∇z = ∇p / φ(z)."""
     pc = ca.fmin(ca.fmax(p, _P_CLIP), 1.0 - _P_CLIP)
-    z = np.sqrt(2.0) * ca.erfinv(2.0 * pc - 1.0)
+    # Abramowitz & Stegun 26.2.23 (error < 4.5e-4), then Halley steps on Φ(z) = p: C's libm
+    # has erf but no erfinv, and the step is also written as C
+    q = ca.fmin(pc, 1.0 - pc)
+    t = ca.sqrt(-2.0 * ca.log(q))
+    num = 2.515517 + 0.802853 * t + 0.010328 * t**2
+    den = 1.0 + 1.432788 * t + 0.189269 * t**2 + 0.001308 * t**3
+    z = ca.sign(pc - 0.5) * (t - num / den)
+    for _ in range(_HALLEY_STEPS):
+        u = (
+            (0.5 * (1.0 + ca.erf(z / np.sqrt(2.0))) - pc)
+            * np.sqrt(2.0 * np.pi)
+            * ca.exp(0.5 * z**2)
+        )
+        z = z - u / (1.0 + 0.5 * z * u)
     if grad is None:
         return z, None
     return z, grad / (ca.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi))
@@ -239,7 +253,10 @@ def build_qp_step(
     Hq, g, A, lba, uba, lbx, ubx = cond(
         s, U, M, Jx, Ju, spread, P, G, level, budget, tg, beta, Gent
     )
-    sol = qp(h=Hq, g=g, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx, lam_x0=lx0, lam_a0=la0)
+    # qrqp starts cold: warm started from shifted multipliers it stopped at a suboptimal
+    # point in tests/test_ocp_rti.py (convex case)
+    warm = {} if qp_solver == "qrqp" else {"lam_x0": lx0, "lam_a0": la0}
+    sol = qp(h=Hq, g=g, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx, **warm)
     dx = sol["x"]
     ax = ca.mtimes(A, dx)
     viol = ca.mmax(ca.vertcat(lbx - dx, dx - ubx, lba - ax, ax - uba, ca.DM(0)))
