@@ -235,6 +235,11 @@ def _add_export(sub: Any) -> None:
     p.add_argument("model_dir", help="a dynamics save directory or a snapshot/export directory")
     p.add_argument("--out", required=True, help="output directory (must not exist, or be empty)")
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
+    p.add_argument(
+        "--mpc", action="store_true",
+        help="also write the RTI MPC step (greedy_constrained on the model's scenario) as C "
+        "into OUT/mpc (moderl_ocp.ocp.rti_export)",
+    )  # fmt: skip
 
 
 def _add_rollout(sub: Any) -> None:
@@ -303,7 +308,17 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "export":
         from moderl_ocp.export.cli import run_export
 
-        return run_export(args.model_dir, args.out, force=args.force)
+        code = run_export(args.model_dir, args.out, force=args.force)
+        if code == 0 and args.mpc:
+            from moderl_ocp.ocp import OCPProblem, load_model
+            from moderl_ocp.ocp.rti_export import write_mpc_c
+
+            model = load_model(args.out)
+            if model.scenario is None:
+                raise SystemExit("--mpc needs a model with a scenario (start, target, bounds)")
+            problem = OCPProblem.from_scenario(model.scenario, strategy="greedy_constrained")
+            write_mpc_c(model, problem, f"{args.out}/mpc")
+        return code
     raise AssertionError(f"unhandled command {args.command}")
 
 
