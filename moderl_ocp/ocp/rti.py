@@ -33,6 +33,9 @@ from moderl_ocp.ocp.rti_functions import RTIFunctions, build_rti_functions
 if TYPE_CHECKING:
     from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
+#: ``RTISettings.tightening=None`` for the exploring strategies.
+AUTO_TIGHTENING = 0.01
+
 #: The conic solvers the RTI step accepts (all ship with CasADi's wheel).
 QP_SOLVERS = ("daqp", "qpoases", "qrqp", "osqp")
 
@@ -49,7 +52,10 @@ class RTISettings:
         damping: ρ ≥ 0 of the ρ‖ΔU‖² term added to the Gauss–Newton Hessian (it also
             bounds the step the linear entropy term asks for).
         tightening: ε ≥ 0 added to each linearised mode level (and subtracted from the
-            summed-risk budget) in the QP, to absorb the linearisation error.
+            summed-risk budget) in the QP, to absorb the linearisation error; None
+            (default): 0.01 for the exploring strategies (their plans ride the boundary:
+            fewer IPOPT fallbacks, docs/ocp.md), 0 for the greedy ones (whose RTI plans
+            then equal the IPOPT plans on a convex problem).
         trust_region: for the exploring strategies (an entropy term), each action may move
             by at most this fraction of its range per step (|Δu| ≤ r·(high − low)): the
             entropy enters the QP only through its gradient. None: no limit.
@@ -57,6 +63,8 @@ class RTISettings:
             plan; a plan that fails the check is linearised where it is (its check rollout
             is that linearisation) and iterated again, up to this many in all, before the
             fallback. Each costs one QP and one rollout.
+        halve: after a plan fails the check, try the half step (from the same
+            linearisation point) before the next iteration, which then starts from there.
         check_tol: a plan passes the exact check when each level Pr(α_t = k*) ≥ 1 − δ_t,
             the budget, the state bounds and the action box hold to this.
         fallback: what a step whose plan fails the check does: ``ipopt`` (re-solve with
@@ -66,9 +74,10 @@ class RTISettings:
 
     qp_solver: str = "daqp"
     damping: float = 1e-6
-    tightening: float = 0.0
+    tightening: float | None = None
     trust_region: float | None = 0.1
     max_iterations: int = 3
+    halve: bool = True
     check_tol: float = 1e-3
     fallback: Literal["ipopt", "none"] = "ipopt"
 
@@ -87,6 +96,8 @@ class RTISettings:
             )
         for name in ("damping", "tightening", "check_tol"):
             v = getattr(self, name)
+            if v is None and name == "tightening":
+                continue
             if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
                 raise ValueError(f"RTISettings.{name} must be a finite number >= 0; got {v!r}")
         if (
@@ -160,10 +171,16 @@ class RTIScheme:
         if T not in self._functions:
             st = self.settings
             self._functions[T] = build_rti_functions(
-                opt.model, opt.problem, T, st.qp_solver, st.damping, st.tightening,
+                opt.model, opt.problem, T, st.qp_solver, st.damping, self.tightening(opt),
                 st.trust_region if opt.problem.entropy_kind else None,
             )  # fmt: skip
         return self._functions[T]
+
+    def tightening(self, opt: TrajectoryOptimizer) -> float:
+        """The QP's level tightening for the optimizer's problem (``RTISettings.tightening``)."""
+        if self.settings.tightening is not None:
+            return float(self.settings.tightening)
+        return AUTO_TIGHTENING if opt.problem.entropy_kind else 0.0
 
     # ------------------------------------------------------------------ pieces
     def _fill_action(self, actions: np.ndarray) -> np.ndarray:
@@ -272,6 +289,19 @@ class RTIScheme:
             stats["t_rollout_s"] += t2 - t1
             stats["t_check_s"] += t3 - t2
             first = actions if first is None else first
+            passed = viol <= st.check_tol
+            if passed or not st.halve:
+                if passed:
+                    break
+                continue
+            # half the step from this iteration's linearisation point: its rollout is both
+            # its check and, should it fail too, the next iteration's linearisation
+            half = U.T + 0.5 * (actions - U.T)
+            t4 = time.perf_counter()
+            lin = self.linearise(opt, state, half)
+            viol, ev = self._check(opt, lin, half, lev, bud)
+            stats["t_rollout_s"] += time.perf_counter() - t4
+            self._lin, actions, stats["halved"] = lin, half, stats.get("halved", 0) + 1
             passed = viol <= st.check_tol
             if passed:
                 break
