@@ -26,13 +26,14 @@ def _simulate(mpc, steps, seed=0):
     return s
 
 
-def test_receding_mpc_shifts_and_records():
-    mpc = MPC(PROB, linear_gaussian_model(boundary_offset=1.0))
+@pytest.mark.parametrize("scheme, later", [("rti", "shifted"), ("ipopt", "given")])
+def test_receding_mpc_shifts_and_records(scheme, later):
+    mpc = MPC(PROB, linear_gaussian_model(boundary_offset=1.0), MPCSettings(scheme=scheme))
     s = _simulate(mpc, 8)
     assert len(mpc.steps) == 8 and (mpc.solve_times > 0).all()
     assert all(st.horizon == 6 for st in mpc.steps)
     assert mpc.steps[0].result.warm_start == "fake_target"
-    assert all(st.result.warm_start == "given" for st in mpc.steps[1:])
+    assert all(st.result.warm_start == later for st in mpc.steps[1:])
     assert s[0] < 1.0 + 0.1  # stays in the desired half-plane x < 1
     assert s[1] > 1.0  # and moves towards the target's y = 2
 

@@ -175,7 +175,7 @@ def test_generated_c_controller_matches_python_rti(paper_full, tmp_path):
     prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
     src = write_mpc_c(paper_full, prob, tmp_path)
     lib = tmp_path / "librti_mpc.so"
-    subprocess.run(["gcc", "-O1", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"],
+    subprocess.run(["gcc", "-O0", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"],
                    check=True, capture_output=True)  # fmt: skip
     c_step = ca.external("rti_mpc", str(lib))
     assert np.loadtxt(tmp_path / "rti_mpc_memory0.txt").size > 0

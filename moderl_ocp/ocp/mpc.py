@@ -31,30 +31,28 @@ class MPCSettings:
         episode_length: number of steps in an episode for ``shrinking`` (default
             ``problem.horizon``).
         min_horizon: the shortest horizon ``shrinking`` uses (≥ 1).
-        recovery: when the measured state already violates the mode constraint (noise
-            or model error can push it out), solve with the level lowered to
-            Pr(α = k* | s) − ``recovery_margin`` for the first ``recovery_steps`` steps of
-            the plan, and the full level after them, instead of raising. If False, such a
-            state raises ``ValueError``.
+        recovery: when the measured state already violates the mode constraint, solve
+            with the level lowered to Pr(α = k* | s) − ``recovery_margin`` for the first
+            ``recovery_steps`` steps of the plan (the full level after them) instead of
+            raising ``ValueError``.
         recovery_margin: see ``recovery``.
         recovery_steps: how many steps of the plan get the lowered level (≥ 1), or
             ``None`` (default): the whole horizon (1: back inside from the second step on).
         repair_guess: if True, a shifted plan that violates the constraint from the new
-            state is replaced by the §5.1 fake-target warm start; if False (default,
-            faster, docs/ocp.md) it is handed to IPOPT as it is.
+            state is replaced by the §5.1 fake-target warm start (IPOPT solves); if False
+            (default, faster, docs/ocp.md) it is handed to IPOPT as it is.
         warm_start_multipliers: also shift the previous constraint multipliers and start
             IPOPT from them (``warm_start_init_point=yes`` and the ``warm_start_ipopt``
             options are added to the solver settings of the MPC's optimizers).
-        warm_start_ipopt: the IPOPT options used with ``warm_start_multipliers``.
+        warm_start_ipopt: the IPOPT options of ``warm_start_multipliers``.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
         min_risk_budget: ``risk="episode"``: the smallest summed-risk budget a re-plan is
             given once the episode's δ is (nearly) spent; such a step is marked
             ``recovered``.
-        scheme: ``rti`` (one Gauss–Newton SQP step per MPC step with zero-order
-            uncertainty, its plan checked exactly and re-solved by IPOPT when the check
-            fails; :mod:`moderl_ocp.ocp.rti`) or ``ipopt`` (a full IPOPT re-solve every
-            step). The first step of an episode is an IPOPT solve either way.
+        scheme: ``rti`` (default: one SQP step with zero-order uncertainty, checked
+            exactly, re-solved by IPOPT on a miss; :mod:`moderl_ocp.ocp.rti`, docs/ocp.md)
+            or ``ipopt`` (an IPOPT re-solve every step). Step 0 of an episode is IPOPT's.
         rti: :class:`~moderl_ocp.ocp.rti.RTISettings` of the ``rti`` scheme.
     """
 
@@ -75,7 +73,7 @@ class MPCSettings:
     )
     fill: Literal["repeat", "zero"] = "repeat"
     min_risk_budget: float = 1e-3
-    scheme: Literal["rti", "ipopt"] = "ipopt"
+    scheme: Literal["rti", "ipopt"] = "rti"
     rti: RTISettings = field(default_factory=RTISettings)
 
     def __post_init__(self) -> None:
@@ -167,9 +165,11 @@ class MPCStep:
 class MPC:
     """A closed-loop policy ``mpc(state) -> action`` that re-solves every step.
 
-    Each call solves the problem from the measured state, warm started with the previous
-    plan shifted by one step (the first call uses the §5.1 warm start), and returns the
-    plan's first action. Per-step records are in :attr:`steps` (solve times in
+    Each call re-plans from the measured state, starting from the previous plan shifted by
+    one step, and returns the plan's first action: by default (``scheme="rti"``) with one
+    real-time SQP iteration whose plan is checked by an exact rollout and re-solved by
+    IPOPT if it misses a level (:mod:`moderl_ocp.ocp.rti`); with ``scheme="ipopt"`` by a
+    full IPOPT solve. The first call of an episode is an IPOPT solve (§5.1 warm start). Per-step records are in :attr:`steps` (solve times in
     :attr:`solve_times`).
 
     One risk budget per episode: ``risk="joint"`` bounds every state of the episode at

@@ -261,25 +261,31 @@ class RTIScheme:
         T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
         fns = self.functions(opt)
         lev = np.full(T, 1.0) * (level if level is not None else 0.0)
+        if prob.terminal_delta is not None and prob.constrained:  # as TrajectoryOptimizer
+            lev[-1] = max(lev[-1], 1.0 - prob.terminal_delta)
         bud = float(prob.delta if budget is None else budget)
         rows_per_step = (1 if prob.constrained else 0) + (ds if prob.state_low is not None else 0)
         target = np.array(prob.target)
         stats: dict[str, Any] = {"scheme": "rti", "t_qp_s": 0.0, "t_rollout_s": 0.0,
                                  "t_check_s": 0.0, "t_fallback_s": 0.0, "fallback": None}  # fmt: skip
-        passed, first = False, None
+        passed, first, shifted = False, None, None
         for it in range(st.max_iterations):
             shift = 1 if it == 0 else 0
             U, M, jx, ju, spread, P, G = self._qp_inputs(T, ds, du, shift)
             lx0, la0 = self._warm_multipliers(T, du, rows_per_step, fns.n_rows, shift)
             t0 = time.perf_counter()
-            out = fns.qp_step(state, U, M, jx, ju, spread, P, G, lev[None, :], bud,
-                              target, prob.beta, lx0, la0)  # fmt: skip
+            try:
+                out = fns.qp_step(state, U, M, jx, ju, spread, P, G, lev[None, :], bud,
+                                  target, prob.beta, lx0, la0)  # fmt: skip
+                actions, qp_viol = np.array(out[0]).T, float(out[3])
+                self._lam = (np.array(out[1]).reshape(-1), np.array(out[2]).reshape(-1))
+            except RuntimeError:  # an ill-posed QP (non-finite data): the fallback decides
+                actions, qp_viol, self._lam = U.T.copy(), float("inf"), None
             t1 = time.perf_counter()
-            actions = np.array(out[0]).T
-            qp_viol = float(out[3])
             if not np.isfinite(actions).all():
                 actions, qp_viol = U.T.copy(), float("inf")
-            self._lam = (np.array(out[1]).reshape(-1), np.array(out[2]).reshape(-1))
+            # a failed QP may return a point outside the box: the plan never leaves it
+            actions = np.clip(actions, prob.action_low, prob.action_high)
             lin = self.linearise(opt, state, actions)
             t2 = time.perf_counter()
             viol, ev = self._check(opt, lin, actions, lev, bud)
@@ -288,6 +294,7 @@ class RTIScheme:
             stats["t_qp_s"] += t1 - t0
             stats["t_rollout_s"] += t2 - t1
             stats["t_check_s"] += t3 - t2
+            shifted = U.T.copy() if first is None else shifted
             first = actions if first is None else first
             passed = viol <= st.check_tol
             if passed or not st.halve:
@@ -312,16 +319,24 @@ class RTIScheme:
                 prob, actions, ev, lev, viol, passed, t_start, stats["t_qp_s"], stats
             )
         t4 = time.perf_counter()
-        res = opt.solve(
+        res = opt.solve(  # the IPOPT MPC's step: from the shifted plan
             start=state,
-            initial_guess=np.clip(actions, prob.action_low, prob.action_high),
+            initial_guess=np.clip(shifted, prob.action_low, prob.action_high),
             probability_level=lev if prob.constrained else None,
             risk_budget=budget,
             repair_guess=False,
         )
+        stats.update(fallback="ipopt", fallback_status=res.status,
+                     fallback_iterations=res.iterations)  # fmt: skip
+        objective = ev["cost"] - prob.beta * ev["entropy"]
+        if not res.success and (res.max_violation, res.objective) > (viol, objective):
+            # IPOPT failed and did worse than the RTI plan: keep that (still marked)
+            stats.update(t_fallback_s=time.perf_counter() - t4, fallback="ipopt_rejected")
+            return self._result(
+                prob, actions, ev, lev, viol, passed, t_start, stats["t_qp_s"], stats
+            )
         self.start(opt, state, res)
-        stats.update(t_fallback_s=time.perf_counter() - t4, fallback="ipopt",
-                     fallback_status=res.status, fallback_iterations=res.iterations)  # fmt: skip
+        stats["t_fallback_s"] = time.perf_counter() - t4
         return replace(
             res, solve_time_s=time.perf_counter() - t_start, stats={**res.stats, **stats}
         )

@@ -91,6 +91,8 @@ def build_controller(
     else:
         la0 = la
     level = np.full((1, T), problem.probability_level if problem.constrained else 0.0)
+    if problem.terminal_delta is not None and problem.constrained:
+        level[0, -1] = max(level[0, -1], 1.0 - problem.terminal_delta)
     new, lx, la_new, _ = fns.qp_step(
         s, U, M, jx, ju, spread, P, G, level, problem.delta, ca.DM(problem.target),
         problem.beta, lx0, la0,

@@ -165,9 +165,13 @@ def _condensed(
                 low = np.array(problem.state_low) + problem.state_margin
                 high = np.array(problem.state_high) - problem.state_margin
                 z = problem.state_backoff * spread[:, t - 1]
+                # a back-off wider than the box leaves only its centre (the check then
+                # fails and the step falls back, as the NLP would be infeasible)
+                lo_t, hi_t = low + z, high - z
+                mid = 0.5 * (lo_t + hi_t)
                 rows.append(S)
-                lo.append(low + z - M[:, t] - c)
-                hi.append(high - z - M[:, t] - c)
+                lo.append(ca.fmin(lo_t, mid) - M[:, t] - c)
+                hi.append(ca.fmax(hi_t, mid) - M[:, t] - c)
         if kind is not None:
             g -= beta * ca.mtimes(S.T, Gent[:, t])
         if t < T:
@@ -192,10 +196,12 @@ def _condensed(
     ubar = ca.vec(U)
     lbx = ca.repmat(ca.DM(problem.action_low), T, 1) - ubar
     ubx = ca.repmat(ca.DM(problem.action_high), T, 1) - ubar
-    if trust_region is not None:  # |Δu| ≤ trust_region · (high − low)
-        width = trust_region * (np.array(problem.action_high) - np.array(problem.action_low))
-        lbx = ca.fmax(lbx, ca.repmat(ca.DM(-width), T, 1))
-        ubx = ca.fmin(ubx, ca.repmat(ca.DM(width), T, 1))
+    if trust_region is not None:  # |Δu| ≤ trust_region · (high − low); the box wins
+        width = ca.repmat(
+            ca.DM(trust_region * (np.array(problem.action_high) - np.array(problem.action_low))),
+            T, 1,
+        )  # fmt: skip
+        lbx, ubx = ca.fmin(ca.fmax(lbx, -width), ubx), ca.fmax(ca.fmin(ubx, width), lbx)
     ins = [s, U, M, Jx, Ju, spread, P, G, level, budget, tg, beta, Gent]
     fn = ca.Function("rti_condense", ins, [Hq, g, Arows, lba, uba, lbx, ubx])
     return fn, Arows.shape[0]
