@@ -94,7 +94,8 @@ def report(name: str, scheme: str, out: dict, rollout_s: float, nx: int, T: int)
         f"{_ms(np.median(t))}/{_ms(np.percentile(t, 90))}/{_ms(t.max())}",
         phase("t_qp_s") if rti else "-", phase("t_rollout_s") if rti else "-",
         phase("t_check_s") if rti else "-", f"{fallbacks}" if rti else "-",
-        f"{np.median(its):.0f}", f"{np.median(t) / rollout_s:.1f}",
+        f"{np.median(its):.0f}/{its.max()} ({int((its > 1).sum())})" if rti else f"{np.median(its):.0f}",
+        f"{np.median(t) / rollout_s:.1f}",
         f"{np.percentile(t, 90) / np.median(t):.2f}", f"{out['return']:.2f}",
         sum(s.marked for s in steps),
     )  # fmt: skip
@@ -102,7 +103,8 @@ def report(name: str, scheme: str, out: dict, rollout_s: float, nx: int, T: int)
 
 HEADER = (
     "case", "scheme", "nx", "N", "steps", "step ms med/p90/max", "QP ms", "rollout+lin ms",
-    "check ms", "fallbacks", "iters", "step/rollout", "p90/med", "mean return", "marked",
+    "check ms", "fallbacks", "iters (RTI: med/max (steps > 1))", "step/rollout", "p90/med",
+    "mean return", "marked",
 )  # fmt: skip
 
 
@@ -172,13 +174,66 @@ def section_point_mass(seeds: list[int], epochs: int) -> None:
     )
 
 
+def _median_ms(fn, repeats: int = 200) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def _phase_cells(model: ModelFunctions, prob: OCPProblem) -> list[float]:
+    from moderl_ocp.ocp import TrajectoryOptimizer
+    from moderl_ocp.ocp.rti import RTIScheme, RTISettings
+
+    opt = TrajectoryOptimizer(model, prob)
+    res = opt.solve()
+    s0, A = np.array(prob.start), res.actions
+    T, ds, du = prob.horizon, prob.state_dim, prob.action_dim
+    zero = np.zeros((ds, ds))
+    roll = opt.model.step.mapaccum("r", T, 2, {})
+    roll1 = opt.model.step.mapaccum("r1", T + 1, 2, {})
+    A1 = np.vstack([A, A[-1:]]).T
+    cells = [_median_ms(lambda: roll(s0, zero, A.T)), _median_ms(lambda: roll1(s0, zero, A1))]
+    lev = np.full((1, T), prob.probability_level)
+    for solver in ("daqp", "qpoases", "qrqp"):
+        scheme = RTIScheme(RTISettings(qp_solver=solver))
+        fns = scheme.functions(opt)
+        scheme.start(opt, s0, res)
+        if solver == "daqp":
+            cells.append(_median_ms(lambda sc=scheme: sc.linearise(opt, s0, A)))
+        U, M, jx, ju, spread, P, G = scheme._qp_inputs(T, ds, du, 0)
+        args = (s0, U, M, jx, ju, spread, P, G, lev, prob.delta, np.array(prob.target),
+                prob.beta, np.zeros(du * T), np.zeros(fns.n_rows))  # fmt: skip
+        cells.append(_median_ms(lambda a=args, f=fns: f.qp_step(*a)))
+    lin = scheme.linearise(opt, s0, A)
+    cells.append(_median_ms(lambda: scheme._check(opt, lin, A, lev[0], prob.delta)))
+    return cells
+
+
+def section_phases() -> None:
+    """The pieces of one RTI step on paper_full, each timed alone at a converged plan."""
+    sc = paper_scenario()
+    model = load_model(ROOT / "models" / "paper_full")
+    _row("\n# phases of one RTI step, paper_full, T = 15, each alone (median ms)")
+    _row("strategy", "rollout T", "rollout T+1 (uncertainty)", "linearise fn (+ Jacobians, "
+         "probabilities and gradients)", "QP daqp", "QP qpoases", "QP qrqp", "check (numpy)")  # fmt: skip
+    for strategy, beta in (("greedy_constrained", 0.0), ("moderl", 1.0)):
+        prob = OCPProblem.from_scenario(sc, strategy=strategy, beta=beta)
+        _row(strategy, *(f"{c:.2f}" for c in _phase_cells(model, prob)))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", choices=("paper", "point_mass"), default=None)
+    ap.add_argument("--only", choices=("paper", "point_mass", "phases"), default=None)
     ap.add_argument("--seeds", type=int, default=3, help="closed-loop episodes per case")
     ap.add_argument("--epochs", type=int, default=300, help="training epochs of the 4-state model")
     args = ap.parse_args()
     seeds = list(range(args.seeds))
+    if args.only in (None, "phases"):
+        section_phases()
     if args.only in (None, "paper"):
         section_paper(seeds)
     if args.only in (None, "point_mass"):
