@@ -20,6 +20,7 @@ from moderl_ocp.ocp.problem import (
     constraint_level,
 )
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.rti import RTISettings
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 
@@ -31,6 +32,7 @@ __all__ = [
     "ModelFunctions",
     "OCPProblem",
     "OCPResult",
+    "RTISettings",
     "SolverSettings",
     "TrajectoryOptimizer",
     "constraint_level",
