@@ -200,3 +200,29 @@ def test_generated_c_controller_matches_python_rti(paper_full, tmp_path):
         s = mean + 0.01 * rng.standard_normal(2)
         compared += 1
     assert compared >= 3
+
+
+def test_a_plan_that_fails_the_check_is_resolved_by_ipopt(paper_full):
+    """With check_tol = 0, RTI plans on the paper model's curved boundary (linearisation
+    error ~1e-6 where the level is active) fail the check: those steps are IPOPT solves from
+    the shifted plan, which meet the levels to IPOPT's 1e-6."""
+    sc = paper_scenario()
+    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+    strict = RTISettings(check_tol=0.0, max_iterations=1, halve=False)
+    mpc = MPC(prob, paper_full, MPCSettings(rti=strict))
+    env = QuadcopterNavigation(sc)
+    obs, _ = env.reset(seed=0)
+    mpc.reset()
+    for _ in range(sc.horizon):
+        obs, _, term, trunc, _ = env.step(mpc(obs))
+        if term or trunc:
+            break
+    fell = [st for st in mpc.steps if st.result.stats.get("fallback") == "ipopt"]
+    passed = [st for st in mpc.steps[1:] if st.result.stats.get("check_passed")]
+    assert len(fell) >= 1 and len(passed) >= 1
+    for st in fell:
+        assert st.result.stats["check_passed"] is False
+        assert st.result.stats["rti_violation"] > 0
+        assert st.result.success and st.result.max_violation <= 1e-6
+        assert st.marked == (st.result.max_violation > 0.0)  # marked against check_tol = 0
+    assert all(st.result.max_violation == 0.0 for st in passed)
