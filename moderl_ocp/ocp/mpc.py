@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -11,9 +11,13 @@ import numpy as np
 from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.problem import OCPProblem
 from moderl_ocp.ocp.result import OCPResult
+from moderl_ocp.ocp.rti import RTIScheme, RTISettings, check_start
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
 from moderl_ocp.words import HORIZON_MODES
+
+#: The values of ``MPCSettings.scheme``.
+MPC_SCHEMES = ("rti", "ipopt")
 
 
 @dataclass(frozen=True)
@@ -27,27 +31,29 @@ class MPCSettings:
         episode_length: number of steps in an episode for ``shrinking`` (default
             ``problem.horizon``).
         min_horizon: the shortest horizon ``shrinking`` uses (≥ 1).
-        recovery: when the measured state already violates the mode constraint (noise
-            or model error can push it out), solve with the level lowered to
-            Pr(α = k* | s) − ``recovery_margin`` for the first ``recovery_steps`` steps of
-            the plan, and the full level after them, instead of raising. If False, such a
-            state raises ``ValueError``.
+        recovery: when the measured state already violates the mode constraint, solve
+            with the level lowered to Pr(α = k* | s) − ``recovery_margin`` for the first
+            ``recovery_steps`` steps of the plan (the full level after them) instead of
+            raising ``ValueError``.
         recovery_margin: see ``recovery``.
         recovery_steps: how many steps of the plan get the lowered level (≥ 1), or
-            ``None`` (default): the whole horizon. 1 requires the plan to be back inside the
-            δ-region from its second step on (docs/ocp.md compares the two).
+            ``None`` (default): the whole horizon (1: back inside from the second step on).
         repair_guess: if True, a shifted plan that violates the constraint from the new
-            state is replaced by the §5.1 fake-target warm start; if False (default,
-            faster, docs/ocp.md) it is handed to IPOPT as it is.
+            state is replaced by the §5.1 fake-target warm start (IPOPT solves); if False
+            (default, faster, docs/ocp.md) it is handed to IPOPT as it is.
         warm_start_multipliers: also shift the previous constraint multipliers and start
             IPOPT from them (``warm_start_init_point=yes`` and the ``warm_start_ipopt``
             options are added to the solver settings of the MPC's optimizers).
-        warm_start_ipopt: the IPOPT options used with ``warm_start_multipliers``.
+        warm_start_ipopt: the IPOPT options of ``warm_start_multipliers``.
         fill: how the shifted warm start fills its last action: ``repeat`` (the last
             planned action again) or ``zero``.
         min_risk_budget: ``risk="episode"``: the smallest summed-risk budget a re-plan is
             given once the episode's δ is (nearly) spent; such a step is marked
             ``recovered``.
+        scheme: ``rti`` (default: one SQP step with zero-order uncertainty, checked
+            exactly, re-solved by IPOPT on a miss; :mod:`moderl_ocp.ocp.rti`, docs/ocp.md)
+            or ``ipopt`` (an IPOPT re-solve every step). Step 0 of an episode is IPOPT's.
+        rti: :class:`~moderl_ocp.ocp.rti.RTISettings` of the ``rti`` scheme.
     """
 
     horizon_mode: Literal["receding", "shrinking"] = "receding"
@@ -67,8 +73,18 @@ class MPCSettings:
     )
     fill: Literal["repeat", "zero"] = "repeat"
     min_risk_budget: float = 1e-3
+    scheme: Literal["rti", "ipopt"] = "rti"
+    rti: RTISettings = field(default_factory=RTISettings)
 
     def __post_init__(self) -> None:
+        if self.scheme not in MPC_SCHEMES:
+            raise ValueError(
+                f"MPCSettings.scheme must be one of {list(MPC_SCHEMES)}; got {self.scheme!r}"
+            )
+        if not isinstance(self.rti, RTISettings):
+            raise TypeError(
+                f"MPCSettings.rti must be an RTISettings; got {type(self.rti).__name__}"
+            )
         if self.horizon_mode not in HORIZON_MODES:
             raise ValueError(
                 f"MPCSettings.horizon_mode must be 'receding' or 'shrinking'; got {self.horizon_mode!r}"
@@ -129,6 +145,9 @@ class MPCStep:
             that bounded the next state (``per_step``: δ, ``joint``: δ/T), or
             (``episode``) the plan's own 1 − Pr(α_1 = k*) for the next state.
         risk_budget: ``episode``: what was left of δ when this step was solved; else None.
+        marked: True when the executed plan does not meet its levels (and the other
+            constraints) under exact moment matching to ``RTISettings.check_tol``, after
+            the fallback (``result.stats`` of an RTI step records the check and fallback).
     """
 
     t: int
@@ -140,14 +159,17 @@ class MPCStep:
     result: OCPResult
     committed_risk: float = 0.0
     risk_budget: float | None = None
+    marked: bool = False
 
 
 class MPC:
     """A closed-loop policy ``mpc(state) -> action`` that re-solves every step.
 
-    Each call solves the problem from the measured state, warm started with the previous
-    plan shifted by one step (the first call uses the §5.1 warm start), and returns the
-    plan's first action. Per-step records are in :attr:`steps` (solve times in
+    Each call re-plans from the measured state, starting from the previous plan shifted by
+    one step, and returns the plan's first action: by default (``scheme="rti"``) with one
+    real-time SQP iteration whose plan is checked by an exact rollout and re-solved by
+    IPOPT if it misses a level (:mod:`moderl_ocp.ocp.rti`); with ``scheme="ipopt"`` by a
+    full IPOPT solve. The first call of an episode is an IPOPT solve (§5.1 warm start). Per-step records are in :attr:`steps` (solve times in
     :attr:`solve_times`).
 
     One risk budget per episode: ``risk="joint"`` bounds every state of the episode at
@@ -214,7 +236,10 @@ class MPC:
         self._t = 0
         self._spent = 0.0
         self._episode_budget: float | None = None
-        self.optimizer(self.problem.horizon)  # build the main optimizer up front
+        self._rti = RTIScheme(self.settings.rti, self.settings.fill)
+        main = self.optimizer(self.problem.horizon)  # build the main optimizer up front
+        if self.settings.scheme == "rti":
+            self._rti.functions(main)
 
     def optimizer(self, horizon: int) -> TrajectoryOptimizer:
         """The (cached) optimizer for a horizon."""
@@ -225,6 +250,8 @@ class MPC:
                 else self.problem.with_(horizon=horizon)
             )
             self._optimizers[horizon] = TrajectoryOptimizer(self.model, prob, self.solver)
+            if self.settings.scheme == "rti":
+                self._rti.functions(self._optimizers[horizon])  # built up front
         return self._optimizers[horizon]
 
     def reset(
@@ -248,6 +275,7 @@ class MPC:
         self._last = None
         for opt in self._optimizers.values():
             opt.reset()
+        self._rti.reset()
         if isinstance(plan, OCPResult):
             plan = plan.actions
         # the first call shifts the plan by one step; prepend a dummy row to cancel that
@@ -284,16 +312,25 @@ class MPC:
         if self.settings.warm_start_multipliers and guess is not None and self._last is not None:
             lam = self._last.shifted_multipliers(horizon)
         level, budget, recovered = self._risk_for_step(opt, s, horizon)
+        rti = self.settings.scheme == "rti"
         t0 = time.perf_counter()
-        result = opt.solve(
-            start=s,
-            initial_guess=guess,
-            lam_g=lam,
-            probability_level=level,
-            risk_budget=budget,
-            repair_guess=self.settings.repair_guess,
-        )
+        if rti and self._rti.ready and guess is not None:
+            if level is not None and not self.settings.recovery:
+                check_start(opt, s, level)
+            result = self._rti.step(opt, s, level, budget)
+        else:
+            result = opt.solve(
+                start=s,
+                initial_guess=guess,
+                lam_g=lam,
+                probability_level=level,
+                risk_budget=budget,
+                repair_guess=self.settings.repair_guess,
+            )
+            if rti:
+                self._rti.start(opt, s, result)
         elapsed = time.perf_counter() - t0
+        marked = bool(result.max_violation > self.settings.rti.check_tol)
         self._plan = result.actions
         self._last = opt
         action = result.actions[0].copy()
@@ -306,7 +343,9 @@ class MPC:
                 committed = float(1.0 - (self._full_level() if level is None else level[0]))
         self._spent += committed
         self.steps.append(
-            MPCStep(self._t, s, action, horizon, elapsed, recovered, result, committed, budget)
+            MPCStep(
+                self._t, s, action, horizon, elapsed, recovered, result, committed, budget, marked
+            )
         )
         self._t += 1
         return action
