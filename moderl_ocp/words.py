@@ -19,6 +19,10 @@ MODE_PROBABILITY_VARIANTS: tuple[str, ...] = ("paper", "integrated")
 HORIZON_MODES: tuple[str, ...] = ("receding", "shrinking")
 """MPC horizons: always T steps ahead, or to the episode's end."""
 
+MPC_SCHEMES: tuple[str, ...] = ("rti", "ipopt")
+"""How an MPC step solves: one real-time SQP iteration with zero-order uncertainty, or a
+full IPOPT re-solve."""
+
 EXPLOIT_AFTER: tuple[str, ...] = ("success", "reached")
 """When a ModeRL run stops exploring: after a success it infers itself, or after any arrival."""
 

@@ -102,3 +102,24 @@ def test_cli_refuses_preset_with_resume_and_unknown_presets(tmp_path, capsys):
     assert "invalid choice: 'bold'" in capsys.readouterr().err
     assert main(["run", "--resume", str(tmp_path), "--preset", "paper"]) == 2
     assert "--preset cannot be combined with --resume" in capsys.readouterr().err
+
+
+def test_the_presets_run_the_mpc_scheme_they_were_measured_with():
+    """Every preset's MPC is the IPOPT re-solve (the scheme of the safety tables); the
+    library's MPC default is the real-time scheme, selectable with mpc_scheme."""
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.ocp import MPCSettings
+    from moderl_ocp.testing.models import synthetic_snapshot
+
+    assert MPCSettings().scheme == "rti"
+    snap = synthetic_snapshot(num_inducing=10, num_gating_inducing=20)
+    for name in ("safe", "strict", "paper"):
+        s = AgentSettings.from_preset(name)
+        assert s.mpc_scheme == "ipopt"
+    for scheme in ("ipopt", "rti"):
+        planner = Planner(paper_scenario(), AgentSettings(mpc_scheme=scheme))
+        plan = planner.plan(snap, beta=0.0, delta=0.3)
+        assert planner.mpc_policy(snap, plan, beta=0.0, delta=0.3).settings.scheme == scheme
+    with pytest.raises(ValueError, match="AgentSettings.mpc_scheme"):
+        AgentSettings(mpc_scheme="fast")

@@ -241,7 +241,9 @@ class Planner:
         else:
             opt = self._optimizer(snapshot, beta, delta, margin)
         settings = MPCSettings(
-            horizon_mode=self.settings.mpc_horizon, episode_length=self.scenario.horizon
+            horizon_mode=self.settings.mpc_horizon,
+            episode_length=self.scenario.horizon,
+            scheme=self.settings.mpc_scheme,
         )
         mpc = MPC(opt, settings=settings)
         mpc.reset(plan.actions if plan.usable else None, risk_budget=risk_budget)

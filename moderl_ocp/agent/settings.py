@@ -55,6 +55,10 @@ class AgentSettings:
         use_mpc: execute the plan with receding-horizon MPC instead of open loop.
         mpc_horizon: ``shrinking`` (plan to the episode end, T − t steps) or ``receding``
             (always T steps ahead) when ``use_mpc``.
+        mpc_scheme: how each MPC step solves (``MPCSettings.scheme``): ``ipopt`` (a full
+            re-solve: what every preset was measured with) or ``rti`` (one real-time SQP
+            iteration with zero-order uncertainty, the library's MPC default; not yet
+            measured in the loop's safety tables).
         solved_distance: an episode reached the target when its final distance to the
             target is at most this (0.25); it is a *success* when it also never left the
             desired mode (judged by the environment's true mode, for evaluation only).
@@ -210,6 +214,7 @@ class AgentSettings:
     beta_after_reached: float | None = None
     use_mpc: bool = True
     mpc_horizon: str = "shrinking"
+    mpc_scheme: str = "ipopt"
     solved_distance: float = 0.25
     solved_consecutive: int = 0
     stop_after_success: int | None = None

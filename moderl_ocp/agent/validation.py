@@ -30,6 +30,7 @@ from moderl_ocp.words import (
     GATING_KERNELS,
     HORIZON_MODES,
     MODE_PROBABILITY_VARIANTS,
+    MPC_SCHEMES,
     RISKS,
     STRATEGIES,
 )
@@ -65,6 +66,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "strategy": STRATEGIES,
     "mode_probability": MODE_PROBABILITY_VARIANTS,
     "mpc_horizon": HORIZON_MODES,
+    "mpc_scheme": MPC_SCHEMES,
     "risk": RISKS,
     "exploit_model": EXPLOIT_MODELS,
     "exploit_starts": EXPLOIT_STARTS,

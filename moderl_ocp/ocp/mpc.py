@@ -14,10 +14,7 @@ from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.rti import RTIScheme, RTISettings, check_start
 from moderl_ocp.ocp.solver_settings import SolverSettings
 from moderl_ocp.ocp.transcription import TrajectoryOptimizer
-from moderl_ocp.words import HORIZON_MODES
-
-#: The values of ``MPCSettings.scheme``.
-MPC_SCHEMES = ("rti", "ipopt")
+from moderl_ocp.words import HORIZON_MODES, MPC_SCHEMES
 
 
 @dataclass(frozen=True)
