@@ -454,8 +454,9 @@ def test_a_sweep_grid_whose_cells_share_a_directory_is_refused(tmp_path):
     from moderl_ocp.agent.sweep import run_sweep
 
     for kw in (dict(seeds=[1, 1], deltas=[0.3]), dict(seeds=[1], deltas=[0.1234567, 0.1234568])):
-        with pytest.raises(ValueError, match="share the run directory 'moderl-d0.123457-s1'|"
-                           "share the run directory 'moderl-d0.3-s1'"):  # fmt: skip
+        # the default base is the safe preset, which runs MPC: the cells end in -mpc
+        with pytest.raises(ValueError, match="share the run directory 'moderl-d0.123457-s1-mpc'|"
+                           "share the run directory 'moderl-d0.3-s1-mpc'"):  # fmt: skip
             run_sweep(**kw, out=tmp_path / "sweep")
     with pytest.raises(ValueError, match="num_cpus must be None or an integer >= 1; got 0"):
         run_sweep([1], [0.3], out=tmp_path / "sweep", num_cpus=0)

@@ -229,7 +229,8 @@ def test_a_retraining_that_disbelieves_its_start_is_redone_without_the_refresh(
         return z
 
     monkeypatch.setattr(dyn, "refresh_gating_inducing", wrecking_refresh)
-    tiny = s.replace(max_epochs=2)  # too short to undo the flip
+    monkeypatch.setattr(dyn, "train", lambda m, data, settings: [0.0])  # nothing undoes it
+    tiny = s.replace(max_epochs=2)
     wrecked, _, _ = retrain(model, d0, tiny.replace(footing_guard=False), 1, tmp_path, 0,
                             start=start)  # fmt: skip
     assert start_probability(wrecked, start) < START_BELIEF  # unguarded: the collapse is kept

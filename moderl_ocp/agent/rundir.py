@@ -146,7 +146,7 @@ def is_run_dir(path: Path) -> bool:
         data = json.loads(settings.read_text())
     except (OSError, ValueError):
         return True  # ours but damaged: resume reports it; never overwrite it
-    names = {f.name for f in fields(AgentSettings)}
+    names = {f.name for f in fields(AgentSettings)} | {"format_version"}
     return isinstance(data, dict) and bool(data) and set(data) <= names
 
 
