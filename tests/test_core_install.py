@@ -47,7 +47,9 @@ for _ in range(steps):
     r = mpc.steps[-1].result
     mpc_steps.append({"state": state.tolist(), "action": np.asarray(action).tolist(),
                       "plan_start": r.means[0].tolist(), "success": bool(r.success),
-                      "min_mode_prob": float(np.min(r.mode_probs)), "level": r.probability_level})
+                      "min_mode_prob": float(np.min(r.mode_probs)), "level": r.probability_level,
+                      "marked": bool(mpc.steps[-1].marked), "scheme": mpc.settings.scheme,
+                      "check_tol": mpc.settings.rti.check_tol})
     if terminated or truncated:
         break
 snap = load_snapshot(model_dir)
@@ -120,7 +122,10 @@ def test_mpc_steps_plan_from_the_measured_state_within_the_constraint(core_run):
     for st in steps:
         assert st["success"]
         np.testing.assert_allclose(st["plan_start"], st["state"], atol=1e-12)
-        assert st["min_mode_prob"] >= st["level"] - 1e-6
+        # the default real-time scheme checks its plans to check_tol (1e-3) and marks a
+        # step that misses; IPOPT's plans meet the level to its tolerance
+        tol = st["check_tol"] if st["scheme"] == "rti" else 1e-6
+        assert not st["marked"] and st["min_mode_prob"] >= st["level"] - tol
         assert np.all(np.array(st["action"]) >= lo - 1e-9)
         assert np.all(np.array(st["action"]) <= hi + 1e-9)
     # the closed loop moves: each step measures a new state
