@@ -57,7 +57,7 @@ class RTISettings:
             fewer IPOPT fallbacks, docs/ocp.md), 0 for the greedy ones (whose RTI plans
             then equal the IPOPT plans on a convex problem).
         trust_region: for the exploring strategies (an entropy term), each action may move
-            by at most this fraction of its range per step (|Δu| ≤ r·(high − low)): the
+            by at most this fraction of its range per step (``|Δu| ≤ r·(high − low)``): the
             entropy enters the QP only through its gradient. None: no limit.
         max_iterations: SQP iterations per MPC step (≥ 1): the first from the shifted
             plan; a plan that fails the check is linearised where it is (its check rollout
