@@ -43,7 +43,8 @@ def hold_reason(settings: Any, metrics: list[dict]) -> str | None:
 
 
 class HoldPolicy:
-    """State → the hover action: the held episode stays at the start (no plan, no risk)."""
+    """State → the hold's action (the greedy step back to the start): the held episode stays
+    there (no plan, no risk)."""
 
     def __init__(self, hover: Callable[[np.ndarray], np.ndarray]) -> None:
         self._hover = hover
