@@ -240,6 +240,10 @@ def test_a_retraining_that_disbelieves_its_start_is_redone_without_the_refresh(
                               start=start)  # fmt: skip
     assert status.startswith("retried: the refreshed model put the start at Pr = ")
     assert start_probability(kept, start) > 0.9
+    from moderl_ocp.dynamics import optimizer_state
+
+    saved = np.load(tmp_path / "checkpoint" / "optimizer.npz")["adam_000"]
+    assert int(optimizer_state(kept)["adam_000"]) == int(saved) > 0  # the redo keeps Adam
 
     def flipping_train(m, data, settings):
         m.gating.q_mu.assign(-np.abs(m.gating.q_mu.numpy()) - 4.0)

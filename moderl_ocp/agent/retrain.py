@@ -110,9 +110,11 @@ def retrain(
         if ckpt is not None:
             from moderl_ocp.dynamics import load
 
+            retry = load(ckpt / "model")
+            restore_optimizer(retry, ckpt, settings)  # with its Adam state, not a fresh one
             model, status = _train_once(
-                load(ckpt / "model"), data, settings, episode, run_dir, desired_mode,
-                reached_before, violated_before, False,
+                retry, data, settings, episode, run_dir, desired_mode, reached_before,
+                violated_before, False,
             )  # fmt: skip
             if status == "ok":
                 status = f"retried: the refreshed model put the start at Pr = {p:.4f}"
