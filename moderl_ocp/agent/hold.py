@@ -30,7 +30,7 @@ def held_episode(
     run: Any, i: int, lv: EpisodeLevels, reason: str, *, lost: bool, times: tuple[float, str]
 ) -> tuple[dict, Plan, bool]:
     """Execute episode ``i`` of ``run`` (a :class:`~moderl_ocp.agent.loop.ModeRLRun`) as a
-    hold at the start and write its ``ep_XXX.npz``; returns (metrics, the held plan,
+    hold at the start and write its ``episodes/ep_<i>.npz``; returns (metrics, the held plan,
     whether the agent inferred a violation). ``lost`` marks a run that lost its footing;
     ``times`` are the episode's (training seconds, training status)."""
     if not any(m.get("held") for m in run.state.metrics) or lost:

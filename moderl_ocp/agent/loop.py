@@ -34,6 +34,7 @@ from moderl_ocp.agent.risk import (
 from moderl_ocp.agent.runstate import RunState as _State
 from moderl_ocp.agent.runstate import note_agent_success
 from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.agent.settings_file import resumed_settings
 from moderl_ocp.agent.system import (
     CUSTOM_SCENARIO,
     build_system,
@@ -169,7 +170,7 @@ class ModeRLRun:
         run_dir = Path(run_dir)
         settings_path = run_dir / "settings.json"
         lock = rundir.lock_existing_run(run_dir)  # every file below is verified when read
-        saved, settings = rundir.resumed_settings(settings_path, overrides, episodes)
+        saved, settings = resumed_settings(settings_path, overrides, episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
         rundir.check_resume(saved, settings, ckpt)
         custom = settings.scenario == CUSTOM_SCENARIO

@@ -102,8 +102,8 @@ def retrain(
     guard = start is not None and settings.footing_guard and model is not None
     model, status = _train_once(model, data, settings, episode, run_dir, desired_mode,
                                 reached_before, violated_before, settings.refresh_inducing)  # fmt: skip
-    if guard and status == "ok" and start_probability(model, start) < START_BELIEF:
-        p = start_probability(model, start)
+    p = start_probability(model, start) if guard and status == "ok" else 1.0
+    if p < START_BELIEF:
         log.warning("episode %d: the retrained model puts the start at Pr(mode %d) = %.4f; "
                     "retraining without the inducing refresh", episode, desired_mode, p)  # fmt: skip
         ckpt = rundir.checkpoint_dir(run_dir)

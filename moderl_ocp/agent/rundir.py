@@ -212,45 +212,6 @@ def lock_existing_run(run_dir: str | os.PathLike) -> RunLock:
     return RunLock(run_dir)
 
 
-def read_settings(path: str | os.PathLike, missing_ok: bool = True) -> tuple[dict, Any]:
-    """(raw dict, AgentSettings) of a run's ``settings.json``; errors name the file."""
-    from moderl_ocp.agent.settings import AgentSettings
-
-    raw = read_json(path)
-    try:
-        return raw, AgentSettings.from_dict(raw)
-    except (TypeError, ValueError) as err:
-        raise DamagedRunError(f"{path}: {err}") from None
-
-
-def resumed_settings(
-    path: Path, overrides: list[str] | None, episodes: int | None
-) -> tuple[Any, Any]:
-    """(saved, resumed) AgentSettings of a run: the saved ones with the overrides and the new
-    total of episodes; fields an older version did not write get their defaults, named."""
-    from moderl_ocp.agent.settings import missing_field_values
-
-    raw = read_json(path)
-    if isinstance(raw, dict):
-        missing = missing_field_values(raw, raw.get("format_version", 1))
-        if missing:
-            log.warning(
-                "%s was written by an older version without %s; the resumed run uses the "
-                "values of its time (%s)", path, ", ".join(sorted(missing)),
-                ", ".join(f"{k}={v!r}" for k, v in sorted(missing.items())),
-            )  # fmt: skip
-    _, saved = read_settings(path)
-    settings = saved.with_overrides(list(overrides or []))
-    if episodes is not None:
-        settings = settings.replace(episodes=episodes)
-    if settings.scenario != saved.scenario:
-        raise ValueError(
-            f"scenario={settings.scenario!r} cannot be set on resume: the run's data and "
-            f"system are those of {saved.scenario!r} (start a new run for another scenario)"
-        )
-    return saved, settings
-
-
 #: AgentSettings fields read only when the model is built (episode 0): a checkpoint's
 #: model keeps the values it was built with.
 MODEL_FIELDS = (
