@@ -35,7 +35,8 @@ PAPER: dict[str, Any] = {
     "footing_guard": False,
 }
 
-#: the safe preset (the field defaults): MPC, a probe of the final state, an inducing-input
+#: the safe preset (the field defaults): MPC, a dwell of four hover actions at the final
+#: state (the gating sees more evidence where a plan meets the frontier), an inducing-input
 #: refresh, a margin round the learned boundary, an exploit phase from the first arrival
 #: (or as soon as an exploit-level plan reaches the target) that repeats its own
 #: successes, and the two guards (violation budget, lost footing)
@@ -47,7 +48,7 @@ SAFE: dict[str, Any] = {
     "mode_margin": 0.2,
     "refresh_inducing": True,
     "terminal_probe": True,
-    "probe_steps": 1,
+    "probe_steps": 4,
     "gating_variance": 1.0,
     "gating_kernel": "learned_after_reached",
     "exploit_after": "reached",
@@ -60,12 +61,11 @@ SAFE: dict[str, Any] = {
     "footing_guard": True,
 }
 
-#: the strict preset, for δ = 0.1: the safe preset with a dwell of four hover actions at
-#: the final state, a larger gating variance and a tighter exploit level
+#: the strict preset, for δ = 0.1: the safe preset with a larger gating variance and a
+#: tighter exploit level
 STRICT: dict[str, Any] = {
     **SAFE,
     "delta": 0.1,
-    "probe_steps": 4,
     "gating_variance": 9.0,
     "exploit_delta": 0.03,
 }

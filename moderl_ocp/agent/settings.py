@@ -122,8 +122,8 @@ class AgentSettings:
         terminal_probe: after the T planned steps take one more (zero) action and keep the
             transition, so the mode at the final state s_T is observed like every other
             (the probe's own next state counts for neither return nor violation).
-        probe_steps: how many actions the terminal probe takes (default 1, the zero
-            action; with ``terminal_probe``). For n > 1 every probe action is the hover
+        probe_steps: how many actions the terminal probe takes (``safe``: 4; the paper's
+            probe is 1, the zero action; with ``terminal_probe``). For n > 1 every probe action is the hover
             action (the smallest predicted drift under the desired expert): the agent
             dwells at s_T and keeps every transition, so the gating sees more evidence at
             the final state, where the plan meets the frontier of what it knows. The
@@ -236,7 +236,7 @@ class AgentSettings:
     terminal_delta: float | None = None
     refresh_inducing: bool = True
     terminal_probe: bool = True
-    probe_steps: int = 1
+    probe_steps: int = 4
     exploit_after: str | None = "reached"
     exploit_delta: float | None = 0.1
     exploit_when_reachable: bool = True
