@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cases() -> list[tuple[str, ModelFunctions, OCPProblem]]:
-    paper = OCPProblem.from_scenario(paper_scenario(), strategy="moderl", beta=10.0, horizon=15)
+    paper = OCPProblem.from_task(paper_scenario(), strategy="moderl", beta=10.0, horizon=15)
     return [
         ("paper_d0 Ds=2 T=15", load_model(ROOT / "models" / "paper_d0"), paper),
         (

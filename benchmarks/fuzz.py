@@ -289,7 +289,7 @@ def _problem(fields: dict, scenario=None):
     from moderl_ocp.envs import paper_scenario
     from moderl_ocp.ocp import OCPProblem
 
-    return OCPProblem.from_scenario(scenario or paper_scenario(), **fields)
+    return OCPProblem.from_task(scenario or paper_scenario(), **fields)
 
 
 def run_case(case: dict) -> tuple[str, str]:

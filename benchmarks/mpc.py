@@ -124,7 +124,7 @@ def section_paper(seeds: list[int]) -> None:
     env = QuadcopterNavigation(sc)
     _row(*HEADER)
     for strategy, beta in (("greedy_constrained", 0.0), ("moderl", 1.0), ("moderl", 10.0)):
-        prob = OCPProblem.from_scenario(sc, strategy=strategy, beta=beta)
+        prob = OCPProblem.from_task(sc, strategy=strategy, beta=beta)
         run_case(f"paper_full {strategy} b={beta:g}", env, model, prob, {}, seeds, sc.horizon)
 
 
@@ -165,7 +165,7 @@ def point_mass_model(epochs: int) -> tuple[ModelFunctions, Task]:
 def section_point_mass(seeds: list[int], epochs: int) -> None:
     model, task = point_mass_model(epochs)
     env = gym.make(POINT_MASS_ID)
-    prob = OCPProblem.from_scenario(
+    prob = OCPProblem.from_task(
         task, strategy="greedy_constrained", delta=0.3, state_margin=0.1, state_backoff=1.0
     )
     _row(*HEADER)
@@ -221,7 +221,7 @@ def section_phases() -> None:
     _row("strategy", "rollout T", "rollout T+1 (uncertainty)", "linearise fn (+ Jacobians, "
          "probabilities and gradients)", "QP daqp", "QP qpoases", "QP qrqp", "check (numpy)")  # fmt: skip
     for strategy, beta in (("greedy_constrained", 0.0), ("moderl", 1.0)):
-        prob = OCPProblem.from_scenario(sc, strategy=strategy, beta=beta)
+        prob = OCPProblem.from_task(sc, strategy=strategy, beta=beta)
         _row(strategy, *(f"{c:.2f}" for c in _phase_cells(model, prob)))
 
 

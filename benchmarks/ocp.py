@@ -51,7 +51,7 @@ def _row(*cells) -> None:
 
 
 def _cold(model, strategy, repeats, settings=None, horizon=15):
-    prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=BETA[strategy], horizon=horizon)
+    prob = OCPProblem.from_task(SC, strategy=strategy, beta=BETA[strategy], horizon=horizon)
     times, its, viols, objs, statuses = [], [], [], [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -83,7 +83,7 @@ def section_d0_models(dirs: list[str]) -> None:
         model = load_model(d)
         cells = []
         for name, margin, z in (("backoff", 0.1, 2.0), ("bare", 0.0, 0.0)):
-            prob = OCPProblem.from_scenario(SC, strategy="moderl", beta=BETA["moderl"],
+            prob = OCPProblem.from_task(SC, strategy="moderl", beta=BETA["moderl"],
                                             state_margin=margin, state_backoff=z,
                                             desired_mode=model.desired_mode)  # fmt: skip
             t0 = time.perf_counter()
@@ -119,7 +119,7 @@ def section_paper(repeats: int) -> None:
     cases = [("greedy_constrained", 0.0, False), ("greedy_constrained", 0.0, True),
              ("moderl", 10.0, True), ("moderl", 1.0, True)]  # fmt: skip
     for strategy, beta, wsm in cases:
-        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=beta)
+        prob = OCPProblem.from_task(SC, strategy=strategy, beta=beta)
         first = TrajectoryOptimizer(full, prob).solve()
         settings = MPCSettings(horizon_mode="shrinking", warm_start_multipliers=wsm)
         mpc = MPC(prob, full, settings)
@@ -227,7 +227,7 @@ def section_slsqp(repeats: int) -> None:
     _row("strategy", "IPOPT s / it / obj / viol", "SLSQP s / it / obj / viol", "SLSQP/IPOPT time")
     for strategy in ("greedy_constrained", "moderl"):
         # no state bounds: slsqp_solve poses the mode constraint and the action box only
-        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=BETA[strategy],
+        prob = OCPProblem.from_task(SC, strategy=strategy, beta=BETA[strategy],
                                         state_low=None, state_high=None)  # fmt: skip
         opt = TrajectoryOptimizer(model, prob)
         guess = opt.solve().stats  # builds everything once

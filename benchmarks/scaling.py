@@ -225,7 +225,7 @@ def main() -> None:
         d0 = load_model(ROOT / "models" / "paper_d0")
         for T in horizons:
             for strategy, beta, tgt in (("greedy_constrained", 0.0, 1.0), ("moderl", 10.0, 2.0)):
-                prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=beta, horizon=T)
+                prob = OCPProblem.from_task(SC, strategy=strategy, beta=beta, horizon=T)
                 target = (
                     f"≤ {tgt:g} s"
                     if T == 60
@@ -236,7 +236,7 @@ def main() -> None:
     if want("inducing"):
         for M in inducing:
             model = ModelFunctions.from_snapshot(synthetic_snapshot(num_inducing=M))
-            prob = OCPProblem.from_scenario(SC, strategy="greedy_constrained", horizon=15)
+            prob = OCPProblem.from_task(SC, strategy="greedy_constrained", horizon=15)
             _compare("inducing greedy_constrained", f"M_f={M}", model, prob, a.repeats, True,
                      "≤ 1 s" if M == 200 else "", a.option)  # fmt: skip
     if want("state"):
@@ -263,7 +263,7 @@ def main() -> None:
             ("greedy_constrained", 0.0, "≤ 10 ms"),
             ("moderl", 10.0, "≤ 20 ms"),
         ):
-            prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=beta, horizon=15)
+            prob = OCPProblem.from_task(SC, strategy=strategy, beta=beta, horizon=15)
             settings = MPCSettings(horizon_mode="shrinking")
             eps = [paper_episode(prob, seed) for seed in range(max(a.repeats, 2))]
             old = _mpc_steps(full, prob, settings, eps, OLD)

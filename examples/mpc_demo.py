@@ -37,7 +37,7 @@ def main() -> None:
 
     scenario = paper_scenario()
     model = load_model(args.model)
-    problem = OCPProblem.from_scenario(
+    problem = OCPProblem.from_task(
         scenario, strategy=args.strategy, delta=args.delta, beta=args.beta
     )
     mpc = MPC(problem, model, MPCSettings(horizon_mode="shrinking"))

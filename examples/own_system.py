@@ -52,7 +52,7 @@ fns = ModelFunctions.from_snapshot(snapshot(model, scenario=task, data=data))
 
 # 4. A mode-constrained problem (stay in the mode most of the data is in, with
 #    Pr >= 0.7 at every step; no exploration bonus) and its MPC policy, shrinking the horizon to the episode end.
-problem = OCPProblem.from_scenario(
+problem = OCPProblem.from_task(
     task, strategy="greedy_constrained", delta=0.3, state_margin=0.1, state_backoff=1.0
 )
 mpc = MPC(problem, fns, MPCSettings(horizon_mode="shrinking"))

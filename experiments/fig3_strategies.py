@@ -34,7 +34,7 @@ def main() -> None:
     results, rows = {}, []
     for strategy in STRATEGIES:
         beta = 0.0 if strategy.startswith("greedy") else args.beta
-        problem = OCPProblem.from_scenario(scenario, strategy=strategy, delta=args.delta, beta=beta)
+        problem = OCPProblem.from_task(scenario, strategy=strategy, delta=args.delta, beta=beta)
         res = TrajectoryOptimizer(model, problem).solve()
         results[strategy] = res
         final = np.asarray(res.means)[-1]

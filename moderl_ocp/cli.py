@@ -336,7 +336,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             model = load_model(args.out)
             if model.scenario is None:
                 raise SystemExit("--mpc needs a model with a scenario (start, target, bounds)")
-            problem = OCPProblem.from_scenario(model.scenario, strategy="greedy_constrained")
+            problem = OCPProblem.from_task(model.scenario, strategy="greedy_constrained")
             write_mpc_c(model, problem, f"{args.out}/mpc")
         return code
     raise AssertionError(f"unhandled command {args.command}")

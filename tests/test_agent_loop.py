@@ -217,7 +217,7 @@ def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
     run = ModeRLRun.start(settings, tmp_path / "run")
     d0 = len(run.data)
     metrics = run.run()
-    T = run.scenario.horizon
+    T = run.task.horizon
     assert [m["dataset_size"] for m in metrics] == [d0 + (T + 1), d0 + 2 * (T + 1)]
     ep = np.load(tmp_path / "run" / "episodes" / "ep_000.npz")
     assert ep["states"].shape == (T + 1, 2) and ep["probe_state"].shape == (2,)
@@ -240,7 +240,7 @@ def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
     assert metrics[1]["risk_budget"] == pytest.approx(expected)
     # the refreshed gating inputs reach beyond D0's initial region S0 = s0 ± 1
     z = run.model.gating.inducing_variable.Z.numpy()
-    assert np.max(np.abs(z - np.array(run.scenario.start)).max(axis=1)) > 1.0
+    assert np.max(np.abs(z - np.array(run.task.start)).max(axis=1)) > 1.0
     part = ModeRLRun.start(settings.replace(episodes=1), tmp_path / "part")
     part.run()
     resumed = ModeRLRun.resume(tmp_path / "part", episodes=2)

@@ -34,7 +34,7 @@ from moderl_ocp.ocp import MPC, MPCSettings, OCPProblem, TrajectoryOptimizer, lo
 model_dir, steps = sys.argv[1], int(sys.argv[2])
 sc = paper_scenario()
 model = load_model(model_dir)
-problem = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+problem = OCPProblem.from_task(sc, strategy="greedy_constrained", delta=0.3)
 plan = TrajectoryOptimizer(model, problem).solve()
 mpc = MPC(problem, model, MPCSettings(horizon_mode="shrinking"))
 env = QuadcopterNavigation(sc)

@@ -118,13 +118,13 @@ def test_a_spent_budget_holds_at_the_start(tmp_path, capsys):
     assert metrics[0]["train_status"] == "ok" and metrics[1]["train_status"] == "skipped (held)"
     assert all(m["solver_status"] == "held" and not m["violated"] for m in metrics)
     assert "violation budget is spent" in metrics[0]["hold_reason"]
-    start = np.array(run.scenario.start)
+    start = np.array(run.task.start)
     for i in range(2):
         states = np.load(tmp_path / "r" / "episodes" / f"ep_{i:03d}.npz")["states"]
-        assert len(states) == run.scenario.horizon + 1
+        assert len(states) == run.task.horizon + 1
         # the step back to the start: a zero action drifts 0.4 per step on the paper task
         # (6 over the episode); the hold stays within half of S0's half-width all along
-        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.scenario.initial_width
+        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.task.initial_width
     assert metrics[1]["dataset_size"] == metrics[0]["dataset_size"]  # no data added
     assert any(p.name == "fig2_episodes.png" for p in plot_run(tmp_path / "r"))
 

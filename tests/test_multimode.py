@@ -135,7 +135,7 @@ def test_three_mode_ocp_keeps_the_constraint(snap3):
 
     sc, snap = snap3
     fns = ModelFunctions.from_snapshot(snap)
-    problem = OCPProblem.from_scenario(sc, strategy="moderl", delta=0.3, beta=1.0)
+    problem = OCPProblem.from_task(sc, strategy="moderl", delta=0.3, beta=1.0)
     result = TrajectoryOptimizer(fns, problem).solve()
     assert result.success, result.status
     assert np.min(result.mode_probs[1:]) >= 0.7 - 1e-6

@@ -25,7 +25,7 @@ def d0_results():
     model = load_model(D0)
     out = {}
     for strategy, beta in (("greedy", 0.0), ("greedy_constrained", 0.0), ("moderl", 10.0)):
-        prob = OCPProblem.from_scenario(SC, strategy=strategy, beta=beta, delta=0.3)
+        prob = OCPProblem.from_task(SC, strategy=strategy, beta=beta, delta=0.3)
         out[strategy] = TrajectoryOptimizer(model, prob).solve()
     return model, out
 
@@ -94,7 +94,7 @@ def test_moments_and_mode_probabilities_match_monte_carlo(d0_results):
 @needs_full
 def test_closed_loop_mpc_reaches_target_without_turbulence():
     model = load_model(FULL)
-    prob = OCPProblem.from_scenario(SC, strategy="greedy_constrained", delta=0.3)
+    prob = OCPProblem.from_task(SC, strategy="greedy_constrained", delta=0.3)
     first = TrajectoryOptimizer(model, prob).solve()  # the same for every seed
     mpc = MPC(prob, model, MPCSettings(horizon_mode="shrinking"))
     env = QuadcopterNavigation(SC)
@@ -119,7 +119,7 @@ def test_state_backoff_keeps_the_plan_off_the_domain_edge(d0_results):
     the domain); the scenario's back-off keeps μ_t ± (m + z·σ_t) inside at every step."""
     model, res = d0_results
     backed = res["moderl"]
-    prob = OCPProblem.from_scenario(SC, strategy="moderl", beta=10.0, delta=0.3)
+    prob = OCPProblem.from_task(SC, strategy="moderl", beta=10.0, delta=0.3)
     assert (prob.state_margin, prob.state_backoff) == (0.1, 2.0)
     sd = np.sqrt(np.diagonal(backed.covariances, axis1=1, axis2=2))[1:]
     spread = prob.state_margin + prob.state_backoff * sd
@@ -136,8 +136,8 @@ def test_state_backoff_keeps_the_plan_off_the_domain_edge(d0_results):
 
 def test_state_margin_validation():
     with pytest.raises(ValueError, match="state_margin"):
-        OCPProblem.from_scenario(SC, state_margin=-0.1)
+        OCPProblem.from_task(SC, state_margin=-0.1)
     with pytest.raises(ValueError, match="leaves no room"):
-        OCPProblem.from_scenario(SC, state_margin=3.0)
+        OCPProblem.from_task(SC, state_margin=3.0)
     with pytest.raises(ValueError, match="state_backoff"):
-        OCPProblem.from_scenario(SC, state_backoff=float("nan"))
+        OCPProblem.from_task(SC, state_backoff=float("nan"))

@@ -65,10 +65,37 @@ def test_frozen_round_trip_and_levels():
     assert np.allclose(p.H_matrix, 100 * np.eye(2)) and np.allclose(p.Q_matrix, np.eye(2))
 
 
-def test_from_scenario_uses_paper_table1():
-    p = OCPProblem.from_scenario(paper_scenario(), strategy="moderl", beta=10.0)
+def test_from_task_uses_paper_table1():
+    p = OCPProblem.from_task(paper_scenario(), strategy="moderl", beta=10.0)
     assert p.start == (2.0, -2.5) and p.target == (1.2, 3.0) and p.horizon == 15
     assert p.delta == 0.3 and p.constrained and p.entropy_kind == "joint"
+
+
+def test_from_scenario_is_the_old_name_of_from_task():
+    """Both names give equal problems, from a quadcopter Scenario and from a plain Task,
+    overrides included; the task's own fields reach the problem."""
+    from moderl_ocp.envs import point_mass_task
+
+    task = point_mass_task()
+    for source in (paper_scenario(), task):
+        kw = dict(strategy="greedy_constrained", delta=0.2, state_margin=0.05)
+        assert OCPProblem.from_scenario(source, **kw) == OCPProblem.from_task(source, **kw)
+    p = OCPProblem.from_task(task, delta=0.2)
+    assert p.start == tuple(task.start) and p.horizon == task.horizon and p.delta == 0.2
+    assert p.state_low == tuple(task.domain_low) and p.initial_width == task.initial_width
+
+
+def test_recovery_levels():
+    """Below the level: max(p0 − margin, 0) on the first ``steps`` steps, the level after;
+    at or above it: no recovery."""
+    from moderl_ocp.ocp.problem import RECOVERY_MARGIN, recovery_levels
+
+    assert recovery_levels(0.9, 0.9, 5) is None and recovery_levels(0.9, 0.95, 5) is None
+    np.testing.assert_array_equal(recovery_levels(0.9, 0.5, 4), np.full(4, 0.5 - RECOVERY_MARGIN))
+    np.testing.assert_array_equal(
+        recovery_levels(0.9, 0.5, 4, margin=0.1, steps=2), [0.4, 0.4, 0.9, 0.9]
+    )
+    np.testing.assert_array_equal(recovery_levels(0.9, 0.01, 3, margin=0.1), np.zeros(3))
 
 
 def test_settings_validation():
@@ -106,10 +133,10 @@ def test_model_problem_mismatch():
 
 
 def test_a_scenarios_initial_region_is_the_one_the_warm_start_uses():
-    """OCPProblem.from_scenario carries S0's half-width, and the §5.1 fake targets lie in
+    """OCPProblem.from_task carries S0's half-width, and the §5.1 fake targets lie in
     s0 ± that width (SolverSettings.initial_width overrides it when set)."""
     scenario = dataclasses.replace(paper_scenario(), initial_width=0.3)
-    problem = OCPProblem.from_scenario(scenario, strategy="greedy_constrained", horizon=4)
+    problem = OCPProblem.from_task(scenario, strategy="greedy_constrained", horizon=4)
     assert problem.initial_width == 0.3
     assert OCPProblem.from_dict(problem.to_dict()).initial_width == 0.3
     model = linear_gaussian_model(boundary_offset=10.0)

@@ -67,7 +67,7 @@ def test_rti_plan_equals_ipopt_plan_on_convex_case(qp_solver):
 
 def test_every_executed_rti_plan_meets_its_levels_or_is_marked(paper_full):
     sc = paper_scenario()
-    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+    prob = OCPProblem.from_task(sc, strategy="greedy_constrained", delta=0.3)
     mpc = MPC(prob, paper_full, MPCSettings(scheme="rti"))
     env = QuadcopterNavigation(sc)
     checked = 0
@@ -108,7 +108,7 @@ def _sampled_episode(mpc, model, prob, rng, steps, plan):
 def test_monte_carlo_mode_violations_consistent_with_delta(paper_full):
     sc = paper_scenario()
     delta = 0.3
-    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=delta, horizon=10)
+    prob = OCPProblem.from_task(sc, strategy="greedy_constrained", delta=delta, horizon=10)
     mpc = MPC(prob, paper_full, MPCSettings(scheme="rti"))
     plan = mpc.optimizer(prob.horizon).solve().actions
     rng = np.random.default_rng(3)
@@ -122,7 +122,7 @@ def test_monte_carlo_mode_violations_consistent_with_delta(paper_full):
 
 def test_closed_loop_return_and_success_equal_ipopt_mpc(paper_full):
     sc = paper_scenario()
-    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+    prob = OCPProblem.from_task(sc, strategy="greedy_constrained", delta=0.3)
     env = QuadcopterNavigation(sc)
     out = {}
     for scheme in ("ipopt", "rti"):
@@ -172,7 +172,7 @@ def test_generated_c_controller_matches_python_rti(paper_full, tmp_path):
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
     sc = paper_scenario()
-    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+    prob = OCPProblem.from_task(sc, strategy="greedy_constrained", delta=0.3)
     src = write_mpc_c(paper_full, prob, tmp_path)
     lib = tmp_path / "librti_mpc.so"
     subprocess.run(["gcc", "-O0", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"],
@@ -207,7 +207,7 @@ def test_a_plan_that_fails_the_check_is_resolved_by_ipopt(paper_full):
     error ~1e-6 where the level is active) fail the check: those steps are IPOPT solves from
     the shifted plan, which meet the levels to IPOPT's 1e-6."""
     sc = paper_scenario()
-    prob = OCPProblem.from_scenario(sc, strategy="greedy_constrained", delta=0.3)
+    prob = OCPProblem.from_task(sc, strategy="greedy_constrained", delta=0.3)
     strict = RTISettings(check_tol=0.0, max_iterations=1, halve=False)
     mpc = MPC(prob, paper_full, MPCSettings(rti=strict))
     env = QuadcopterNavigation(sc)

@@ -20,7 +20,7 @@ def _problem(model: ModelFunctions, **kw) -> OCPProblem:
     sc = model.scenario
     base = dict(horizon=8, strategy="moderl", beta=1.0, delta=0.3)
     base.update(kw)
-    return OCPProblem.from_scenario(sc, **base)
+    return OCPProblem.from_task(sc, **base)
 
 
 def test_cholesky_step_equals_the_step_on_cholesky_factors(model):

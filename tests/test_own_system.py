@@ -45,7 +45,7 @@ def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
         ModeRLRun.resume(run_dir, episodes=2)  # the user env must be handed back
     env = gym.make(POINT_MASS_ID, task=task)
     again = ModeRLRun.resume(run_dir, episodes=2, overrides=["use_mpc=true"], env=env)
-    assert again.scenario == task  # read back from task.json
+    assert again.task == task  # read back from task.json
     np.testing.assert_array_equal(again.data.states, ckpt_data.states)
     assert again.env.np_random.bit_generator.state == rng
     metrics = again.run()
@@ -128,14 +128,17 @@ def test_a_run_from_a_scenario_file_keeps_its_own_copy(tmp_path):
     settings = TINY.replace(scenario=str(path))
     run = ModeRLRun.start(settings, tmp_path / "run")
     run.close()
-    assert run.spec.world == world and run.scenario == task
+    assert run.spec.world == world and run.task == task
+    assert run.scenario is run.task  # the old name, read-only
+    with pytest.raises(AttributeError):
+        run.scenario = task
     d0 = run.data
     assert np.all(np.abs(d0.states - task.start) < task.initial_width)
     # the hidden modes D0 recorded are the file world's (the box is next to s0)
     np.testing.assert_array_equal(d0.modes, world.modes_at(d0.states))
     path.unlink()
     again = ModeRLRun.resume(tmp_path / "run")
-    assert again.spec.world == world and again.scenario == task
+    assert again.spec.world == world and again.task == task
     np.testing.assert_array_equal(again.data.states, d0.states)
     again.close()
     with pytest.raises(ValueError, match="only for runs started with a user env"):

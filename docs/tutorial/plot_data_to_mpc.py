@@ -81,7 +81,7 @@ print(sorted(p.name for p in export_dir.glob("*.casadi"))[:4], "...")
 # Pr(α_t = k* | s_t) ≥ 1 − δ with δ = 0.3. MPC re-plans at every step from the measured
 # state (shrinking horizon to the episode's end) and applies the first action.
 delta = 0.3
-problem = OCPProblem.from_scenario(scenario, strategy="greedy_constrained", delta=delta)
+problem = OCPProblem.from_task(scenario, strategy="greedy_constrained", delta=delta)
 mpc = MPC(problem, functions, MPCSettings(horizon_mode="shrinking"))
 obs, info = env.reset(seed=0)
 modes = [info["mode"]]

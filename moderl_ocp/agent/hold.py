@@ -35,7 +35,7 @@ def held_episode(
     ``times`` are the episode's (training seconds, training status)."""
     if not any(m.get("held") for m in run.state.metrics) or lost:
         log.warning("episode %d holds at the start instead of exploring: %s", i, reason)
-    sc = run.scenario
+    sc = run.task
     plan = held_plan(sc.horizon, len(sc.action_low), "held")
     executed = execute_episode(run.env, sc, plan, HoldPolicy(start_hover(run.model, sc)))
     inferred = inferred_violation(run.model, executed["transitions"])

@@ -77,21 +77,26 @@ class ModeRLRun:
         self.settings = settings
         self.run_dir = Path(run_dir)
         system = build_system(settings.scenario, settings.probe_count, env, task, spec)
-        self.scenario = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
+        self.task = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
         self.spec = system.spec
         self.env = system.env
         if system.spec is None:  # a user task: the planner's checks, before any work
             from moderl_ocp.ocp.problem import OCPProblem
 
-            OCPProblem.from_scenario(
-                self.scenario, state_margin=settings.state_margin,
+            OCPProblem.from_task(
+                self.task, state_margin=settings.state_margin,
                 state_backoff=settings.state_backoff,
             )  # fmt: skip
         self.model = None
         self.data: Transitions | None = None
         self.state: _State | None = None
-        self.planner = Planner(self.scenario, settings)
+        self.planner = Planner(self.task, settings)
         self._lock: rundir.RunLock | None = None  # held from start()/resume() until close()
+
+    @property
+    def scenario(self):
+        """The old name of :attr:`task` (read-only)."""
+        return self.task
 
     def close(self) -> None:
         """Release the run directory's lock (also released when the process exits)."""
@@ -120,7 +125,7 @@ class ModeRLRun:
                     f"`moderl-ocp run --resume {run_dir}` or choose another --out"
                 )
             run = cls(settings, run_dir, env=env, task=task)
-            check_start(run.env, run.scenario, settings.seed)
+            check_start(run.env, run.task, settings.seed)
             run._lock = lock
             run.run_dir.mkdir(parents=True, exist_ok=True)
             atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
@@ -129,7 +134,7 @@ class ModeRLRun:
             d0 = collect_initial_dataset(
                 run.env,
                 num_trajectories=settings.num_initial_trajectories,
-                width=run.scenario.initial_width,
+                width=run.task.initial_width,
                 seed=settings.seed,
                 min_transitions=_min_d0(settings),
                 task=run._user_task(),
@@ -145,7 +150,7 @@ class ModeRLRun:
                 last_actions=None,
                 env_rng=to_jsonable(run.env.np_random.bit_generator.state),
                 consecutive_solved=0,
-                desired_mode=run.scenario.desired_mode,
+                desired_mode=run.task.desired_mode,
             )
         return run
 
@@ -192,7 +197,7 @@ class ModeRLRun:
             run.env.reset(seed=settings.seed)
             env_rng = rundir.read_json(rng_path)
             run.env.np_random.bit_generator.state = env_rng
-            run.state = _State(0, [], None, env_rng, 0, run.scenario.desired_mode)
+            run.state = _State(0, [], None, env_rng, 0, run.task.desired_mode)
             if settings != saved:  # only once every file has been read and verified
                 atomic_write_json(settings_path, settings.to_dict())
             return run
@@ -241,7 +246,7 @@ class ModeRLRun:
         reached = any(m["reached_target"] for m in self.state.metrics)
         lv = episode_levels(
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
-            log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
+            log_offset=self.state.risk_log_offset, horizon=self.task.horizon,
             inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
         )  # fmt: skip
         repeat = lv.exploit and self.settings.exploit_model == "success"
@@ -257,7 +262,7 @@ class ModeRLRun:
         t0 = time.perf_counter()
         plan = None
         if self.settings.exploit_when_reachable and not lv.exploit:  # exploit if it can
-            lx = exploit_levels(self.settings, i, self.scenario.horizon)
+            lx = exploit_levels(self.settings, i, self.task.horizon)
             plan = self.planner.reachable_plan(snap, lx, warm_start)
             lv = lv if plan is None else lx
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
@@ -275,16 +280,16 @@ class ModeRLRun:
         policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
         if policy is not None and guard:
             policy = GuardedPolicy(policy, self._hover(), plan)
-        hover = probe_hover(self.settings, self.model, self.scenario)
+        hover = probe_hover(self.settings, self.model, self.task)
         executed = execute_episode(
-            self.env, self.scenario, plan, policy, self.settings.probe_count, hover
+            self.env, self.task, plan, policy, self.settings.probe_count, hover
         )
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
         inferred = inferred_violation(self.model, new)
         self.data = self.data.concatenate(new)
         metrics = episode_metrics(
-            i, self.scenario, self.settings.solved_distance, plan, executed, lv.beta, lv.delta,
+            i, self.task, self.settings.solved_distance, plan, executed, lv.beta, lv.delta,
             train_time, train_status, solve_time, len(self.data),
         )  # fmt: skip
         metrics.update(
@@ -304,7 +309,7 @@ class ModeRLRun:
 
     def _hover(self):
         """State → the greedy step back to the start under the current model."""
-        return start_hover(self.model, self.scenario)
+        return start_hover(self.model, self.task)
 
     def _held_episode(
         self, i: int, lv: EpisodeLevels, reason: str, *, lost: bool,
@@ -342,17 +347,17 @@ class ModeRLRun:
     def _system(self):
         from moderl_ocp.agent.system import RunSystem
 
-        return RunSystem(self.env, self.scenario, self.spec)
+        return RunSystem(self.env, self.task, self.spec)
 
     def _user_task(self):
         """The task to pass where an env's own task is not the plan's (a user env)."""
-        return self.scenario if self.spec is None else None
+        return self.task if self.spec is None else None
 
     def _train(self, episode: int, reached: bool) -> tuple[float, str]:
         violated = any(m.get("inferred_violation", False) for m in self.state.metrics)
         self.model, seconds, status = retrain(
             self.model, self.data, self.settings, episode, self.run_dir,
-            self.scenario.desired_mode, reached, violated, start=self.scenario.start,
+            self.task.desired_mode, reached, violated, start=self.task.start,
         )  # fmt: skip
         return seconds, status
 
@@ -362,11 +367,11 @@ class ModeRLRun:
     def _snapshot(self, episode: int):
         from moderl_ocp.export import save_snapshot, snapshot
 
-        names = getattr(self.scenario, "state_names", None)
+        names = getattr(self.task, "state_names", None)
         meta = None
         if self.spec is None or self.spec.system != "quadcopter":  # name the state entries
             meta = {"state": [{"name": n, "unit": None} for n in names]} if names else None
-        snap = snapshot(self.model, scenario=self.scenario, data=self.data, metadata=meta)
+        snap = snapshot(self.model, scenario=self.task, data=self.data, metadata=meta)
         save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
         return snap
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moderl_ocp.agent.settings import AgentSettings
-from moderl_ocp.envs import Scenario
+from moderl_ocp.envs import Scenario, Task
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +56,8 @@ class Plan:
 class Planner:
     """Solves one episode's problem per :class:`AgentSettings` (strategy, δ, β, variant)."""
 
-    def __init__(self, scenario: Scenario, settings: AgentSettings) -> None:
-        self.scenario = scenario
+    def __init__(self, task: Task | Scenario, settings: AgentSettings) -> None:
+        self.task = task
         self.settings = settings
         self._last: tuple[object, object] | None = None  # (snapshot, its optimizer)
 
@@ -71,7 +71,7 @@ class Planner:
             state_margin=self.settings.state_margin, state_backoff=self.settings.state_backoff,
             terminal_delta=self.settings.terminal_delta, mode_margin=margin,
         )  # fmt: skip
-        return OCPProblem.from_scenario(self.scenario, **{**kw, **changes})
+        return OCPProblem.from_task(self.task, **{**kw, **changes})
 
     def _optimizer(
         self, snapshot, beta: float, delta: float, margin: float | None = None,
@@ -195,7 +195,7 @@ class Planner:
         )  # fmt: skip
         if plan is None or not plan.success or plan.max_violation > 1e-4:
             return None
-        miss = float(np.linalg.norm(plan.means[-1] - np.asarray(self.scenario.target)))
+        miss = float(np.linalg.norm(plan.means[-1] - np.asarray(self.task.target)))
         if miss > self.settings.solved_distance:
             return None
         log.info("a plan at the exploit level reaches the target (%.3f): exploiting", miss)
@@ -204,23 +204,24 @@ class Planner:
     @staticmethod
     def _recovery_level(opt, delta: float) -> np.ndarray | None:
         """None, or the lowered per-step levels when the retrained model already puts the
-        start state below the episode's level (the MPC's recovery, for the open-loop plan):
-        Pr(α = k* | s0) − 10⁻³ at every step, so that the episode is planned, not aborted."""
-        from moderl_ocp.ocp.problem import constraint_level
+        start state below the episode's level (the MPC's recovery, for the open-loop plan:
+        :func:`~moderl_ocp.ocp.problem.recovery_levels`), so that the episode is planned,
+        not aborted."""
+        from moderl_ocp.ocp.problem import constraint_level, recovery_levels
 
         prob = opt.problem
         if not prob.constrained:
             return None
         full = constraint_level(delta, prob.horizon, prob.risk)
         p0 = opt.start_probability(prob.start)
-        if p0 >= full:
-            return None
-        log.warning(
-            "the retrained model puts the start state at Pr(mode %d) = %.3f, below the level "
-            "%.3f: this episode is planned at %.3f (the MPC's recovery)",
-            prob.desired_mode, p0, full, max(p0 - 1e-3, 0.0),
-        )  # fmt: skip
-        return np.full(prob.horizon, max(p0 - 1e-3, 0.0))
+        level = recovery_levels(full, p0, prob.horizon)
+        if level is not None:
+            log.warning(
+                "the retrained model puts the start state at Pr(mode %d) = %.3f, below the "
+                "level %.3f: this episode is planned at %.3f (the MPC's recovery)",
+                prob.desired_mode, p0, full, level[0],
+            )  # fmt: skip
+        return level
 
     def mpc_policy(
         self,
@@ -242,7 +243,7 @@ class Planner:
             opt = self._optimizer(snapshot, beta, delta, margin)
         settings = MPCSettings(
             horizon_mode=self.settings.mpc_horizon,
-            episode_length=self.scenario.horizon,
+            episode_length=self.task.horizon,
             scheme=self.settings.mpc_scheme,
         )
         mpc = MPC(opt, settings=settings)

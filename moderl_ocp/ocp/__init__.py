@@ -5,7 +5,7 @@ No TensorFlow is imported here. Typical use::
     from moderl_ocp.ocp import OCPProblem, TrajectoryOptimizer, load_model
 
     model = load_model("models/paper_d0")
-    problem = OCPProblem.from_scenario(model.scenario, strategy="moderl", beta=10.0, delta=0.3)
+    problem = OCPProblem.from_task(model.scenario, strategy="moderl", beta=10.0, delta=0.3)
     result = TrajectoryOptimizer(model, problem).solve()
     result.actions, result.means, result.mode_probs, result.status
 

@@ -57,7 +57,7 @@ def run_solve(
     for key in ("horizon", "risk", "mode_probability"):
         if extra.get(key) is not None:
             overrides[key] = extra[key]
-    problem = OCPProblem.from_scenario(scenario, desired_mode=fns.desired_mode, **overrides)
+    problem = OCPProblem.from_task(scenario, desired_mode=fns.desired_mode, **overrides)
     settings = extra.get("solver") or SolverSettings()
     result = TrajectoryOptimizer(fns, problem, settings).solve()
     out = result.to_json() if as_json else result.summary()

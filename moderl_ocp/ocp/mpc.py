@@ -9,7 +9,7 @@ from typing import Any, Literal
 import numpy as np
 
 from moderl_ocp.ocp.model import ModelFunctions
-from moderl_ocp.ocp.problem import OCPProblem
+from moderl_ocp.ocp.problem import RECOVERY_MARGIN, OCPProblem, recovery_levels
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.rti import RTIScheme, RTISettings, check_start
 from moderl_ocp.ocp.solver_settings import SolverSettings
@@ -57,7 +57,7 @@ class MPCSettings:
     episode_length: int | None = None
     min_horizon: int = 1
     recovery: bool = True
-    recovery_margin: float = 1e-3
+    recovery_margin: float = RECOVERY_MARGIN
     recovery_steps: int | None = None
     repair_guess: bool = False
     warm_start_multipliers: bool = True
@@ -377,14 +377,14 @@ class MPC:
             floor = self.settings.min_risk_budget
             budget, recovered = max(left, floor), left < floor
         full = self._full_level()
-        level = np.full(horizon, full)
+        level = None
         if self.settings.recovery:
-            p0 = opt.start_probability(state)
-            if p0 < full:
-                steps = self.settings.recovery_steps or horizon
-                level[:steps] = max(p0 - self.settings.recovery_margin, 0.0)
-                recovered = True
-        return level, budget, recovered
+            level = recovery_levels(
+                full, opt.start_probability(state), horizon, self.settings.recovery_margin,
+                self.settings.recovery_steps,
+            )  # fmt: skip
+            recovered = recovered or level is not None
+        return (np.full(horizon, full) if level is None else level), budget, recovered
 
     @property
     def solve_times(self) -> np.ndarray:

@@ -9,7 +9,9 @@ live in :mod:`moderl_ocp.ocp.problem_checks`.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
 
 from moderl_ocp.envs.task import ArrayViews
 from moderl_ocp.ocp.problem_checks import (  # noqa: F401  (check_horizon, validate_*: re-exported)
@@ -23,6 +25,10 @@ from moderl_ocp.words import (  # noqa: F401  (re-exported)
     RISKS,
     STRATEGIES,
 )
+
+if TYPE_CHECKING:
+    from moderl_ocp.envs.scenario import Scenario
+    from moderl_ocp.envs.task import Task
 
 Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
 Risk = Literal["per_step", "joint", "episode"]
@@ -48,7 +54,7 @@ CONSTRAINED: dict[str, bool] = {
 }
 
 
-#: The state margin and back-off of a scenario's problem (:meth:`OCPProblem.from_scenario`
+#: The state margin and back-off of a scenario's problem (:meth:`OCPProblem.from_task`
 #: and the agent's defaults): the plan's means keep 0.1 plus two predicted standard
 #: deviations from the domain edge, where the environment ends an episode.
 SCENARIO_STATE_MARGIN = 0.1
@@ -103,19 +109,19 @@ class OCPProblem(ArrayViews):
             integrates over the state uncertainty); see :mod:`moderl_ocp.export`.
         desired_mode: the mode k* to stay in (must match the model's).
         state_low: (Ds,) lower bounds on the predicted state means μ_1..μ_T, or None for
-            none (``from_scenario`` uses the scenario's domain, which the environment
+            none (``from_task`` uses the scenario's domain, which the environment
             terminates on leaving; this keeps exploration inside it). With bounds, the
             start and the target must lie inside [state_low, state_high].
         state_high: (Ds,) upper bounds on the means, or None.
         state_margin: a fixed back-off m ≥ 0 from the state bounds (it absorbs model error
-            on the executed trajectory): low + m ≤ μ_t ≤ high − m (``from_scenario``: 0.1).
+            on the executed trajectory): low + m ≤ μ_t ≤ high − m (``from_task``: 0.1).
         mode_margin: a margin r ≥ 0 (state units) on the mode constraint: the probability
             integrates over N(μ_t, Σ_t + r² I), as if the state were r less certain. Near a
             learned boundary (where h varies) this keeps the plan away from it; far from
             all data (h flat at its prior) it changes nothing. Needs
             ``mode_probability="integrated"``. 0 (default): none.
         initial_width: half-width of the initial region S0 = s0 ± width (the scenario's,
-            via :meth:`from_scenario`; paper: 1): the §5.1 warm start's fake targets lie in it.
+            via :meth:`from_task`; paper: 1): the §5.1 warm start's fake targets lie in it.
         terminal_delta: if set, the plan's final state is held to Pr(α_T = k*) ≥ 1 −
             ``terminal_delta`` (when that is tighter than its per-step level). The terminal
             cost pulls s_T towards the target, and so onto the learned boundary, episode
@@ -124,7 +130,7 @@ class OCPProblem(ArrayViews):
         state_backoff: a back-off z ≥ 0 in predicted standard deviations, so that
             low + m + z·σ_t ≤ μ_t ≤ high − m − z·σ_t per dimension, σ_t = sqrt(diag Σ_t);
             z = 2 keeps each coordinate inside with probability ≳ 97.7 % under the model
-            (``from_scenario``: 2.0).
+            (``from_task``: 2.0).
     """
 
     start: tuple[float, ...]
@@ -195,30 +201,55 @@ class OCPProblem(ArrayViews):
         return cls(**data)
 
     @classmethod
-    def from_scenario(cls, scenario: Any, **overrides: Any) -> OCPProblem:
-        """The problem of a :class:`moderl_ocp.envs.Scenario` (start, target, bounds,
-        weights, horizon, desired mode); keyword arguments override any field."""
+    def from_task(cls, task: Task | Scenario, **overrides: Any) -> OCPProblem:
+        """The problem of a :class:`moderl_ocp.envs.Task` (or of a quadcopter
+        :class:`moderl_ocp.envs.Scenario`, which carries one): start, target, bounds,
+        weights, horizon, desired mode; keyword arguments override any field."""
         fields: dict[str, Any] = dict(
-            start=scenario.start,
-            target=scenario.target,
-            action_low=scenario.action_low,
-            action_high=scenario.action_high,
-            horizon=scenario.horizon,
-            Q=scenario.Q_matrix,
-            R=scenario.R_matrix,
-            H=scenario.H_matrix,
-            desired_mode=scenario.desired_mode,
-            state_low=scenario.domain_low,
-            state_high=scenario.domain_high,
+            start=task.start,
+            target=task.target,
+            action_low=task.action_low,
+            action_high=task.action_high,
+            horizon=task.horizon,
+            Q=task.Q_matrix,
+            R=task.R_matrix,
+            H=task.H_matrix,
+            desired_mode=task.desired_mode,
+            state_low=task.domain_low,
+            state_high=task.domain_high,
             state_margin=SCENARIO_STATE_MARGIN,
             state_backoff=SCENARIO_STATE_BACKOFF,
-            initial_width=scenario.initial_width,
+            initial_width=task.initial_width,
         )
         fields.update(overrides)
         return cls(**fields)
+
+    @classmethod
+    def from_scenario(cls, scenario: Task | Scenario, **overrides: Any) -> OCPProblem:
+        """The old name of :meth:`from_task` (kept for scripts): the same problem."""
+        return cls.from_task(scenario, **overrides)
 
 
 def constraint_level(delta: float, horizon: int, risk: str) -> float:
     """Per-step lower bound on Pr(α_t = k*): 1 − δ (per_step and episode, where it caps
     each step while the summed-risk constraint carries the episode) or 1 − δ/T (joint)."""
     return 1.0 - (delta / horizon if risk == "joint" else delta)
+
+
+#: How far below the start state's own Pr(α = k*) a recovery plans (``MPCSettings``'s default).
+RECOVERY_MARGIN = 1e-3
+
+
+def recovery_levels(
+    level: float, start_probability: float, horizon: int, margin: float = RECOVERY_MARGIN,
+    steps: int | None = None,
+) -> np.ndarray | None:  # fmt: skip
+    """The per-step levels (horizon,) of a solve whose start state is already below the
+    per-step ``level`` (the recovery of the MPC and of the agent's open-loop plan):
+    max(Pr(α = k* | s0) − ``margin``, 0) for the first ``steps`` steps (None: all of them)
+    and ``level`` after them; None when the start is not below ``level`` (no recovery)."""
+    if start_probability >= level:
+        return None
+    out = np.full(horizon, float(level))
+    out[: steps or horizon] = max(start_probability - margin, 0.0)
+    return out
