@@ -3,6 +3,7 @@ atomic checkpoint files, run summaries and the training-curve figure."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -203,7 +204,6 @@ def test_sweep_refuses_a_cell_with_other_settings(tmp_path):
 
 
 def test_planner_recovers_from_an_infeasible_warm_start_and_from_a_failed_solve(monkeypatch):
-    import dataclasses
 
     from moderl_ocp.agent.planning import Planner
     from moderl_ocp.envs import paper_scenario
@@ -218,27 +218,29 @@ def test_planner_recovers_from_an_infeasible_warm_start_and_from_a_failed_solve(
     # straight up through the unexplored region: violates Pr >= 0.7 under the D0 model
     bad = np.tile([0.0, 5.5], (15, 1))
     plan = planner.plan(snap, beta=0.0, delta=0.3, warm_start=bad)
-    assert plan.success and plan.usable and plan.max_violation <= 1e-6
-    assert np.min(plan.mode_probs[1:]) >= 0.7 - 1e-6
+    assert plan.result.success and plan.usable and plan.result.max_violation <= 1e-6
+    assert np.min(plan.result.mode_probs[1:]) >= 0.7 - 1e-6
 
     # make the solve from the warm start fail: the §5.1 fallback must still give a plan
     real_solve = TrajectoryOptimizer.solve
-    calls = []
+    calls, results = [], []
 
     def solve(self, *args, **kwargs):
         warm = kwargs.get("initial_guess") is not None
         calls.append(warm)
         result = real_solve(self, *args, **kwargs)
         if warm:  # pretend IPOPT gave up from the warm start
-            return dataclasses.replace(
+            result = dataclasses.replace(
                 result, success=False, status="Maximum_Iterations_Exceeded", objective=1e9
             )
+        results.append(result)
         return result
 
     monkeypatch.setattr(TrajectoryOptimizer, "solve", solve)
-    plan2 = planner.plan(snap, beta=0.0, delta=0.3, warm_start=plan.actions)
+    plan2 = planner.plan(snap, beta=0.0, delta=0.3, warm_start=plan.result.actions)
     assert calls == [True, False]  # the warm-started solve, then the §5.1 fallback
-    assert plan2.success and plan2.max_violation <= 1e-6  # the fallback result was kept
+    assert plan2.result is results[1]  # the plan holds the kept solve's own OCPResult
+    assert plan2.result.success and plan2.result.max_violation <= 1e-6
 
 
 def test_planner_problem_carries_the_domain_back_off():
@@ -384,13 +386,15 @@ def test_lengthscales_only_gating_keeps_every_variance_with_three_modes():
 
 def _holding_plan(T: int):
     """A (T, 2) plan of actions that about cancel the paper task's drift, so it stays put."""
+    from moderl_ocp.agent.guards import held_plan
     from moderl_ocp.agent.planning import Plan
 
-    return Plan(
-        actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
-        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), status="x",
-        success=True, usable=True, iterations=1, entropy=0.0, max_violation=0.0,
+    held = held_plan(T, 2, "x").result
+    result = dataclasses.replace(
+        held, actions=np.tile([-0.08, 2.0], (T, 1)), means=np.zeros((T + 1, 2)),
+        covariances=np.zeros((T + 1, 2, 2)), mode_probs=np.ones(T + 1), success=True,
     )  # fmt: skip
+    return Plan(result=result, usable=True)
 
 
 def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():

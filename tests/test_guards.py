@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
@@ -10,6 +11,7 @@ import pytest
 
 from moderl_ocp.agent.guards import (
     GuardedPolicy,
+    held_plan,
     hold_reason,
     violation_allowance,
 )
@@ -63,10 +65,12 @@ class _FakeMPC:
 
 def _plan(actions, success=True, violation=0.0) -> Plan:
     n = len(actions)
-    return Plan(actions=np.asarray(actions, float), means=np.zeros((n + 1, 2)),
-                covariances=np.zeros((n + 1, 2, 2)), mode_probs=np.ones(n + 1), status="",
-                success=success, usable=success, iterations=1, entropy=0.0,
-                max_violation=violation)  # fmt: skip
+    result = dataclasses.replace(
+        held_plan(n, 2, "").result, actions=np.asarray(actions, float),
+        means=np.zeros((n + 1, 2)), covariances=np.zeros((n + 1, 2, 2)),
+        mode_probs=np.ones(n + 1), success=success, iterations=1, max_violation=violation,
+    )  # fmt: skip
+    return Plan(result=result, usable=success)
 
 
 def test_guarded_policy_falls_back_on_the_last_feasible_plan_then_the_hover():
@@ -113,7 +117,7 @@ def test_a_spent_budget_holds_at_the_start(tmp_path, capsys):
     assert "the violation budget allows no episode that leaves the desired mode" in out
     assert "stopped exploring at episode 0 and held at the start from then on (2 episodes)" in out
     metrics = _lines(tmp_path / "r" / "metrics.jsonl")
-    run = SimpleNamespace(scenario=paper_scenario())
+    run = SimpleNamespace(task=paper_scenario())
     assert [m["held"] for m in metrics] == [True, True]
     assert metrics[0]["train_status"] == "ok" and metrics[1]["train_status"] == "skipped (held)"
     assert all(m["solver_status"] == "held" and not m["violated"] for m in metrics)
@@ -167,7 +171,7 @@ def test_the_planner_refuses_a_start_below_the_level_only_when_asked(monkeypatch
     snap = synthetic_snapshot(num_inducing=20, num_gating_inducing=30)
     assert planner.plan(snap, beta=0.0, delta=0.3, refuse_unsafe_start=True) is None
     plan = planner.plan(snap, beta=0.0, delta=0.3)
-    assert plan is not None and np.all(np.isfinite(plan.actions))
+    assert plan is not None and np.all(np.isfinite(plan.result.actions))
 
 
 def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
@@ -316,7 +320,7 @@ def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(mo
             p = _plan(np.zeros((sc.horizon, 2)), success, violation)
             means = np.zeros((sc.horizon + 1, 2))
             means[-1] = final
-            return Plan(**{**p.__dict__, "means": means})
+            return dataclasses.replace(p, result=dataclasses.replace(p.result, means=means))
 
         return plan
 

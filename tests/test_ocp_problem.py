@@ -158,3 +158,34 @@ def test_a_scenarios_initial_region_is_the_one_the_warm_start_uses():
         assert np.all(np.abs(np.array(fakes[:-1]) - s0) <= width + 1e-12)
     with pytest.raises(ValueError, match="initial_width"):
         problem.with_(initial_width=0.0)
+
+
+def test_the_mpc_and_the_planner_take_the_recovery_levels_from_one_function(monkeypatch):
+    """Both recoveries are :func:`recovery_levels`'s: with it replaced, both return its
+    levels."""
+    import types
+
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.ocp import MPC, MPCSettings
+    from moderl_ocp.ocp import mpc as mpc_module
+    from moderl_ocp.ocp import problem as problem_module
+
+    calls = []
+
+    def fake(level, p0, horizon, margin=1e-3, steps=None):
+        calls.append((level, p0, horizon))
+        return np.full(horizon, -1.0)
+
+    monkeypatch.setattr(problem_module, "recovery_levels", fake)
+    monkeypatch.setattr(mpc_module, "recovery_levels", fake)
+    prob = _problem(strategy="greedy_constrained", delta=0.3, horizon=4)
+    opt = types.SimpleNamespace(problem=prob, start_probability=lambda s: 0.5)
+    np.testing.assert_array_equal(Planner._recovery_level(opt, 0.3), np.full(4, -1.0))
+    mpc = types.SimpleNamespace(
+        problem=prob, settings=MPCSettings(), _full_level=lambda: 0.7, _episode_budget=None,
+        _spent=0.0,
+    )  # fmt: skip
+    level, budget, recovered = MPC._risk_for_step(mpc, opt, np.zeros(2), 3)
+    np.testing.assert_array_equal(level, np.full(3, -1.0))
+    assert recovered and budget is None
+    assert calls == [(pytest.approx(0.7), 0.5, 4), (0.7, 0.5, 3)]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
+from moderl_ocp.agent.guards import held_plan
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import POINT_MASS_ID, Task, point_mass_task, point_mass_world
@@ -99,11 +100,11 @@ def test_an_env_without_modes_gives_no_violation_metrics():
     env = _NoModes(gym.make(POINT_MASS_ID, task=task))
     env.reset(seed=0)
     actions = np.tile([[3.0, 1.0]], (task.horizon, 1))  # beyond the box: clipped to 2
-    plan = Plan(
-        actions=actions, means=np.zeros((9, 4)), covariances=np.zeros((9, 4, 4)),
-        mode_probs=np.ones(9), status="x", success=True, usable=True, iterations=1,
-        entropy=0.0, max_violation=0.0,
+    result = dataclasses.replace(
+        held_plan(task.horizon, 2, "x").result, actions=actions, means=np.zeros((9, 4)),
+        covariances=np.zeros((9, 4, 4)), mode_probs=np.ones(9), success=True,
     )  # fmt: skip
+    plan = Plan(result=result, usable=True)
     ex = execute_episode(env, task, plan)
     assert ex["transitions"].modes is None
     np.testing.assert_array_equal(ex["actions"], np.tile([[2.0, 1.0]], (task.horizon, 1)))

@@ -303,7 +303,7 @@ def test_a_start_state_below_the_level_is_planned_with_the_recovery_level(caplog
     with caplog.at_level("WARNING", logger="moderl_ocp.agent.planning"):
         plan = planner.plan(snap, beta=0.0, delta=0.3)
     assert "below the level" in caplog.text
-    assert plan.mode_probs[1:].min() >= p0 - 1e-3 - 1e-6
+    assert plan.result.mode_probs[1:].min() >= p0 - 1e-3 - 1e-6
 
 
 def test_exploit_plans_from_both_starts_keep_the_better_one():
@@ -358,14 +358,15 @@ def test_frontier_target_steers_exploring_plans_to_where_the_optimistic_route_le
     route = Planner(
         task, AgentSettings.from_preset("paper", strategy="greedy_constrained", progress=False)
     ).plan(snap, beta=0.0, delta=1 - settings.frontier_level)
-    assert route.success and plan.success and plan.target is not None
+    route = route.result
+    assert route.success and plan.result.success and plan.target is not None
     below = np.nonzero(route.mode_probs[1:] < 0.7 - 1e-6)[0]
     assert len(below) > 0  # the route leaves the 0.7 region of this model
     np.testing.assert_allclose(plan.target, route.means[1 + below[0]], atol=1e-5)
     assert min(route.mode_probs) >= settings.frontier_level - 1e-6
     # the plan steers to it (its problem's target), and ends by it, not by the task's target
     np.testing.assert_allclose(planner._last[1].problem.target, plan.target)
-    end = plan.means[-1]
+    end = plan.result.means[-1]
     gap = float(np.linalg.norm(end - np.asarray(plan.target)))
     assert gap < 0.5 * float(np.linalg.norm(end - np.asarray(task.target)))
     mpc = planner.mpc_policy(snap, plan, beta=10.0, delta=0.3)

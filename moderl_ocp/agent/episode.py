@@ -39,7 +39,7 @@ def execute_episode(
     env: Any, sc: Task | Scenario, plan: Plan, policy: Any = None, probe_final: int = 0,
     hover: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """Run one episode: ``plan.actions`` open loop, or ``policy(state)`` (an ``MPC``) if
+    """Run one episode: ``plan.result.actions`` open loop, or ``policy(state)`` (an ``MPC``) if
     given. With ``probe_final`` = n ≥ 1 (True: 1) n more actions are taken from s_T
     (``hover(state)``, else zero; fewer if the env ends first) and kept as transitions;
     they are not in ``states`` nor in the return. The states the dwell passes through
@@ -59,7 +59,7 @@ def execute_episode(
             a = policy(obs)
             mpc_time += time.perf_counter() - t0
         else:
-            a = np.asarray(plan.actions[t])
+            a = np.array(plan.result.actions[t])  # a writable copy
         if not np.all(np.isfinite(a)):
             log.warning("non-finite action %s at step %d; holding still instead", a, t)
             a = np.zeros_like(np.asarray(sc.action_low))
@@ -153,7 +153,7 @@ def episode_metrics(
 ) -> dict:  # fmt: skip
     """The ``metrics.jsonl`` object of episode ``i`` (see docs/agent.md, "Metrics").
     ``violated`` and ``success`` are None when the env did not report every mode."""
-    final = ex["states"][-1]
+    final, r = ex["states"][-1], plan.result
     dist = float(np.linalg.norm(final - np.array(scenario.target)))
     k_star = scenario.desired_mode
     modes = np.concatenate([ex["modes"], ex.get("dwell_modes", [])]).astype(int)
@@ -165,24 +165,24 @@ def episode_metrics(
         "violated": violated,
         "reached_target": reached,
         "success": None if violated is None else (reached and not violated),
-        "summed_risk": float(plan.summed_risk),
+        "summed_risk": float(r.summed_risk),
         "mpc_risk_spent": ex["risk_spent"],
         "final_distance": dist,
-        "min_pred_mode_prob": float(np.min(plan.mode_probs)) if len(plan.mode_probs) else math.nan,
+        "min_pred_mode_prob": float(np.min(r.mode_probs)) if len(r.mode_probs) else math.nan,
         "train_time_s": float(train_time),
         "solve_time_s": float(solve_time),
-        "solver_status": plan.status,
-        "solver_success": bool(plan.success),
-        "iterations": int(plan.iterations),
-        "plan_warm_start": plan.warm_start,
+        "solver_status": r.status,
+        "solver_success": bool(r.success),
+        "iterations": int(r.iterations),
+        "plan_warm_start": r.warm_start,
         "plan_target": None if plan.target is None else list(plan.target),
         "train_status": train_status,
         "dataset_size": dataset_size,
         "steps": int(len(ex["actions"])),
         "beta": float(beta),
         "delta": float(delta),
-        "entropy": float(plan.entropy),
-        "max_violation": float(plan.max_violation),
+        "entropy": float(r.entropy),
+        "max_violation": float(r.max_violation),
         "mpc_failed_steps": int(np.sum(~ex["mpc"]["mpc_success"])),
         "mpc_recovered_steps": int(np.sum(ex["mpc"]["mpc_recovered"])),
     })  # fmt: skip

@@ -12,6 +12,7 @@ import numpy as np
 
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.risk import violation_allowance
+from moderl_ocp.ocp.result import OCPResult
 
 log = logging.getLogger(__name__)
 
@@ -56,13 +57,17 @@ class HoldPolicy:
 
 
 def held_plan(horizon: int, action_dim: int, status: str) -> Plan:
-    """The record of an episode that planned nothing (held at the start)."""
-    nan = np.full((0,), np.nan)
-    return Plan(
+    """The record of an episode that planned nothing (held at the start): zero actions, no
+    predictions, ``status`` and no success."""
+    nan = float("nan")
+    result = OCPResult(
         actions=np.zeros((horizon, action_dim)), means=np.zeros((0, 0)),
-        covariances=np.zeros((0, 0, 0)), mode_probs=nan, status=status, success=False,
-        usable=False, iterations=0, entropy=0.0, max_violation=0.0, summed_risk=0.0,
+        covariances=np.zeros((0, 0, 0)), mode_probs=np.zeros(0), objective=nan, cost=nan,
+        entropy=0.0, entropy_kind=None, beta=0.0, probability_level=nan, status=status,
+        success=False, iterations=0, solve_time_s=0.0, solver_time_s=0.0, max_violation=0.0,
+        warm_start="",
     )  # fmt: skip
+    return Plan(result=result, usable=False)
 
 
 class GuardedPolicy:
@@ -74,9 +79,10 @@ class GuardedPolicy:
     ) -> None:
         self.mpc = mpc
         self._hover = hover
-        feasible = plan is not None and (plan.success or plan.max_violation <= FALLBACK_VIOLATION)
+        r = None if plan is None else plan.result
+        feasible = r is not None and (r.success or r.max_violation <= FALLBACK_VIOLATION)
         # the last feasible plan's actions (the episode's own plan to begin with)
-        self._safe_plan = np.asarray(plan.actions) if feasible else None
+        self._safe_plan = np.array(r.actions) if feasible else None
         self._safe_t = 0  # the step that plan was made at
         self.fallbacks: list[bool] = []
 

@@ -275,7 +275,7 @@ class ModeRLRun:
         if plan is None or (guard and not self.settings.use_mpc and not plan.usable):
             why = "the retrained model puts the start outside the desired mode's level"
             if plan is not None:
-                why = f"the open-loop plan is infeasible ({plan.status})"
+                why = f"the open-loop plan is infeasible ({plan.result.status})"
             return self._held_episode(i, lv, why, lost=True, times=(train_time, train_status))
         policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
         if policy is not None and guard:
@@ -300,8 +300,8 @@ class ModeRLRun:
         )  # fmt: skip
         atomic_write_npz(
             self.run_dir / "episodes" / f"ep_{i:03d}.npz",
-            actions=plan.actions, pred_means=plan.means, pred_covs=plan.covariances,
-            pred_mode_probs=plan.mode_probs, states=executed["states"],
+            actions=plan.result.actions, pred_means=plan.result.means, pred_covs=plan.result.covariances,
+            pred_mode_probs=plan.result.mode_probs, states=executed["states"],
             executed_actions=executed["actions"], modes=executed["modes"], **executed["mpc"],
         )  # fmt: skip
         self._record(metrics, plan, inferred, lv.target_delta)
@@ -327,7 +327,7 @@ class ModeRLRun:
     def _record(self, metrics: dict, plan, inferred: bool, target_delta: float) -> None:
         """Fold one finished episode into the run state and checkpoint it."""
         if plan.usable:
-            self.state.last_actions = np.asarray(plan.actions).tolist()
+            self.state.last_actions = np.asarray(plan.result.actions).tolist()
         self.state.metrics.append(metrics)
         self.state.completed_episodes = metrics["episode"] + 1
         self.state.consecutive_solved = (
@@ -335,7 +335,7 @@ class ModeRLRun:
         )
         if metrics["success"] and self.state.first_success is None:
             self.state.first_success = metrics["episode"]
-        note_agent_success(self.state, metrics, plan.actions, inferred)
+        note_agent_success(self.state, metrics, plan.result.actions, inferred)
         if self.settings.risk_calibration > 0:
             self.state.risk_log_offset += calibration_step(
                 self.settings.risk_calibration, target_delta, inferred

@@ -10,46 +10,28 @@ import numpy as np
 
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import Scenario, Task
+from moderl_ocp.ocp.result import OCPResult
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class Plan:
-    """What the agent executes and records for one episode.
+    """What the agent executes and records for one episode: the solver's record and what
+    the agent adds to it.
 
     Attributes:
-        actions: (T, Du) open-loop actions.
-        means: (T+1, Ds) predicted state means under the desired mode's GP.
-        covariances: (T+1, Ds, Ds) predicted state covariances.
-        mode_probs: (T+1,) predicted Pr(α_t = k*).
-        status: solver status text.
-        success: the solver reported success.
+        result: the kept solve's :class:`~moderl_ocp.ocp.OCPResult` (actions, predicted
+            means, covariances and mode probabilities, status, success, iterations,
+            entropy, violation, summed risk, objective, warm start); a held episode's is a
+            record of no solve (:func:`~moderl_ocp.agent.guards.held_plan`).
         usable: the solve succeeded, so the plan becomes the next episode's warm start.
-        iterations: solver iterations.
-        entropy: the strategy's exploration term at the plan.
-        max_violation: the largest violation of the mode constraint / bounds.
-        summed_risk: Σ_{t≥1} (1 − Pr(α_t = k*)) of the plan under the model.
-        objective: the solver's objective at the plan (cost − β · entropy).
-        warm_start: where the kept solve started (``OCPResult.warm_start``: ``given`` for
-            the last plan, else the §5.1 warm start's source).
         target: the state the plan steered to when it was not the task's target (the
             frontier point of ``explore_target="frontier"``), else None.
     """
 
-    actions: np.ndarray
-    means: np.ndarray
-    covariances: np.ndarray
-    mode_probs: np.ndarray
-    status: str
-    success: bool
+    result: OCPResult
     usable: bool
-    iterations: int
-    entropy: float
-    max_violation: float
-    summed_risk: float = float("nan")
-    warm_start: str = ""
-    objective: float = float("nan")
     target: tuple[float, ...] | None = None
 
 
@@ -173,15 +155,7 @@ class Planner:
                 "keeping the previous plan as the next warm start", result.status,
                 result.max_violation,
             )  # fmt: skip
-        return Plan(
-            actions=np.array(result.actions), means=np.array(result.means),
-            covariances=np.array(result.covariances), mode_probs=np.array(result.mode_probs),
-            status=str(result.status), success=bool(result.success), usable=usable,
-            iterations=int(result.iterations), entropy=float(result.entropy),
-            max_violation=float(result.max_violation), summed_risk=float(result.summed_risk),
-            warm_start=str(result.warm_start), objective=float(result.objective),
-            target=target,
-        )  # fmt: skip
+        return Plan(result=result, usable=usable, target=target)
 
     def reachable_plan(self, snapshot, levels, warm_start=None) -> Plan | None:
         """``exploit_when_reachable``: the plan at the exploit ``levels`` (an
@@ -193,9 +167,9 @@ class Planner:
             risk_budget=levels.budget, margin=levels.margin,
             refuse_unsafe_start=self.settings.footing_guard,
         )  # fmt: skip
-        if plan is None or not plan.success or plan.max_violation > 1e-4:
+        if plan is None or not plan.result.success or plan.result.max_violation > 1e-4:
             return None
-        miss = float(np.linalg.norm(plan.means[-1] - np.asarray(self.task.target)))
+        miss = float(np.linalg.norm(plan.result.means[-1] - np.asarray(self.task.target)))
         if miss > self.settings.solved_distance:
             return None
         log.info("a plan at the exploit level reaches the target (%.3f): exploiting", miss)
@@ -247,5 +221,5 @@ class Planner:
             scheme=self.settings.mpc_scheme,
         )
         mpc = MPC(opt, settings=settings)
-        mpc.reset(plan.actions if plan.usable else None, risk_budget=risk_budget)
+        mpc.reset(plan.result.actions if plan.usable else None, risk_budget=risk_budget)
         return mpc
