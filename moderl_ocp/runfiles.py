@@ -1,9 +1,29 @@
-"""Verified reads of a run directory's files (JSON, npz, metrics.jsonl, transitions, model
-snapshots): each file is checked as it is read (JSON syntax, npz integrity and keys) and a
-damaged one raises a :class:`DamagedRunError` that names it and says what is wrong.
+"""The run directory's format: its layout (every file name, here and nowhere else) and the
+verified reads of its files (JSON, npz, metrics.jsonl, transitions, model snapshots): each
+file is checked as it is read (JSON syntax, npz integrity and keys) and a damaged one raises
+a :class:`DamagedRunError` that names it and says what is wrong.
 
-The agent (:mod:`moderl_ocp.agent.rundir`) writes these files; the figures
-(:mod:`moderl_ocp.plotting`) read them through this module without importing the agent.
+The agent writes these files through :mod:`moderl_ocp.agent.rundir_write` and locks and
+checks a run through :mod:`moderl_ocp.agent.rundir`; the figures (:mod:`moderl_ocp.plotting`)
+read them through this module without importing the agent.
+
+Run directory layout::
+
+    settings.json        the AgentSettings of the run
+    scenario.json        the run's system, task and world (a shipped name or a scenario
+                         file, resolved); or task.json, the task of a user env
+    d0.npz, d0_rng.json  D0 and the env's RNG state after collecting it (a run killed
+                         before its first checkpoint starts over from them)
+    metrics.jsonl        one JSON object per completed episode
+    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
+                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters),
+                         optimizer.npz (Adam's state); swapped in atomically after every
+                         episode
+    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
+                         and the executed trajectory (states, true modes)
+    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
+    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
+    .lock                the lock of the process that runs it
 """
 
 from __future__ import annotations
@@ -16,7 +36,35 @@ from typing import Any
 
 import numpy as np
 
+# ------------------------------------------------------------------ the layout
+SETTINGS_FILE = "settings.json"
+#: the resolved scenario (system, task, world) of a run from a name or a file
+SCENARIO_FILE = "scenario.json"
+#: the task of a run on a user env
+TASK_FILE = "task.json"
+D0_FILE = "d0.npz"
+D0_RNG_FILE = "d0_rng.json"
 METRICS_FILE = "metrics.jsonl"
+LOCK_FILE = ".lock"
+CHECKPOINT = "checkpoint"
+#: inside a checkpoint: the loop state, D_{0:i}, the model's directory and Adam's state
+STATE_FILE = "state.json"
+DATA_FILE = "data.npz"
+MODEL_DIR = "model"
+OPTIMIZER_FILE = "optimizer.npz"
+EPISODES_DIR = "episodes"
+SNAPSHOTS_DIR = "snapshots"
+FIGURES_DIR = "figures"
+
+
+def episode_file(run_dir: str | os.PathLike, episode: int) -> Path:
+    """``episodes/ep_<episode>.npz``: the plan and the executed trajectory of an episode."""
+    return Path(run_dir) / EPISODES_DIR / f"ep_{episode:03d}.npz"
+
+
+def snapshot_dir(run_dir: str | os.PathLike, episode: int) -> Path:
+    """``snapshots/ep_<episode>/``: the exported model an episode was planned with."""
+    return Path(run_dir) / SNAPSHOTS_DIR / f"ep_{episode:03d}"
 
 
 class DamagedRunError(ValueError):
@@ -129,10 +177,6 @@ def read_metrics(run_dir: str | os.PathLike) -> list[dict]:
 # ------------------------------------------------------------ the run's system
 #: ``AgentSettings.scenario`` of a run whose env and task were passed in Python
 CUSTOM_SCENARIO = "custom"
-#: the resolved scenario (system, task, world) of a run from a name or a file
-SCENARIO_FILE = "scenario.json"
-#: the task of a run on a user env
-TASK_FILE = "task.json"
 
 
 def saved_spec(run_dir: str | os.PathLike):

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
 from moderl_ocp.agent.loop import read_metrics
 from moderl_ocp.agent.rundir import checkpoint_dir
+from moderl_ocp.agent.rundir_write import atomic_write_json, replace_directory
 from moderl_ocp.agent.schedules import ExponentialSchedule
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.agent.sweep import summarise
@@ -160,7 +160,7 @@ def test_every_command_has_help(capsys):
 def test_interrupted_swap_keeps_the_old_copy_until_the_new_one_is_in_place(tmp_path, monkeypatch):
     import os
 
-    from moderl_ocp.agent import checkpoint as ck
+    from moderl_ocp.agent import rundir_write as ck
 
     run = tmp_path / "run"
     old = run / ".checkpoint.old"

@@ -143,3 +143,101 @@ def test_plotting_does_not_import_the_agent():
                 reachable.add(dep)
                 todo.append(dep)
     assert not any(m.startswith("moderl_ocp.agent") for m in reachable)
+
+
+# ------------------------------------------------------- the run directory's one home
+def _run_dir_names() -> set[str]:
+    """The file and folder names of the run directory's layout (``moderl_ocp.runfiles``)."""
+    from moderl_ocp import runfiles
+
+    return {
+        v for k, v in vars(runfiles).items()
+        if isinstance(v, str) and (k.endswith(("_FILE", "_DIR")) or k == "CHECKPOINT")
+    }  # fmt: skip
+
+
+#: The agent's modules that own the run directory: the writes, and the lock and checks.
+RUN_DIR_MODULES = {"moderl_ocp.agent.rundir_write", "moderl_ocp.agent.rundir"}
+#: What writes a file (a call of one of these names, or ``open`` with a writing mode).
+WRITERS = {
+    "savez", "savez_compressed", "save", "save_snapshot", "dump", "write_text", "write_bytes",
+    "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
+    "replace_directory", "rmtree", "replace", "rename",
+}  # fmt: skip
+#: Agent modules that write files of their own outside any run directory.
+OWN_FILES = {"moderl_ocp.agent.sweep": "the sweep's aggregate table (aggregate.csv/.md)"}
+
+
+def _writes(tree: ast.AST) -> list[str]:
+    """The calls in ``tree`` that write a file: their names and line numbers."""
+    found = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+        if name == "open":
+            modes = [a for a in node.args[1:2] if isinstance(a, ast.Constant)]
+            modes += [k.value for k in node.keywords if k.arg == "mode"]
+            if any(isinstance(m, ast.Constant) and set(str(m.value)) & set("wax+") for m in modes):
+                found.append(f"open:{node.lineno}")
+        elif name in WRITERS and not (name == "replace" and not isinstance(f, ast.Attribute)):
+            if name == "replace" and not (isinstance(f.value, ast.Name) and f.value.id == "os"):
+                continue  # str.replace, dataclasses' replace, settings.replace
+            found.append(f"{name}:{node.lineno}")
+    return found
+
+
+def _agent_modules() -> dict[str, Path]:
+    return {_module_name(p): p for p in sorted((PACKAGE / "agent").glob("*.py"))}
+
+
+def test_the_write_check_sees_writes():
+    """The reader finds the writes it must (else the test below would pass vacuously)."""
+    tree = ast.parse(
+        "import os, json, numpy as np\nnp.savez(p, a=1)\nopen(p, 'w')\nopen(p)\n"
+        "os.replace(a, b)\n'x'.replace('a', 'b')\np.write_text('x')\njson.dump(d, fh)\n"
+    )
+    assert [w.split(":")[0] for w in _writes(tree)] == [
+        "savez", "open", "replace", "write_text", "dump"
+    ]  # fmt: skip
+    assert _writes(ast.parse((PACKAGE / "agent" / "rundir_write.py").read_text()))
+    assert {"settings.json", "metrics.jsonl", "checkpoint", "episodes", "snapshots"} <= (
+        _run_dir_names()
+    )
+
+
+def test_only_the_run_directory_modules_write_files_in_the_agent():
+    """Every write of a run directory goes through ``agent/rundir_write.py`` (the lock file
+    through ``agent/rundir.py``): no other agent module writes a file."""
+    offenders = {}
+    for module, path in _agent_modules().items():
+        if module in RUN_DIR_MODULES or module in OWN_FILES:
+            continue
+        writes = _writes(ast.parse(path.read_text()))
+        if writes:
+            offenders[module] = writes
+    assert offenders == {}
+
+
+def test_no_module_but_the_layout_names_a_run_directory_file():
+    """Paths into a run directory are built from ``moderl_ocp.runfiles``' names: no agent or
+    plotting module joins a literal run-directory file name (``DIR / "settings.json"``) or
+    spells an episode's file (``f"ep_{i:03d}"``)."""
+    names = _run_dir_names()
+    offenders = []
+    paths = [*(PACKAGE / "agent").glob("*.py"), *(PACKAGE / "plotting").glob("*.py")]
+    for path in sorted(paths):
+        for node in ast.walk(ast.parse(path.read_text())):
+            literal = None
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
+                right = node.right
+                if isinstance(right, ast.Constant) and right.value in names:
+                    literal = right.value
+            elif isinstance(node, ast.JoinedStr) and node.values:
+                first = node.values[0]
+                if isinstance(first, ast.Constant) and str(first.value).startswith("ep_"):
+                    literal = "ep_…"
+            if literal is not None:
+                offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno}: {literal!r}")
+    assert offenders == []

@@ -197,7 +197,8 @@ def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
 
 def _point_mass_checkpoint(tmp_path):
     """A tiny 4-state model trained on the point mass's D0, written as a run checkpoint."""
-    from moderl_ocp.agent.retrain import retrain, write_checkpoint
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.agent.rundir_write import write_checkpoint
     from moderl_ocp.envs import collect_initial_dataset
     from moderl_ocp.envs.scenario_file import point_mass_spec
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from moderl_ocp.agent.presets import DEFAULT_PRESET
 from moderl_ocp.agent.risk import violation_allowance
 from moderl_ocp.agent.settings import AgentSettings
+from moderl_ocp.runfiles import FIGURES_DIR
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +122,7 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
             f"stopped exploring at episode {held['episode']} and held at the start from then on "
             f"({summary['held_episodes']} episodes): {held['hold_reason']}"
         )
-    print(f"figures in {run.run_dir / 'figures'}:")  # noqa: T201
+    print(f"figures in {run.run_dir / FIGURES_DIR}:")  # noqa: T201
     for p in figures:
         if p.suffix == ".png":
             print(f"  {p.name}: {_FIGURES.get(p.stem, '')}")  # noqa: T201

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from moderl_ocp.agent.checkpoint import to_jsonable
 from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
+from moderl_ocp.agent.rundir_write import to_jsonable
 from moderl_ocp.envs import Scenario, Task, Transitions
 
 log = logging.getLogger(__name__)

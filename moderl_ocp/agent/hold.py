@@ -8,12 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from moderl_ocp.agent.checkpoint import atomic_write_npz
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.guards import HoldPolicy, held_plan
 from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.risk import EpisodeLevels, inferred_violation
+from moderl_ocp.agent.rundir_write import write_episode
 
 log = logging.getLogger(__name__)
 
@@ -48,9 +48,8 @@ def held_episode(
         risk_budget=None, held=True, lost_footing=lost, fallback_steps=0, hold_reason=reason,
     )  # fmt: skip
     ds = len(sc.start)
-    atomic_write_npz(
-        run.run_dir / "episodes" / f"ep_{i:03d}.npz",
-        actions=executed["actions"], pred_means=np.zeros((0, ds)),
+    write_episode(
+        run.run_dir, i, actions=executed["actions"], pred_means=np.zeros((0, ds)),
         pred_covs=np.zeros((0, ds, ds)), pred_mode_probs=np.zeros(0),
         states=executed["states"], executed_actions=executed["actions"],
         modes=executed["modes"], **executed["mpc"],

@@ -5,7 +5,8 @@ snapshot it → solve the strategy's problem from s0, warm-started from the last
 execute the plan in the environment (open loop, or with MPC) → append the transitions →
 checkpoint everything and append one line to ``metrics.jsonl``.
 
-The run directory's layout is in :mod:`moderl_ocp.agent.rundir`.
+The run directory's layout is in :mod:`moderl_ocp.runfiles`; the loop writes it through
+:mod:`moderl_ocp.agent.rundir_write`.
 """
 
 from __future__ import annotations
@@ -18,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from moderl_ocp.agent import rundir
-from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
+from moderl_ocp.agent import rundir_write as write
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
 from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
-from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
+from moderl_ocp.agent.retrain import restore_optimizer, retrain
 from moderl_ocp.agent.risk import (
     EpisodeLevels,
     calibration_step,
@@ -31,6 +32,7 @@ from moderl_ocp.agent.risk import (
     exploit_levels,
     inferred_violation,
 )
+from moderl_ocp.agent.rundir_write import to_jsonable
 from moderl_ocp.agent.runstate import RunState as _State
 from moderl_ocp.agent.runstate import note_agent_success
 from moderl_ocp.agent.settings import AgentSettings
@@ -127,8 +129,7 @@ class ModeRLRun:
             run = cls(settings, run_dir, env=env, task=task)
             check_start(run.env, run.task, settings.seed)
             run._lock = lock
-            run.run_dir.mkdir(parents=True, exist_ok=True)
-            atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
+            write.write_settings(run.run_dir, settings.to_dict())
             save_system(run.run_dir, system=run._system())
             run.env.reset(seed=settings.seed)
             d0 = collect_initial_dataset(
@@ -140,10 +141,7 @@ class ModeRLRun:
                 task=run._user_task(),
             )
             run.data = d0
-            d0.save(run.run_dir / "d0.npz")
-            atomic_write_json(
-                run.run_dir / "d0_rng.json", to_jsonable(run.env.np_random.bit_generator.state)
-            )
+            write.write_d0(run.run_dir, d0, run.env.np_random.bit_generator.state)
             run.state = _State(
                 completed_episodes=0,
                 metrics=[],
@@ -173,7 +171,7 @@ class ModeRLRun:
                 ``scenario.json``).
         """
         run_dir = Path(run_dir)
-        settings_path = run_dir / "settings.json"
+        settings_path = run_dir / rundir.SETTINGS_FILE
         lock = rundir.lock_existing_run(run_dir)  # every file below is verified when read
         saved, settings = resumed_settings(settings_path, overrides, episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
@@ -182,16 +180,16 @@ class ModeRLRun:
         check_resume_env(run_dir, settings.scenario, env)
         task = saved_task(run_dir) if custom else None
         if custom and task is None:
-            raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no task.json")
+            raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no {rundir.TASK_FILE}")
         spec = None if custom else saved_spec(run_dir)  # None: an older run, by name
         run = cls(settings, run_dir, env=env, task=task, spec=spec)
         run._lock = lock
         if ckpt is None:
             # killed before the first episode finished: start over from D0 and its RNG state
-            d0_path, rng_path = run_dir / "d0.npz", run_dir / "d0_rng.json"
+            d0_path, rng_path = run_dir / rundir.D0_FILE, run_dir / rundir.D0_RNG_FILE
             if not d0_path.exists() or not rng_path.exists():
                 raise FileNotFoundError(
-                    f"{run_dir} has neither a checkpoint nor d0.npz/d0_rng.json"
+                    f"{run_dir} has neither a checkpoint nor {d0_path.name}/{rng_path.name}"
                 )
             run.data = rundir.read_transitions(d0_path)
             run.env.reset(seed=settings.seed)
@@ -199,18 +197,18 @@ class ModeRLRun:
             run.env.np_random.bit_generator.state = env_rng
             run.state = _State(0, [], None, env_rng, 0, run.task.desired_mode)
             if settings != saved:  # only once every file has been read and verified
-                atomic_write_json(settings_path, settings.to_dict())
+                write.write_settings(run_dir, settings.to_dict())
             return run
-        raw = rundir.check_state(rundir.read_json(ckpt / "state.json"), ckpt / "state.json")
-        run.state = _State(**raw)
-        run.data = rundir.read_transitions(ckpt / "data.npz")
-        run.model = rundir.load_model(ckpt / "model")
-        run._restore_optimizer(ckpt)
+        state_path = ckpt / rundir.STATE_FILE
+        run.state = _State(**rundir.check_state(rundir.read_json(state_path), state_path))
+        run.data = rundir.read_transitions(ckpt / rundir.DATA_FILE)
+        run.model = rundir.load_model(ckpt / rundir.MODEL_DIR)
+        restore_optimizer(run.model, ckpt, settings)
         run.env.reset(seed=settings.seed)
         run.env.np_random.bit_generator.state = run.state.env_rng
         if settings != saved:  # only once every file has been read and verified
-            atomic_write_json(settings_path, settings.to_dict())
-        run._write_metrics()  # drop lines of an episode that did not complete
+            write.write_settings(run_dir, settings.to_dict())
+        write.write_metrics(run_dir, run.state.metrics)  # drop an unfinished episode's line
         log.info("resumed %s after episode %d", run_dir, run.state.completed_episodes - 1)
         return run
 
@@ -298,10 +296,10 @@ class ModeRLRun:
             lost_footing=bool(getattr(policy, "lost_footing", False)),
             fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
         )  # fmt: skip
-        atomic_write_npz(
-            self.run_dir / "episodes" / f"ep_{i:03d}.npz",
-            actions=plan.result.actions, pred_means=plan.result.means, pred_covs=plan.result.covariances,
-            pred_mode_probs=plan.result.mode_probs, states=executed["states"],
+        r = plan.result
+        write.write_episode(
+            self.run_dir, i, actions=r.actions, pred_means=r.means, pred_covs=r.covariances,
+            pred_mode_probs=r.mode_probs, states=executed["states"],
             executed_actions=executed["actions"], modes=executed["modes"], **executed["mpc"],
         )  # fmt: skip
         self._record(metrics, plan, inferred, lv.target_delta)
@@ -361,24 +359,21 @@ class ModeRLRun:
         )  # fmt: skip
         return seconds, status
 
-    def _restore_optimizer(self, ckpt: Path) -> None:
-        restore_optimizer(self.model, ckpt, self.settings)
-
     def _snapshot(self, episode: int):
-        from moderl_ocp.export import save_snapshot, snapshot
+        from moderl_ocp.export import snapshot
 
         names = getattr(self.task, "state_names", None)
         meta = None
         if self.spec is None or self.spec.system != "quadcopter":  # name the state entries
             meta = {"state": [{"name": n, "unit": None} for n in names]} if names else None
         snap = snapshot(self.model, scenario=self.task, data=self.data, metadata=meta)
-        save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
+        write.write_snapshot(self.run_dir, episode, snap)
         return snap
 
     def _success_plan_inputs(self, lv: EpisodeLevels):
         """``exploit_model="success"``: the model snapshot, planned actions and levels (β,
         δ, margin, budget) of the episode :func:`note_agent_success` chose: its problem."""
-        from moderl_ocp.runfiles import read_snapshot
+        from moderl_ocp.runfiles import read_snapshot, snapshot_dir
 
         k = self.state.agent_success_episode
         m = self.state.metrics[k]
@@ -386,15 +381,12 @@ class ModeRLRun:
             lv, beta=float(m["beta"]), delta=float(m["delta"]),
             margin=float(m.get("mode_margin", lv.margin)), budget=m.get("risk_budget"),
         )  # fmt: skip
-        snap = read_snapshot(self.run_dir / "snapshots" / f"ep_{k:03d}")
+        snap = read_snapshot(snapshot_dir(self.run_dir, k))
         return snap, self.state.agent_success_actions, lv
 
     def _checkpoint(self) -> None:
-        write_checkpoint(self.run_dir, self.data, self.model, self.state.to_dict())
-        self._write_metrics()
-
-    def _write_metrics(self) -> None:
-        write_metrics(self.run_dir, self.state.metrics)
+        write.write_checkpoint(self.run_dir, self.data, self.model, self.state.to_dict())
+        write.write_metrics(self.run_dir, self.state.metrics)
 
 
 def _min_d0(settings: AgentSettings) -> int:

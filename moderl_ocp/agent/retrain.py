@@ -4,13 +4,11 @@ the gating's inducing inputs onto the visited states and continue training with 
 state (kept across the move: a fresh Adam's first steps, about the learning rate on every
 parameter, knocked trained 4-state models out of their optimum, so that the start state
 fell to Pr(k*) = 0.0004); a failed training falls back to the last checkpoint's model and
-Adam state."""
+Adam state. The checkpoint itself is written by :mod:`moderl_ocp.agent.rundir_write`."""
 
 from __future__ import annotations
 
-import json
 import logging
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -18,14 +16,10 @@ from typing import Any
 import numpy as np
 
 from moderl_ocp.agent import rundir
-from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
 from moderl_ocp.agent.settings import AgentSettings
-from moderl_ocp.atomic import atomic_write_text
+from moderl_ocp.runfiles import MODEL_DIR, OPTIMIZER_FILE
 
 log = logging.getLogger("moderl_ocp.agent.loop")
-
-#: The Adam state of the checkpoint's model (``dynamics.optimizer_state``).
-OPTIMIZER_FILE = "optimizer.npz"
 
 
 def new_model(settings: AgentSettings, data: Any, desired_mode: int | None = None) -> Any:
@@ -110,7 +104,7 @@ def retrain(
         if ckpt is not None:
             from moderl_ocp.dynamics import load
 
-            retry = load(ckpt / "model")
+            retry = load(ckpt / MODEL_DIR)
             restore_optimizer(retry, ckpt, settings)  # with its Adam state, not a fresh one
             model, status = _train_once(
                 retry, data, settings, episode, run_dir, desired_mode, reached_before,
@@ -122,7 +116,7 @@ def retrain(
             if q < START_BELIEF:
                 log.warning("episode %d: the retrained model still puts the start at Pr = "
                             "%.4f; keeping the previous model", episode, q)  # fmt: skip
-                model = load(ckpt / "model")
+                model = load(ckpt / MODEL_DIR)
                 restore_optimizer(model, ckpt, settings)
                 status = f"failed: the retrained model put the start at Pr = {q:.4f}"
     return model, time.perf_counter() - t0, status
@@ -157,28 +151,8 @@ def _train_once(
         status = f"failed: {type(err).__name__}: {err}"
         ckpt = rundir.checkpoint_dir(run_dir)
         if ckpt is not None:
-            model = load(ckpt / "model")
+            model = load(ckpt / MODEL_DIR)
             restore_optimizer(model, ckpt, settings)
         else:  # nothing trained yet: start again from an untrained model
             model = new_model(settings, data, desired_mode=desired_mode)
     return model, status
-
-
-def write_checkpoint(run_dir: Path, data: Any, model: Any, state: dict) -> None:
-    """The run's checkpoint (data, model, Adam state, loop state), swapped in at once."""
-    from moderl_ocp.dynamics import optimizer_state, save
-
-    tmp = run_dir / f".{rundir.CHECKPOINT}.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    data.save(tmp / "data.npz")
-    save(model, tmp / "model")
-    np.savez(tmp / OPTIMIZER_FILE, **optimizer_state(model))
-    atomic_write_json(tmp / "state.json", state)
-    replace_directory(tmp, run_dir / rundir.CHECKPOINT)
-
-
-def write_metrics(run_dir: Path, metrics: list[dict]) -> None:
-    """``metrics.jsonl``: one JSON object per completed episode, written atomically."""
-    atomic_write_text(run_dir / "metrics.jsonl", "".join(json.dumps(m) + "\n" for m in metrics))

@@ -1,4 +1,5 @@
-"""Run directories: which directories may become one, a lock per run, verified reads.
+"""Run directories: which directories may become one, a lock per run, verified reads
+(the layout is :mod:`moderl_ocp.runfiles`'s, the writes :mod:`moderl_ocp.agent.rundir_write`'s).
 
 * :func:`claim_new_run_dir` refuses a file, and a non-empty directory that is not a run
   directory (no ``settings.json`` of ours), before anything is written; a run start that
@@ -10,20 +11,6 @@
   integrity and keys: :mod:`moderl_ocp.runfiles`; here the checkpoint's ``state.json``
   fields and types) and name the file and what is wrong in a ``ValueError``; :func:`verified_checkpoint` refuses a run whose
   checkpoint is incomplete instead of silently restarting it.
-
-Run directory layout::
-
-    settings.json        the AgentSettings of the run
-    scenario.json        the run's system, task and world (a shipped name or a scenario
-                         file, resolved); or task.json, the task of a user env
-    metrics.jsonl        one JSON object per completed episode
-    checkpoint/          state.json (episode counter, schedules, RNG states, last plan,
-                         metrics), data.npz (D_{0:i}), model/ (dynamics parameters);
-                         swapped in atomically after every episode
-    episodes/ep_000.npz  the plan (actions, predicted means/covariances, mode probabilities)
-                         and the executed trajectory (states, true modes)
-    snapshots/ep_000/    the exported model used to plan that episode (numpy, no TF)
-    figures/             PNG and PDF figures (``moderl-ocp plot DIR``)
 """
 
 from __future__ import annotations
@@ -39,7 +26,17 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from moderl_ocp.runfiles import (  # the verified reads, re-exported
+from moderl_ocp.runfiles import (  # the layout and the verified reads, re-exported
+    CHECKPOINT,
+    D0_FILE,
+    D0_RNG_FILE,
+    DATA_FILE,
+    LOCK_FILE,
+    METRICS_FILE,
+    MODEL_DIR,
+    SETTINGS_FILE,
+    STATE_FILE,
+    TASK_FILE,
     DamagedRunError,
     load_verified,
     read_json,
@@ -50,17 +47,23 @@ from moderl_ocp.runfiles import (  # the verified reads, re-exported
     read_transitions,
 )
 
-LOCK_FILE = ".lock"
-SETTINGS_FILE = "settings.json"
-CHECKPOINT = "checkpoint"
 #: Files a complete checkpoint holds (``optimizer.npz`` is optional: older runs lack it).
-CHECKPOINT_FILES = ("state.json", "data.npz", "model/config.json", "model/params.npz")
+CHECKPOINT_FILES = (STATE_FILE, DATA_FILE, f"{MODEL_DIR}/config.json", f"{MODEL_DIR}/params.npz")
 
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "CHECKPOINT",
+    "D0_FILE",
+    "D0_RNG_FILE",
+    "DATA_FILE",
+    "LOCK_FILE",
+    "METRICS_FILE",
+    "MODEL_DIR",
+    "SETTINGS_FILE",
+    "STATE_FILE",
+    "TASK_FILE",
     "DamagedRunError",
     "RunInUseError",
     "RunLock",
@@ -222,7 +225,7 @@ MODEL_FIELDS = (
 
 def completed_episodes(checkpoint: Path) -> int:
     """The episodes a checkpoint has completed (its ``state.json``, checked first)."""
-    path = checkpoint / "state.json"
+    path = checkpoint / STATE_FILE
     return check_state(read_json(path), path)["completed_episodes"]
 
 
@@ -328,7 +331,7 @@ def checkpoint_dir(run_dir: str | os.PathLike) -> Path | None:
     run_dir = Path(run_dir)
     for name in (CHECKPOINT, f".{CHECKPOINT}.old"):
         d = run_dir / name
-        if (d / "state.json").exists():
+        if (d / STATE_FILE).exists():
             return d
     return None
 
@@ -345,7 +348,7 @@ def verified_checkpoint(run_dir: str | os.PathLike) -> Path | None:
     run_dir = Path(run_dir)
     main, old = run_dir / CHECKPOINT, run_dir / f".{CHECKPOINT}.old"
     for d in (main, old):
-        if (d / "state.json").exists():
+        if (d / STATE_FILE).exists():
             if d == old and main.exists():
                 break  # checkpoint/ exists but lacks state.json: damaged, reported below
             absent = [f for f in CHECKPOINT_FILES if not (d / f).is_file()]
@@ -358,12 +361,12 @@ def verified_checkpoint(run_dir: str | os.PathLike) -> Path | None:
     evidence = []
     if main.exists():
         evidence.append(f"{main}/ exists")
-    metrics = run_dir / "metrics.jsonl"
+    metrics = run_dir / METRICS_FILE
     if metrics.is_file() and metrics.read_text().strip():
         evidence.append(f"{metrics} records completed episodes")
     if evidence:
         raise DamagedRunError(
-            f"run {run_dir} has an incomplete checkpoint: {main / 'state.json'} is missing "
+            f"run {run_dir} has an incomplete checkpoint: {main / STATE_FILE} is missing "
             f"while {' and '.join(evidence)}; refusing to restart from D0 (that would rerun "
             "every episode): restore the checkpoint or start a new run"
         )

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.agent.sweep import run_cell, wilson_interval
+from moderl_ocp.runfiles import METRICS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ def run_suite(cells: Sequence[SuiteCell], num_cpus: int | None = None,
 
 def read_run_metrics(run_dir: Path) -> list[dict]:
     """The metrics of a run directory (empty if it has none yet)."""
-    path = Path(run_dir) / "metrics.jsonl"
+    path = Path(run_dir) / METRICS_FILE
     if not path.exists():
         return []
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]

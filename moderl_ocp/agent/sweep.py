@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from moderl_ocp.agent.settings import AgentSettings, missing_field_values
+from moderl_ocp.runfiles import SETTINGS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +49,7 @@ def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
     settings = AgentSettings.from_dict(settings_dict)
     run_dir_p = Path(run_dir)
     ckpt = checkpoint_dir(run_dir_p)
-    if (run_dir_p / "settings.json").exists() and ckpt is not None:
+    if (run_dir_p / SETTINGS_FILE).exists() and ckpt is not None:
         episodes = max(settings.episodes, completed_episodes(ckpt))  # never shortened
         run = ModeRLRun.resume(run_dir_p, episodes=episodes)
     else:
@@ -186,7 +187,7 @@ def _check_existing_cells(out: Path, cells: Sequence[AgentSettings]) -> None:
 
     ignored = {"episodes", "progress", "format_version"}
     for c in cells:
-        path = out / cell_name(c) / "settings.json"
+        path = out / cell_name(c) / SETTINGS_FILE
         if not path.exists():
             continue
         raw = json.loads(path.read_text())  # fields an older version did not write: its values

@@ -20,8 +20,6 @@ from moderl_ocp.envs import Scenario, ScenarioSpec, Task, resolve_scenario
 from moderl_ocp.envs.collect import check_box_env, task_of
 from moderl_ocp.runfiles import (  # noqa: F401  (re-exported: the run's system files)
     CUSTOM_SCENARIO,
-    SCENARIO_FILE,
-    TASK_FILE,
     run_task,
     saved_spec,
     saved_task,
@@ -101,12 +99,12 @@ def check_resume_env(run_dir: Path, scenario: str, env: Any) -> None:
 
 def save_system(run_dir: Path, system: RunSystem) -> None:
     """Record the system in the run directory (scenario.json or task.json)."""
-    from moderl_ocp.agent.checkpoint import atomic_write_json
+    from moderl_ocp.agent.rundir_write import write_scenario, write_task
 
     if system.spec is not None:
-        atomic_write_json(run_dir / SCENARIO_FILE, system.spec.to_dict())
+        write_scenario(run_dir, system.spec.to_dict())
     else:
-        atomic_write_json(run_dir / TASK_FILE, _task(system.task).to_dict())
+        write_task(run_dir, _task(system.task).to_dict())
 
 
 def _task(task: Any) -> Task:

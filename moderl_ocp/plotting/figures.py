@@ -91,7 +91,7 @@ def plot_episode_panels(
     metrics = read_metrics(run_dir)
     if not metrics:
         raise ValueError(f"{run_dir} has no completed episodes to plot")
-    settings = runfiles.read_json(run_dir / "settings.json")
+    settings = runfiles.read_json(run_dir / runfiles.SETTINGS_FILE)
     scenario, spec = run_task(run_dir, settings["scenario"])
     world = None if spec is None else spec.world
     n = len(metrics)
@@ -105,8 +105,8 @@ def plot_episode_panels(
     fig, axes = _subplots(1, len(episodes), figsize=(4.2 * len(episodes), 4.4), squeeze=False)
     cs = None
     for ax, ep in zip(axes[0], episodes, strict=True):
-        snap = runfiles.read_snapshot(run_dir / "snapshots" / f"ep_{ep:03d}")
-        data = runfiles.read_npz(run_dir / "episodes" / f"ep_{ep:03d}.npz")
+        snap = runfiles.read_snapshot(runfiles.snapshot_dir(run_dir, ep))
+        data = runfiles.read_npz(runfiles.episode_file(run_dir, ep))
         m = metrics[ep]
         # the per-step level: 1 − δ, or 1 − δ/T with risk="joint"
         delta_t = m["delta"] / scenario.horizon if settings.get("risk") == "joint" else m["delta"]
@@ -234,17 +234,17 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     if not run_dir.is_dir():
         what = "is not a directory" if run_dir.exists() else "does not exist"
         raise ValueError(f"run directory {run_dir} {what}: give a directory written by `run`")
-    out = run_dir / "figures"
+    out = run_dir / runfiles.FIGURES_DIR
     metrics = read_metrics(run_dir)
     written = save_figure(plot_episode_panels(run_dir, episodes), out / "fig2_episodes")
     fig_r, fig_v = plot_training_curves({run_dir.name: [metrics]})
     written += save_figure(fig_r, out / "fig5_returns")
     written += save_figure(fig_v, out / "fig8_violations")
-    settings = runfiles.read_json(run_dir / "settings.json")
+    settings = runfiles.read_json(run_dir / runfiles.SETTINGS_FILE)
     scenario, spec = run_task(run_dir, settings["scenario"])
     last = len(metrics) - 1
-    snap = runfiles.read_snapshot(run_dir / "snapshots" / f"ep_{last:03d}")
-    ckpt = run_dir / "checkpoint" / "data.npz"
+    snap = runfiles.read_snapshot(runfiles.snapshot_dir(run_dir, last))
+    ckpt = run_dir / runfiles.CHECKPOINT / runfiles.DATA_FILE
     states = runfiles.read_transitions(ckpt).states if ckpt.exists() else None
     written += save_figure(
         plot_entropy_maps(snap, scenario, states, None if spec is None else spec.world),
