@@ -45,7 +45,7 @@ def main() -> None:
         last = np.load(a.run / "episodes" / f"ep_{ep - 1:03d}.npz")["actions"]
         kw = {"beta": m["beta"], "delta": m["delta"], "margin": m["mode_margin"]}
         for name, guess in (("last plan", last), ("§5.1 warm start", None)):
-            p = planner.plan(snap, warm_start=guess, **kw)
+            p = planner.plan(snap, warm_start=guess, **kw).result
             dist = float(np.linalg.norm(p.means[-1] - target))
             out.write(f"| {ep} | {name} | {dist:.2f} | {p.objective:.1f} | "
                       f"{float(p.mode_probs.min()):.3f} | {p.status} |\n")  # fmt: skip
