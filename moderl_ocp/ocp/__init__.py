@@ -18,6 +18,7 @@ from moderl_ocp.ocp.problem import (
     STRATEGIES,
     OCPProblem,
     constraint_level,
+    recovery_levels,
 )
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.rti import RTISettings
@@ -37,4 +38,5 @@ __all__ = [
     "TrajectoryOptimizer",
     "constraint_level",
     "load_model",
+    "recovery_levels",
 ]
