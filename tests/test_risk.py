@@ -331,9 +331,9 @@ def test_exploit_plans_from_both_starts_keep_the_better_one():
     planner = Planner(paper_scenario(), AgentSettings.from_preset("paper"))
     poor = np.random.default_rng(0).uniform(-3.0, 3.0, size=(15, 2))  # a poor last plan
     kw = {"beta": 10.0, "delta": 0.3}
-    from_last = planner.plan(snap, warm_start=poor, **kw)
-    fresh = planner.plan(snap, **kw)
-    both = planner.plan(snap, warm_start=poor, both_starts=True, **kw)
+    from_last = planner.plan(snap, warm_start=poor, **kw).result
+    fresh = planner.plan(snap, **kw).result
+    both = planner.plan(snap, warm_start=poor, both_starts=True, **kw).result
     assert from_last.success and fresh.success and both.success
     assert from_last.warm_start == "given" and both.warm_start == fresh.warm_start != "given"
     assert fresh.objective < from_last.objective - 10.0  # two different local optima
