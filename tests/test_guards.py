@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
@@ -10,6 +11,7 @@ import pytest
 
 from moderl_ocp.agent.guards import (
     GuardedPolicy,
+    held_plan,
     hold_reason,
     violation_allowance,
 )
@@ -63,10 +65,12 @@ class _FakeMPC:
 
 def _plan(actions, success=True, violation=0.0) -> Plan:
     n = len(actions)
-    return Plan(actions=np.asarray(actions, float), means=np.zeros((n + 1, 2)),
-                covariances=np.zeros((n + 1, 2, 2)), mode_probs=np.ones(n + 1), status="",
-                success=success, usable=success, iterations=1, entropy=0.0,
-                max_violation=violation)  # fmt: skip
+    result = dataclasses.replace(
+        held_plan(n, 2, "").result, actions=np.asarray(actions, float),
+        means=np.zeros((n + 1, 2)), covariances=np.zeros((n + 1, 2, 2)),
+        mode_probs=np.ones(n + 1), success=success, iterations=1, max_violation=violation,
+    )  # fmt: skip
+    return Plan(result=result, usable=success)
 
 
 def test_guarded_policy_falls_back_on_the_last_feasible_plan_then_the_hover():
@@ -113,18 +117,18 @@ def test_a_spent_budget_holds_at_the_start(tmp_path, capsys):
     assert "the violation budget allows no episode that leaves the desired mode" in out
     assert "stopped exploring at episode 0 and held at the start from then on (2 episodes)" in out
     metrics = _lines(tmp_path / "r" / "metrics.jsonl")
-    run = SimpleNamespace(scenario=paper_scenario())
+    run = SimpleNamespace(task=paper_scenario())
     assert [m["held"] for m in metrics] == [True, True]
     assert metrics[0]["train_status"] == "ok" and metrics[1]["train_status"] == "skipped (held)"
     assert all(m["solver_status"] == "held" and not m["violated"] for m in metrics)
     assert "violation budget is spent" in metrics[0]["hold_reason"]
-    start = np.array(run.scenario.start)
+    start = np.array(run.task.start)
     for i in range(2):
         states = np.load(tmp_path / "r" / "episodes" / f"ep_{i:03d}.npz")["states"]
-        assert len(states) == run.scenario.horizon + 1
+        assert len(states) == run.task.horizon + 1
         # the step back to the start: a zero action drifts 0.4 per step on the paper task
         # (6 over the episode); the hold stays within half of S0's half-width all along
-        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.scenario.initial_width
+        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.task.initial_width
     assert metrics[1]["dataset_size"] == metrics[0]["dataset_size"]  # no data added
     assert any(p.name == "fig2_episodes.png" for p in plot_run(tmp_path / "r"))
 
@@ -167,7 +171,7 @@ def test_the_planner_refuses_a_start_below_the_level_only_when_asked(monkeypatch
     snap = synthetic_snapshot(num_inducing=20, num_gating_inducing=30)
     assert planner.plan(snap, beta=0.0, delta=0.3, refuse_unsafe_start=True) is None
     plan = planner.plan(snap, beta=0.0, delta=0.3)
-    assert plan is not None and np.all(np.isfinite(plan.actions))
+    assert plan is not None and np.all(np.isfinite(plan.result.actions))
 
 
 def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
@@ -193,7 +197,8 @@ def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
 
 def _point_mass_checkpoint(tmp_path):
     """A tiny 4-state model trained on the point mass's D0, written as a run checkpoint."""
-    from moderl_ocp.agent.retrain import retrain, write_checkpoint
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.agent.rundir_write import write_checkpoint
     from moderl_ocp.envs import collect_initial_dataset
     from moderl_ocp.envs.scenario_file import point_mass_spec
 
@@ -316,7 +321,7 @@ def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(mo
             p = _plan(np.zeros((sc.horizon, 2)), success, violation)
             means = np.zeros((sc.horizon + 1, 2))
             means[-1] = final
-            return Plan(**{**p.__dict__, "means": means})
+            return dataclasses.replace(p, result=dataclasses.replace(p.result, means=means))
 
         return plan
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
+from moderl_ocp.agent.guards import held_plan
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import POINT_MASS_ID, Task, point_mass_task, point_mass_world
@@ -45,7 +46,7 @@ def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
         ModeRLRun.resume(run_dir, episodes=2)  # the user env must be handed back
     env = gym.make(POINT_MASS_ID, task=task)
     again = ModeRLRun.resume(run_dir, episodes=2, overrides=["use_mpc=true"], env=env)
-    assert again.scenario == task  # read back from task.json
+    assert again.task == task  # read back from task.json
     np.testing.assert_array_equal(again.data.states, ckpt_data.states)
     assert again.env.np_random.bit_generator.state == rng
     metrics = again.run()
@@ -99,11 +100,11 @@ def test_an_env_without_modes_gives_no_violation_metrics():
     env = _NoModes(gym.make(POINT_MASS_ID, task=task))
     env.reset(seed=0)
     actions = np.tile([[3.0, 1.0]], (task.horizon, 1))  # beyond the box: clipped to 2
-    plan = Plan(
-        actions=actions, means=np.zeros((9, 4)), covariances=np.zeros((9, 4, 4)),
-        mode_probs=np.ones(9), status="x", success=True, usable=True, iterations=1,
-        entropy=0.0, max_violation=0.0,
+    result = dataclasses.replace(
+        held_plan(task.horizon, 2, "x").result, actions=actions, means=np.zeros((9, 4)),
+        covariances=np.zeros((9, 4, 4)), mode_probs=np.ones(9), success=True,
     )  # fmt: skip
+    plan = Plan(result=result, usable=True)
     ex = execute_episode(env, task, plan)
     assert ex["transitions"].modes is None
     np.testing.assert_array_equal(ex["actions"], np.tile([[2.0, 1.0]], (task.horizon, 1)))
@@ -128,14 +129,17 @@ def test_a_run_from_a_scenario_file_keeps_its_own_copy(tmp_path):
     settings = TINY.replace(scenario=str(path))
     run = ModeRLRun.start(settings, tmp_path / "run")
     run.close()
-    assert run.spec.world == world and run.scenario == task
+    assert run.spec.world == world and run.task == task
+    assert run.scenario is run.task  # the old name, read-only
+    with pytest.raises(AttributeError):
+        run.scenario = task
     d0 = run.data
     assert np.all(np.abs(d0.states - task.start) < task.initial_width)
     # the hidden modes D0 recorded are the file world's (the box is next to s0)
     np.testing.assert_array_equal(d0.modes, world.modes_at(d0.states))
     path.unlink()
     again = ModeRLRun.resume(tmp_path / "run")
-    assert again.spec.world == world and again.scenario == task
+    assert again.spec.world == world and again.task == task
     np.testing.assert_array_equal(again.data.states, d0.states)
     again.close()
     with pytest.raises(ValueError, match="only for runs started with a user env"):

@@ -9,55 +9,37 @@ from dataclasses import dataclass
 import numpy as np
 
 from moderl_ocp.agent.settings import AgentSettings
-from moderl_ocp.envs import Scenario
+from moderl_ocp.envs import Scenario, Task
+from moderl_ocp.ocp.result import OCPResult
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class Plan:
-    """What the agent executes and records for one episode.
+    """What the agent executes and records for one episode: the solver's record and what
+    the agent adds to it.
 
     Attributes:
-        actions: (T, Du) open-loop actions.
-        means: (T+1, Ds) predicted state means under the desired mode's GP.
-        covariances: (T+1, Ds, Ds) predicted state covariances.
-        mode_probs: (T+1,) predicted Pr(α_t = k*).
-        status: solver status text.
-        success: the solver reported success.
+        result: the kept solve's :class:`~moderl_ocp.ocp.OCPResult` (actions, predicted
+            means, covariances and mode probabilities, status, success, iterations,
+            entropy, violation, summed risk, objective, warm start); a held episode's is a
+            record of no solve (:func:`~moderl_ocp.agent.guards.held_plan`).
         usable: the solve succeeded, so the plan becomes the next episode's warm start.
-        iterations: solver iterations.
-        entropy: the strategy's exploration term at the plan.
-        max_violation: the largest violation of the mode constraint / bounds.
-        summed_risk: Σ_{t≥1} (1 − Pr(α_t = k*)) of the plan under the model.
-        objective: the solver's objective at the plan (cost − β · entropy).
-        warm_start: where the kept solve started (``OCPResult.warm_start``: ``given`` for
-            the last plan, else the §5.1 warm start's source).
         target: the state the plan steered to when it was not the task's target (the
             frontier point of ``explore_target="frontier"``), else None.
     """
 
-    actions: np.ndarray
-    means: np.ndarray
-    covariances: np.ndarray
-    mode_probs: np.ndarray
-    status: str
-    success: bool
+    result: OCPResult
     usable: bool
-    iterations: int
-    entropy: float
-    max_violation: float
-    summed_risk: float = float("nan")
-    warm_start: str = ""
-    objective: float = float("nan")
     target: tuple[float, ...] | None = None
 
 
 class Planner:
     """Solves one episode's problem per :class:`AgentSettings` (strategy, δ, β, variant)."""
 
-    def __init__(self, scenario: Scenario, settings: AgentSettings) -> None:
-        self.scenario = scenario
+    def __init__(self, task: Task | Scenario, settings: AgentSettings) -> None:
+        self.task = task
         self.settings = settings
         self._last: tuple[object, object] | None = None  # (snapshot, its optimizer)
 
@@ -71,7 +53,7 @@ class Planner:
             state_margin=self.settings.state_margin, state_backoff=self.settings.state_backoff,
             terminal_delta=self.settings.terminal_delta, mode_margin=margin,
         )  # fmt: skip
-        return OCPProblem.from_scenario(self.scenario, **{**kw, **changes})
+        return OCPProblem.from_task(self.task, **{**kw, **changes})
 
     def _optimizer(
         self, snapshot, beta: float, delta: float, margin: float | None = None,
@@ -173,15 +155,7 @@ class Planner:
                 "keeping the previous plan as the next warm start", result.status,
                 result.max_violation,
             )  # fmt: skip
-        return Plan(
-            actions=np.array(result.actions), means=np.array(result.means),
-            covariances=np.array(result.covariances), mode_probs=np.array(result.mode_probs),
-            status=str(result.status), success=bool(result.success), usable=usable,
-            iterations=int(result.iterations), entropy=float(result.entropy),
-            max_violation=float(result.max_violation), summed_risk=float(result.summed_risk),
-            warm_start=str(result.warm_start), objective=float(result.objective),
-            target=target,
-        )  # fmt: skip
+        return Plan(result=result, usable=usable, target=target)
 
     def reachable_plan(self, snapshot, levels, warm_start=None) -> Plan | None:
         """``exploit_when_reachable``: the plan at the exploit ``levels`` (an
@@ -193,9 +167,9 @@ class Planner:
             risk_budget=levels.budget, margin=levels.margin,
             refuse_unsafe_start=self.settings.footing_guard,
         )  # fmt: skip
-        if plan is None or not plan.success or plan.max_violation > 1e-4:
+        if plan is None or not plan.result.success or plan.result.max_violation > 1e-4:
             return None
-        miss = float(np.linalg.norm(plan.means[-1] - np.asarray(self.scenario.target)))
+        miss = float(np.linalg.norm(plan.result.means[-1] - np.asarray(self.task.target)))
         if miss > self.settings.solved_distance:
             return None
         log.info("a plan at the exploit level reaches the target (%.3f): exploiting", miss)
@@ -204,23 +178,24 @@ class Planner:
     @staticmethod
     def _recovery_level(opt, delta: float) -> np.ndarray | None:
         """None, or the lowered per-step levels when the retrained model already puts the
-        start state below the episode's level (the MPC's recovery, for the open-loop plan):
-        Pr(α = k* | s0) − 10⁻³ at every step, so that the episode is planned, not aborted."""
-        from moderl_ocp.ocp.problem import constraint_level
+        start state below the episode's level (the MPC's recovery, for the open-loop plan:
+        :func:`~moderl_ocp.ocp.problem.recovery_levels`), so that the episode is planned,
+        not aborted."""
+        from moderl_ocp.ocp.problem import constraint_level, recovery_levels
 
         prob = opt.problem
         if not prob.constrained:
             return None
         full = constraint_level(delta, prob.horizon, prob.risk)
         p0 = opt.start_probability(prob.start)
-        if p0 >= full:
-            return None
-        log.warning(
-            "the retrained model puts the start state at Pr(mode %d) = %.3f, below the level "
-            "%.3f: this episode is planned at %.3f (the MPC's recovery)",
-            prob.desired_mode, p0, full, max(p0 - 1e-3, 0.0),
-        )  # fmt: skip
-        return np.full(prob.horizon, max(p0 - 1e-3, 0.0))
+        level = recovery_levels(full, p0, prob.horizon)
+        if level is not None:
+            log.warning(
+                "the retrained model puts the start state at Pr(mode %d) = %.3f, below the "
+                "level %.3f: this episode is planned at %.3f (the MPC's recovery)",
+                prob.desired_mode, p0, full, level[0],
+            )  # fmt: skip
+        return level
 
     def mpc_policy(
         self,
@@ -242,9 +217,9 @@ class Planner:
             opt = self._optimizer(snapshot, beta, delta, margin)
         settings = MPCSettings(
             horizon_mode=self.settings.mpc_horizon,
-            episode_length=self.scenario.horizon,
+            episode_length=self.task.horizon,
             scheme=self.settings.mpc_scheme,
         )
         mpc = MPC(opt, settings=settings)
-        mpc.reset(plan.actions if plan.usable else None, risk_budget=risk_budget)
+        mpc.reset(plan.result.actions if plan.usable else None, risk_budget=risk_budget)
         return mpc
