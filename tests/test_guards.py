@@ -359,3 +359,89 @@ def test_a_success_that_fails_when_repeated_is_dropped():
     held = {**ep, "episode": 9, "reached_target": False, "held": True}
     note_agent_success(state, held, np.zeros((2, 2)), inferred=True)
     assert state.agent_success_episode == 8  # a held episode is no repeat
+
+
+def _reaching_plan(final, horizon: int, success: bool = True) -> Plan:
+    p = _plan(np.zeros((horizon, 2)), success)
+    means = np.zeros((horizon + 1, 2))
+    means[-1] = final
+    return dataclasses.replace(p, result=dataclasses.replace(p.result, means=means))
+
+
+def test_an_exploit_plan_that_falls_short_solves_the_exploring_success_greedily(monkeypatch):
+    """In the exploit phase, when the exploit level's plan stops short of the target, the
+    episode solves its exploring success's problem (that episode's model, δ and margin, its
+    plan as the warm start) with β = 0, and executes it only when it reaches the target."""
+    from moderl_ocp.agent.plan_choice import choose_plan
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.agent.risk import EpisodeLevels, exploit_levels
+    from moderl_ocp.envs import paper_scenario
+
+    sc = paper_scenario()
+    s = AgentSettings()
+    planner = Planner(sc, s)
+    far, near = np.array(sc.target) - [0.0, 3.3], np.array(sc.target) + [0.1, 0.0]
+    answers, calls = {}, []
+
+    def plan(snapshot, **kw):
+        calls.append((snapshot, kw))
+        return _reaching_plan(answers[snapshot], sc.horizon)
+
+    monkeypatch.setattr(planner, "plan", plan)
+    lv = exploit_levels(s, 9, sc.horizon)
+    explored = EpisodeLevels(False, beta=9.8, target_delta=0.3, delta=0.3, margin=0.2, budget=None)
+    success_actions = np.ones((sc.horizon, 2))
+
+    def inputs():
+        return "success snapshot", success_actions, explored
+
+    answers.update({"latest": far, "success snapshot": near})
+    chosen, levels, fell_back = choose_plan(
+        planner, "latest", lv, None, episode=9, repeat=False, explore_success=inputs
+    )
+    assert fell_back and levels.exploit and (levels.beta, levels.delta) == (0.0, 0.3)
+    assert np.allclose(chosen.result.means[-1], near)
+    snapshot, kw = calls[-1]
+    assert snapshot == "success snapshot" and kw["warm_start"] is success_actions
+    assert (kw["beta"], kw["delta"], kw["margin"]) == (0.0, 0.3, 0.2)
+
+    answers["success snapshot"] = far  # it falls short as well: the exploit plan stays
+    chosen, levels, fell_back = choose_plan(
+        planner, "latest", lv, None, episode=9, repeat=False, explore_success=inputs
+    )
+    assert not fell_back and levels is lv and np.allclose(chosen.result.means[-1], far)
+
+    answers["success snapshot"] = near
+    for repeat, levels_in in ((True, lv), (False, explored)):  # a repeat; an exploring episode
+        calls.clear()
+        chosen, levels, fell_back = choose_plan(
+            planner, "latest", levels_in, None, episode=9, repeat=repeat,
+            explore_success=inputs,
+        )  # fmt: skip
+        assert not fell_back and "success snapshot" not in [c[0] for c in calls]
+
+    answers["latest"] = near  # an exploit plan that reaches needs no fallback
+    calls.clear()
+    _, levels, fell_back = choose_plan(
+        planner, "latest", lv, None, episode=9, repeat=False, explore_success=inputs
+    )
+    assert not fell_back and levels is lv and len(calls) == 1
+
+
+def test_the_first_exploring_success_is_kept_and_dropped_when_its_repeat_violates():
+    from moderl_ocp.agent.runstate import RunState, note_agent_success
+
+    state = RunState(0, [], None, {}, 0, 0)
+    explore = {"episode": 0, "reached_target": True, "exploit": False}
+    note_agent_success(state, explore, np.ones((2, 2)), inferred=False)
+    assert state.explore_success_episode == 0 and state.agent_success_episode is None
+    note_agent_success(state, {**explore, "episode": 3}, np.zeros((2, 2)), inferred=False)
+    assert state.explore_success_episode == 0  # the first one is kept
+    assert state.explore_success_actions == np.ones((2, 2)).tolist()
+    fell = {"episode": 4, "reached_target": True, "exploit": True, "repeats_explore_success": True}
+    note_agent_success(state, fell, np.zeros((2, 2)), inferred=False)
+    assert state.explore_success_episode == 0 and state.agent_success_episode == 4
+    note_agent_success(state, {**fell, "episode": 5}, np.zeros((2, 2)), inferred=True)
+    assert state.explore_success_episode is None and state.explore_success_actions is None
+    note_agent_success(state, {**explore, "episode": 6}, np.ones((2, 2)), inferred=True)
+    assert state.explore_success_episode is None  # a violating arrival is no success
