@@ -46,7 +46,6 @@ def held_episode(
     metrics.update(
         inferred_violation=inferred, exploit=lv.exploit, mode_margin=lv.margin,
         risk_budget=None, held=True, lost_footing=lost, fallback_steps=0, hold_reason=reason,
-        repeats_explore_success=False,
     )  # fmt: skip
     ds = len(sc.start)
     write_episode(

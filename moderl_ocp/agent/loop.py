@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +23,13 @@ from moderl_ocp.agent import rundir_write as write
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
 from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
-from moderl_ocp.agent.plan_choice import choose_plan
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain
 from moderl_ocp.agent.risk import (
     EpisodeLevels,
     calibration_step,
     episode_levels,
+    exploit_levels,
     inferred_violation,
 )
 from moderl_ocp.agent.rundir_write import to_jsonable
@@ -259,14 +258,17 @@ class ModeRLRun:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         guard = self.settings.footing_guard
         t0 = time.perf_counter()
-        explore_success = None  # exploit_model="success" keeps the first exploring success
-        if self.settings.exploit_model == "success" and self.state.explored_success:
-            explore_success = partial(self._success_plan_inputs, lv, explored=True)
-        plan, lv, fell_back = choose_plan(
-            self.planner, snap, lv, warm_start, episode=i, repeat=repeat,
-            explore_success=explore_success,
-        )  # fmt: skip
+        plan = None
+        if self.settings.exploit_when_reachable and not lv.exploit:  # exploit if it can
+            lx = exploit_levels(self.settings, i, self.task.horizon)
+            plan = self.planner.reachable_plan(snap, lx, warm_start)
+            lv = lv if plan is None else lx
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
+        if plan is None:
+            both = self.settings.plans_both_starts(lv.exploit, repeat)
+            plan = self.planner.plan(
+                snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
+            )
         solve_time = time.perf_counter() - t0
         if plan is None or (guard and not self.settings.use_mpc and not plan.usable):
             why = "the retrained model puts the start outside the desired mode's level"
@@ -293,7 +295,6 @@ class ModeRLRun:
             risk_budget=None if lv.budget is None else float(lv.budget), held=False,
             lost_footing=bool(getattr(policy, "lost_footing", False)),
             fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
-            repeats_explore_success=fell_back,
         )  # fmt: skip
         r = plan.result
         write.write_episode(
@@ -369,21 +370,19 @@ class ModeRLRun:
         write.write_snapshot(self.run_dir, episode, snap)
         return snap
 
-    def _success_plan_inputs(self, lv: EpisodeLevels, explored: bool = False):
+    def _success_plan_inputs(self, lv: EpisodeLevels):
         """``exploit_model="success"``: the model snapshot, planned actions and levels (β,
-        δ, margin, budget) of the episode :func:`note_agent_success` chose (its exploring
-        success with ``explored``): its problem."""
+        δ, margin, budget) of the episode :func:`note_agent_success` chose: its problem."""
         from moderl_ocp.runfiles import read_snapshot, snapshot_dir
 
-        st = self.state
-        k = st.explore_success_episode if explored else st.agent_success_episode
+        k = self.state.agent_success_episode
         m = self.state.metrics[k]
         lv = replace(
             lv, beta=float(m["beta"]), delta=float(m["delta"]),
             margin=float(m.get("mode_margin", lv.margin)), budget=m.get("risk_budget"),
         )  # fmt: skip
         snap = read_snapshot(snapshot_dir(self.run_dir, k))
-        return snap, st.explore_success_actions if explored else st.agent_success_actions, lv
+        return snap, self.state.agent_success_actions, lv
 
     def _checkpoint(self) -> None:
         write.write_checkpoint(self.run_dir, self.data, self.model, self.state.to_dict())

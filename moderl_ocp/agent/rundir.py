@@ -281,8 +281,6 @@ _OPTIONAL_STATE_FIELDS: dict[str, tuple[type, ...]] = {
     "first_success": (int, type(None)),
     "agent_success_episode": (int, type(None)),
     "agent_success_actions": (list, type(None)),
-    "explore_success_episode": (int, type(None)),
-    "explore_success_actions": (list, type(None)),
 }
 
 

@@ -23,13 +23,6 @@ class RunState:
     first_success: int | None = None
     agent_success_episode: int | None = None  # the exploit_model="success" repeats this one
     agent_success_actions: list | None = None  # that episode's planned actions
-    explore_success_episode: int | None = None  # the first exploring success of its own
-    explore_success_actions: list | None = None  # that episode's planned actions
-
-    @property
-    def explored_success(self) -> bool:
-        """An exploring success is kept (``explore_success_episode``)."""
-        return self.explore_success_episode is not None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -40,9 +33,6 @@ def note_agent_success(state: RunState, metrics: dict, actions, inferred: bool) 
     mode) sets ``agent_succeeded``; the first one of the exploit phase becomes the episode
     that ``exploit_model="success"`` repeats (an exploring one is not: its entropy term makes
     the problem multi-modal, and a repeat can end in another optimum, far from the target).
-    The first exploring success is kept apart: an exploit episode whose own plan falls short
-    of the target solves that episode's problem greedily instead
-    (:func:`~moderl_ocp.agent.plan_choice.choose_plan`).
     An exploit episode after it that the agent infers to have left the desired mode drops
     it: a success that fails when repeated is not repeated again (nor does it exempt the
     run from the violation budget's hold)."""
@@ -50,14 +40,9 @@ def note_agent_success(state: RunState, metrics: dict, actions, inferred: bool) 
     repeat = chosen is not None and metrics["episode"] > chosen and metrics["exploit"]
     if repeat and inferred and not metrics.get("held"):
         state.agent_success_episode, state.agent_success_actions = None, None
-    if metrics.get("repeats_explore_success") and inferred:  # the same rule for its fallback
-        state.explore_success_episode, state.explore_success_actions = None, None
     if not metrics["reached_target"] or inferred:
         return
     state.agent_succeeded = True
-    if not metrics["exploit"] and not state.explored_success:
-        state.explore_success_episode = int(metrics["episode"])
-        state.explore_success_actions = np.asarray(actions).tolist()
     if metrics["exploit"] and state.agent_success_episode is None:
         state.agent_success_episode = int(metrics["episode"])
         state.agent_success_actions = np.asarray(actions).tolist()
