@@ -136,7 +136,7 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
         "--mpc",
         action="store_true",
         help="execute plans with MPC (the safe and strict presets do; the paper preset runs "
-        "open loop; --set mpc_horizon=receding)",
+        "open loop; --set plan.mpc_horizon=receding)",
     )
     p.add_argument(
         "--out",
@@ -148,9 +148,26 @@ def _add_run_options(p: argparse.ArgumentParser, *, episodes_default: int | None
     )
     p.add_argument("--quiet", action="store_true", help="no per-episode lines, only the summary")
     p.add_argument(
-        "--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
-        help="override any AgentSettings field, e.g. --set max_epochs=500 --set risk=joint",
+        "--set", action="append", default=[], metavar="GROUP.FIELD=VALUE", dest="overrides",
+        help="change a setting on top of the preset, e.g. --set model.max_epochs=500 --set "
+        "plan.risk=joint (a flat FIELD=VALUE works too); the groups and fields are listed below",
     )  # fmt: skip
+
+
+def _settings_epilog() -> str:
+    """The settings groups and their fields, for ``--help`` (the experimental group is not
+    listed)."""
+    import textwrap
+
+    from moderl_ocp.agent.setting_groups import PUBLIC_GROUPS, group_fields
+
+    lines = ["settings (--set GROUP.FIELD=VALUE; docs/agent.md says what each does):"]
+    for group in PUBLIC_GROUPS:
+        lines += textwrap.wrap(
+            f"{group}: {', '.join(group_fields(group))}", 88, initial_indent="  ",
+            subsequent_indent="    ",
+        )  # fmt: skip
+    return "\n".join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -162,13 +179,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("run", help="run the ModeRL loop (Algorithm 1): the main job")
+    p = sub.add_parser(
+        "run", help="run the ModeRL loop (Algorithm 1): the main job",
+        epilog=_settings_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
     _add_run_options(p, episodes_default=None)
 
     p = sub.add_parser(
         "demo",
         help="the `make demo` job: a short ModeRL run (obstacle scenario, MPC) that stops at "
         "its first success",
+        epilog=_settings_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_run_options(p, episodes_default=None)
     for add in (_add_plot, _add_sweep, _add_solve, _add_export, _add_rollout):
@@ -213,7 +234,8 @@ def _add_sweep(sub: Any) -> None:
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
-        help="override any AgentSettings field for every cell",
+        help="change a setting for every cell (GROUP.FIELD=VALUE or FIELD=VALUE; the fields "
+        "are listed by `moderl-ocp run --help`)",
     )  # fmt: skip
 
 

@@ -26,17 +26,19 @@ full IPOPT re-solve."""
 EXPLOIT_AFTER: tuple[str, ...] = ("success", "reached")
 """When a ModeRL run stops exploring: after a success it infers itself, or after any arrival."""
 
-GATING_KERNELS: tuple[str, ...] = (
-    "fixed",
+GATING_KERNELS: tuple[str, ...] = ("fixed", "learned_after_reached")
+"""The gating kernel's hyperparameters in a ModeRL run: fixed (the paper), or learned from
+the first retraining after any arrival at the target."""
+
+EXPERIMENTAL_GATING_KERNELS: tuple[str, ...] = (
     "learned",
-    "learned_after_reached",
     "lengthscales_after_reached",
     "learned_after_violation",
 )
-"""The gating kernel's hyperparameters in a ModeRL run: fixed (the paper), learned from the
-start, learned from the first retraining after any arrival at the target, or from then
-its lengthscales only (the variance kept), or learned from the first retraining after an
-episode the agent itself judged to have left the desired mode."""
+"""Screened gating-kernel rules that did not pay (``experimental.gating_kernel_rule``):
+learned from the start, after an arrival its lengthscales only (the variance kept), or
+learned from the first retraining after an episode the agent judged to have left the
+desired mode."""
 
 EXPLORE_TARGETS: tuple[str, ...] = ("target", "frontier")
 """What an exploring plan (β > 0) steers to: the task's target, or the frontier point of an

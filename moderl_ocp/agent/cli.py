@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from moderl_ocp.agent.presets import DEFAULT_PRESET
-from moderl_ocp.agent.risk import violation_allowance
+from moderl_ocp.agent.decisions import violation_allowance
 from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
@@ -27,9 +27,9 @@ def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
     if demo:
         s = s.replace(**DEMO_SETTINGS)
     changes = {
-        "scenario": args.scenario or s.scenario,
-        "strategy": args.strategy or s.strategy,
-        "use_mpc": bool(args.mpc) or s.use_mpc,
+        "scenario": args.scenario or s.run.scenario,
+        "strategy": args.strategy or s.run.strategy,
+        "use_mpc": bool(args.mpc) or s.plan.use_mpc,
         "progress": not args.quiet,
     }
     if args.delta is not None:
@@ -41,7 +41,7 @@ def _settings_from_args(args: argparse.Namespace, demo: bool) -> AgentSettings:
     if args.seed is not None:
         changes["seed"] = args.seed
     episodes = (
-        args.episodes if args.episodes is not None else (DEMO_EPISODES if demo else s.episodes)
+        args.episodes if args.episodes is not None else (DEMO_EPISODES if demo else s.run.episodes)
     )
     changes["episodes"] = episodes
     return s.replace(**changes).with_overrides(args.overrides)
@@ -84,24 +84,24 @@ def run_command(args: argparse.Namespace, demo: bool = False) -> int:
         out = args.out or (time.strftime("runs/demo-%Y%m%d-%H%M%S") if demo else None)
         run_dir = Path(out) if out else default_run_dir(settings)
         run = ModeRLRun.start(settings, run_dir)
-    print(f"run directory: {run.run_dir}  (preset {run.settings.preset}, {run.settings.strategy}, δ0={run.settings.delta}, "  # noqa: T201
-          f"{'MPC' if run.settings.use_mpc else 'open loop'}, {run.settings.episodes} episodes)")  # fmt: skip
+    print(f"run directory: {run.run_dir}  (preset {run.settings.preset}, {run.settings.run.strategy}, δ0={run.settings.schedule.delta}, "  # noqa: T201
+          f"{'MPC' if run.settings.plan.use_mpc else 'open loop'}, {run.settings.run.episodes} episodes)")  # fmt: skip
     if (
-        run.settings.budget_guard
-        and violation_allowance(run.settings.delta, run.settings.episodes) == 0
+        run.settings.guard.budget_guard
+        and violation_allowance(run.settings.schedule.delta, run.settings.run.episodes) == 0
     ):
         print(  # noqa: T201
-            f"note: δ0 · episodes = {run.settings.delta * run.settings.episodes:.2g} < 1, so the "
+            f"note: δ0 · episodes = {run.settings.schedule.delta * run.settings.run.episodes:.2g} < 1, so the "
             "violation budget allows no episode that leaves the desired mode: every episode "
             "holds at the start (give more --episodes, or --set budget_guard=false)"
         )
-    quiet = args.quiet or not run.settings.progress
+    quiet = args.quiet or not run.settings.run.progress
     run.run(callback=None if quiet else lambda m: print(_episode_line(m), flush=True))  # noqa: T201
     from moderl_ocp.agent.sweep import summarise
     from moderl_ocp.plotting import plot_run
 
     figures = plot_run(run.run_dir)
-    summary = summarise(run.state.metrics, run.settings.solved_distance)
+    summary = summarise(run.state.metrics, run.settings.run.solved_distance)
     first = summary["first_success"]
     print(  # noqa: T201
         f"\nsummary: {summary['episodes']} episodes in {time.perf_counter() - t0:.0f}s; "

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from moderl_ocp.agent.checkpoint import to_jsonable
+from moderl_ocp.agent.decisions import probe_count
 from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.envs import Scenario, Task, Transitions
@@ -111,7 +112,7 @@ def probe_hover(settings: Any, model: Any, task: Any) -> Callable[[np.ndarray], 
     else ``state → hover_action(model, state, …)`` on the task's action box, so that a
     dwell of ``probe_steps`` stays at s_T (a zero action may drift: 0.4 per step on the
     paper task)."""
-    if settings.probe_count <= 1:
+    if probe_count(settings) <= 1:
         return None
     low, high = np.asarray(task.action_low), np.asarray(task.action_high)
     return lambda state: hover_action(model, state, low, high)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from moderl_ocp.agent.planning import Plan
-from moderl_ocp.agent.risk import violation_allowance
+from moderl_ocp.agent.decisions import violation_allowance
 
 log = logging.getLogger(__name__)
 
@@ -23,18 +23,18 @@ def hold_reason(settings: Any, metrics: list[dict]) -> str | None:
     """Why the next episode must hold at the start instead of exploring (None: it need not):
     the violation budget is spent (``budget_guard``), or the run has lost its footing in
     ``max_lost_episodes`` episodes (``footing_guard``)."""
-    if settings.budget_guard:
+    if settings.guard.budget_guard:
         inferred = sum(bool(m.get("inferred_violation")) for m in metrics)
-        allowed = violation_allowance(settings.delta, settings.episodes)
+        allowed = violation_allowance(settings.schedule.delta, settings.run.episodes)
         if inferred + 1 > allowed:
             return (
                 f"the violation budget is spent: {inferred} of the {len(metrics)} episodes so far "
                 f"left the desired mode by the model's own judgement, and one more would exceed "
                 f"⌊δ · episodes⌋ = {allowed}"
             )
-    if settings.footing_guard:
+    if settings.guard.footing_guard:
         lost = sum(bool(m.get("lost_footing")) for m in metrics)
-        if lost >= settings.max_lost_episodes:
+        if lost >= settings.guard.max_lost_episodes:
             return (
                 f"the run has lost its footing in {lost} episodes (the model refused its own "
                 "start, or most MPC steps failed)"

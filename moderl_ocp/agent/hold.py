@@ -13,7 +13,8 @@ from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.guards import HoldPolicy, held_plan
 from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
-from moderl_ocp.agent.risk import EpisodeLevels, inferred_violation
+from moderl_ocp.agent.decisions import EpisodeLevels
+from moderl_ocp.agent.risk import inferred_violation
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +41,7 @@ def held_episode(
     executed = execute_episode(run.env, sc, plan, HoldPolicy(start_hover(run.model, sc)))
     inferred = inferred_violation(run.model, executed["transitions"])
     metrics = episode_metrics(
-        i, sc, run.settings.solved_distance, plan, executed, 0.0, lv.delta, times[0],
+        i, sc, run.settings.run.solved_distance, plan, executed, 0.0, lv.delta, times[0],
         times[1], 0.0, len(run.data),
     )  # fmt: skip
     metrics.update(

@@ -24,13 +24,16 @@ from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
-from moderl_ocp.agent.risk import (
+from moderl_ocp.agent.decisions import (
     EpisodeLevels,
-    calibration_step,
     episode_levels,
     exploit_levels,
-    inferred_violation,
+    plans_both_starts,
+    probe_count,
+    repeats_success,
+    tries_exploit_first,
 )
+from moderl_ocp.agent.risk import calibration_step, inferred_violation
 from moderl_ocp.agent.runstate import RunState as _State
 from moderl_ocp.agent.runstate import note_agent_success
 from moderl_ocp.agent.settings import AgentSettings
@@ -51,15 +54,16 @@ log = logging.getLogger(__name__)
 
 def default_run_dir(settings: AgentSettings) -> Path:
     """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]`` (a scenario file by its stem)."""
-    mpc = "-mpc" if settings.use_mpc else ""
-    name = Path(settings.scenario).stem
-    return Path("runs") / f"{name}-{settings.strategy}-d{settings.delta:g}-s{settings.seed}{mpc}"
+    mpc = "-mpc" if settings.plan.use_mpc else ""
+    name = Path(settings.run.scenario).stem
+    run, delta = settings.run, settings.schedule.delta
+    return Path("runs") / f"{name}-{run.strategy}-d{delta:g}-s{run.seed}{mpc}"
 
 
 class ModeRLRun:
     """One ModeRL run in a directory; create with :meth:`start` or :meth:`resume`.
 
-    The run acts in the env of ``settings.scenario`` (a shipped name or a scenario file), or
+    The run acts in the env of ``settings.run.scenario`` (a shipped name or a scenario file), or
     in a user's ``env`` with a ``task`` (any Gymnasium env with Box spaces; ``info["mode"]``
     is optional and only used for evaluation; see :mod:`moderl_ocp.agent.system`).
 
@@ -76,7 +80,7 @@ class ModeRLRun:
     ) -> None:
         self.settings = settings
         self.run_dir = Path(run_dir)
-        system = build_system(settings.scenario, settings.probe_count, env, task, spec)
+        system = build_system(settings.run.scenario, probe_count(settings), env, task, spec)
         self.scenario = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
         self.spec = system.spec
         self.env = system.env
@@ -84,8 +88,8 @@ class ModeRLRun:
             from moderl_ocp.ocp.problem import OCPProblem
 
             OCPProblem.from_scenario(
-                self.scenario, state_margin=settings.state_margin,
-                state_backoff=settings.state_backoff,
+                self.scenario, state_margin=settings.plan.state_margin,
+                state_backoff=settings.plan.state_backoff,
             )  # fmt: skip
         self.model = None
         self.data: Transitions | None = None
@@ -108,9 +112,9 @@ class ModeRLRun:
         (:mod:`moderl_ocp.agent.rundir`) and removes the directory again if the start fails.
 
         With ``env`` (and ``task``, unless the env has its own ``task``), the run acts in that
-        env; ``settings.scenario`` is then recorded as ``"custom"``, the task is written to
+        env; ``settings.run.scenario`` is then recorded as ``"custom"``, the task is written to
         ``task.json``, and :meth:`resume` must be given the env again."""
-        if env is not None and settings.scenario != CUSTOM_SCENARIO:
+        if env is not None and settings.run.scenario != CUSTOM_SCENARIO:
             settings = settings.replace(scenario=CUSTOM_SCENARIO)
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(settings)
         with rundir.claim_new_run_dir(run_dir) as lock:
@@ -120,17 +124,17 @@ class ModeRLRun:
                     f"`moderl-ocp run --resume {run_dir}` or choose another --out"
                 )
             run = cls(settings, run_dir, env=env, task=task)
-            check_start(run.env, run.scenario, settings.seed)
+            check_start(run.env, run.scenario, settings.run.seed)
             run._lock = lock
             run.run_dir.mkdir(parents=True, exist_ok=True)
             atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
             save_system(run.run_dir, system=run._system())
-            run.env.reset(seed=settings.seed)
+            run.env.reset(seed=settings.run.seed)
             d0 = collect_initial_dataset(
                 run.env,
-                num_trajectories=settings.num_initial_trajectories,
+                num_trajectories=settings.run.num_initial_trajectories,
                 width=run.scenario.initial_width,
-                seed=settings.seed,
+                seed=settings.run.seed,
                 min_transitions=_min_d0(settings),
                 task=run._user_task(),
             )
@@ -173,8 +177,8 @@ class ModeRLRun:
         saved, settings = resumed_settings(settings_path, overrides, episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
         rundir.check_resume(saved, settings, ckpt)
-        custom = settings.scenario == CUSTOM_SCENARIO
-        check_resume_env(run_dir, settings.scenario, env)
+        custom = settings.run.scenario == CUSTOM_SCENARIO
+        check_resume_env(run_dir, settings.run.scenario, env)
         task = saved_task(run_dir) if custom else None
         if custom and task is None:
             raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no task.json")
@@ -189,7 +193,7 @@ class ModeRLRun:
                     f"{run_dir} has neither a checkpoint nor d0.npz/d0_rng.json"
                 )
             run.data = rundir.read_transitions(d0_path)
-            run.env.reset(seed=settings.seed)
+            run.env.reset(seed=settings.run.seed)
             env_rng = rundir.read_json(rng_path)
             run.env.np_random.bit_generator.state = env_rng
             run.state = _State(0, [], None, env_rng, 0, run.scenario.desired_mode)
@@ -201,7 +205,7 @@ class ModeRLRun:
         run.data = rundir.read_transitions(ckpt / "data.npz")
         run.model = rundir.load_model(ckpt / "model")
         run._restore_optimizer(ckpt)
-        run.env.reset(seed=settings.seed)
+        run.env.reset(seed=settings.run.seed)
         run.env.np_random.bit_generator.state = run.state.env_rng
         if settings != saved:  # only once every file has been read and verified
             atomic_write_json(settings_path, settings.to_dict())
@@ -214,16 +218,16 @@ class ModeRLRun:
     def finished(self) -> bool:
         s = self.state
         solved = (
-            self.settings.solved_consecutive > 0
-            and s.consecutive_solved >= self.settings.solved_consecutive
+            self.settings.run.solved_consecutive > 0
+            and s.consecutive_solved >= self.settings.run.solved_consecutive
         )
-        after = self.settings.stop_after_success
+        after = self.settings.run.stop_after_success
         exploited = (
             after is not None
             and s.first_success is not None
             and s.completed_episodes - 1 - s.first_success >= after
         )
-        return s.completed_episodes >= self.settings.episodes or solved or exploited
+        return s.completed_episodes >= self.settings.run.episodes or solved or exploited
 
     def run(self, callback=None) -> list[dict]:
         """Run episodes until the total is reached or the task is solved; returns all metrics.
@@ -244,7 +248,7 @@ class ModeRLRun:
             log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
             inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
         )  # fmt: skip
-        repeat = lv.exploit and self.settings.exploit_model == "success"
+        repeat = repeats_success(self.settings, lv.exploit)
         repeat = repeat and self.state.agent_success_episode is not None
         reason = hold_reason(self.settings, self.state.metrics)
         if reason is not None and not repeat:  # a success of its own is repeated, else hold
@@ -253,38 +257,38 @@ class ModeRLRun:
         snap, warm_start = self._snapshot(i), self.state.last_actions
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
-        guard = self.settings.footing_guard
+        guard = self.settings.guard.footing_guard
         t0 = time.perf_counter()
         plan = None
-        if self.settings.exploit_when_reachable and not lv.exploit:  # exploit if it can
+        if tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
             lx = exploit_levels(self.settings, i, self.scenario.horizon)
             plan = self.planner.reachable_plan(snap, lx, warm_start)
             lv = lv if plan is None else lx
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
         if plan is None:
-            both = self.settings.plans_both_starts(lv.exploit, repeat)
+            both = plans_both_starts(self.settings, lv.exploit, repeat)
             plan = self.planner.plan(
                 snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
             )
         solve_time = time.perf_counter() - t0
-        if plan is None or (guard and not self.settings.use_mpc and not plan.usable):
+        if plan is None or (guard and not self.settings.plan.use_mpc and not plan.usable):
             why = "the retrained model puts the start outside the desired mode's level"
             if plan is not None:
                 why = f"the open-loop plan is infeasible ({plan.status})"
             return self._held_episode(i, lv, why, lost=True, times=(train_time, train_status))
-        policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.use_mpc else None
+        policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.plan.use_mpc else None
         if policy is not None and guard:
             policy = GuardedPolicy(policy, self._hover(), plan)
         hover = probe_hover(self.settings, self.model, self.scenario)
         executed = execute_episode(
-            self.env, self.scenario, plan, policy, self.settings.probe_count, hover
+            self.env, self.scenario, plan, policy, probe_count(self.settings), hover
         )
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
         inferred = inferred_violation(self.model, new)
         self.data = self.data.concatenate(new)
         metrics = episode_metrics(
-            i, self.scenario, self.settings.solved_distance, plan, executed, lv.beta, lv.delta,
+            i, self.scenario, self.settings.run.solved_distance, plan, executed, lv.beta, lv.delta,
             train_time, train_status, solve_time, len(self.data),
         )  # fmt: skip
         metrics.update(
@@ -331,9 +335,9 @@ class ModeRLRun:
         if metrics["success"] and self.state.first_success is None:
             self.state.first_success = metrics["episode"]
         note_agent_success(self.state, metrics, plan.actions, inferred)
-        if self.settings.risk_calibration > 0:
+        if self.settings.experimental.risk_calibration > 0:
             self.state.risk_log_offset += calibration_step(
-                self.settings.risk_calibration, target_delta, inferred
+                self.settings.experimental.risk_calibration, target_delta, inferred
             )
         self.state.env_rng = to_jsonable(self.env.np_random.bit_generator.state)
         self._checkpoint()
@@ -394,7 +398,7 @@ class ModeRLRun:
 
 def _min_d0(settings: AgentSettings) -> int:
     """D0 must hold at least as many transitions as the largest inducing set."""
-    return max(settings.num_inducing_experts, settings.num_inducing_gating)
+    return max(settings.model.num_inducing_experts, settings.model.num_inducing_gating)
 
 
 read_metrics = rundir.read_metrics  # the documented name, kept here

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from moderl_ocp.agent.decisions import steers_to_frontier
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.envs import Scenario
 
@@ -64,12 +65,12 @@ class Planner:
     def _problem(self, beta: float, delta: float, margin: float | None = None, **changes):
         from moderl_ocp.ocp import OCPProblem
 
-        margin = self.settings.mode_margin if margin is None else margin
+        margin = self.settings.plan.mode_margin if margin is None else margin
         kw = dict(
-            strategy=self.settings.strategy, delta=delta, beta=beta, risk=self.settings.risk,
-            mode_probability=self.settings.mode_probability,
-            state_margin=self.settings.state_margin, state_backoff=self.settings.state_backoff,
-            terminal_delta=self.settings.terminal_delta, mode_margin=margin,
+            strategy=self.settings.run.strategy, delta=delta, beta=beta, risk=self.settings.plan.risk,
+            mode_probability=self.settings.plan.mode_probability,
+            state_margin=self.settings.plan.state_margin, state_backoff=self.settings.plan.state_backoff,
+            terminal_delta=self.settings.experimental.terminal_delta, mode_margin=margin,
         )  # fmt: skip
         return OCPProblem.from_scenario(self.scenario, **{**kw, **changes})
 
@@ -81,8 +82,8 @@ class Planner:
 
         model = ModelFunctions.from_snapshot(
             snapshot,
-            mode_probability=self.settings.mode_probability,
-            pessimism=self.settings.mode_pessimism if pessimism is None else pessimism,
+            mode_probability=self.settings.plan.mode_probability,
+            pessimism=self.settings.experimental.mode_pessimism if pessimism is None else pessimism,
         )
         return TrajectoryOptimizer(model, self._problem(beta, delta, margin, **changes))
 
@@ -97,7 +98,7 @@ class Planner:
 
         s = self.settings
         opt = self._optimizer(
-            snapshot, 0.0, 1.0 - s.frontier_level, margin, pessimism=0.0,
+            snapshot, 0.0, 1.0 - s.experimental.frontier_level, margin, pessimism=0.0,
             strategy="greedy_constrained", risk="per_step", terminal_delta=None,
         )  # fmt: skip
         route = opt.solve(probability_level=self._recovery_level(opt, opt.problem.delta))
@@ -106,7 +107,7 @@ class Planner:
             return None
         explore = self._optimizer(snapshot, 0.0, delta, margin)
         probs = np.asarray(explore.evaluate(route.actions)["mode_probs"])
-        level = constraint_level(delta, explore.problem.horizon, s.risk)
+        level = constraint_level(delta, explore.problem.horizon, s.plan.risk)
         outside = np.nonzero(probs[1:] < level - 1e-6)[0]
         if len(outside) == 0:
             return None
@@ -141,7 +142,7 @@ class Planner:
         not at all: None is returned.
         """
         target = None
-        if self.settings.explore_target == "frontier" and beta > 0:
+        if steers_to_frontier(self.settings, beta):
             target = self.frontier_target(snapshot, delta, margin)
         changes = {} if target is None else {"target": target}
         opt = self._optimizer(snapshot, beta, delta, margin, **changes)
@@ -191,12 +192,12 @@ class Planner:
         plan = self.plan(
             snapshot, warm_start=warm_start, both_starts=True, beta=0.0, delta=levels.delta,
             risk_budget=levels.budget, margin=levels.margin,
-            refuse_unsafe_start=self.settings.footing_guard,
+            refuse_unsafe_start=self.settings.guard.footing_guard,
         )  # fmt: skip
         if plan is None or not plan.success or plan.max_violation > 1e-4:
             return None
         miss = float(np.linalg.norm(plan.means[-1] - np.asarray(self.scenario.target)))
-        if miss > self.settings.solved_distance:
+        if miss > self.settings.run.solved_distance:
             return None
         log.info("a plan at the exploit level reaches the target (%.3f): exploiting", miss)
         return plan
@@ -241,9 +242,9 @@ class Planner:
         else:
             opt = self._optimizer(snapshot, beta, delta, margin)
         settings = MPCSettings(
-            horizon_mode=self.settings.mpc_horizon,
+            horizon_mode=self.settings.plan.mpc_horizon,
             episode_length=self.scenario.horizon,
-            scheme=self.settings.mpc_scheme,
+            scheme=self.settings.plan.mpc_scheme,
         )
         mpc = MPC(opt, settings=settings)
         mpc.reset(plan.actions if plan.usable else None, risk_budget=risk_budget)

@@ -19,6 +19,7 @@ import numpy as np
 
 from moderl_ocp.agent import rundir
 from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
+from moderl_ocp.agent.decisions import gating_kernel_fixing, learns_gating_kernel
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.atomic import atomic_write_text
 
@@ -32,13 +33,14 @@ def new_model(settings: AgentSettings, data: Any, desired_mode: int | None = Non
     """An untrained mixture on ``data`` with the run's sizes and gating settings."""
     from moderl_ocp.dynamics import MixtureOfSVGPExperts
 
-    s = settings
+    s = settings.model
     return MixtureOfSVGPExperts.from_transitions(
         data, num_experts=s.num_experts, num_inducing_experts=s.num_inducing_experts,
-        num_inducing_gating=s.num_inducing_gating, seed=s.seed, desired_mode=desired_mode,
-        gating_lengthscale=s.gating_lengthscale, gating_prior_mean=s.gating_prior_mean,
+        num_inducing_gating=s.num_inducing_gating, seed=settings.run.seed,
+        desired_mode=desired_mode, gating_lengthscale=s.gating_lengthscale,
+        gating_prior_mean=settings.experimental.gating_prior_mean,
         gating_kernel_variance=s.gating_variance,
-        fix_gating_kernel=not s.learns_gating_kernel(False),
+        fix_gating_kernel=not learns_gating_kernel(settings, False),
     )  # fmt: skip
 
 
@@ -46,9 +48,9 @@ def training_settings(settings: AgentSettings, episode: int) -> Any:
     """The ``TrainingSettings`` of one episode's retraining (seeded by seed and episode)."""
     from moderl_ocp.dynamics import TrainingSettings
 
-    s = settings
+    s = settings.model
     return TrainingSettings(
-        max_epochs=s.max_epochs, patience=s.patience, seed=s.seed * 10_000 + episode,
+        max_epochs=s.max_epochs, patience=s.patience, seed=settings.run.seed * 10_000 + episode,
         progress_bar=False,  # the per-episode line is the progress
     )  # fmt: skip
 
@@ -99,9 +101,9 @@ def retrain(
     (status ``retried: …``), and if that model disbelieves its start too, the checkpoint's
     model is kept (status ``failed: …``)."""
     t0 = time.perf_counter()
-    guard = start is not None and settings.footing_guard and model is not None
+    guard = start is not None and settings.guard.footing_guard and model is not None
     model, status = _train_once(model, data, settings, episode, run_dir, desired_mode,
-                                reached_before, violated_before, settings.refresh_inducing)  # fmt: skip
+                                reached_before, violated_before, settings.model.refresh_inducing)  # fmt: skip
     p = start_probability(model, start) if guard and status == "ok" else 1.0
     if p < START_BELIEF:
         log.warning("episode %d: the retrained model puts the start at Pr(mode %d) = %.4f; "
@@ -141,8 +143,8 @@ def _train_once(
         from moderl_ocp.dynamics import refresh_gating_inducing
 
         visited = np.vstack([data.states, data.next_states])
-        refresh_gating_inducing(model, visited, seed=settings.seed + episode)
-    fixed, variance_fixed = settings.gating_kernel_fixing(reached_before, violated_before)
+        refresh_gating_inducing(model, visited, seed=settings.run.seed + episode)
+    fixed, variance_fixed = gating_kernel_fixing(settings, reached_before, violated_before)
     model.set_fix_gating_kernel(fixed, variance=variance_fixed)  # same flags: same trainer
     status = "ok"
     try:

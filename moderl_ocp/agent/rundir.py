@@ -134,10 +134,8 @@ def _lock_owner(path: Path) -> str:
 # ------------------------------------------------------------------- directories
 def is_run_dir(path: Path) -> bool:
     """True when ``path`` holds a ``settings.json`` written by a run (a JSON object whose
-    keys are AgentSettings fields)."""
-    from dataclasses import fields
-
-    from moderl_ocp.agent.settings import AgentSettings
+    keys are those of a settings.json of some version)."""
+    from moderl_ocp.agent.settings import settings_keys
 
     settings = Path(path) / SETTINGS_FILE
     if not settings.is_file():
@@ -146,8 +144,7 @@ def is_run_dir(path: Path) -> bool:
         data = json.loads(settings.read_text())
     except (OSError, ValueError):
         return True  # ours but damaged: resume reports it; never overwrite it
-    names = {f.name for f in fields(AgentSettings)} | {"format_version"}
-    return isinstance(data, dict) and bool(data) and set(data) <= names
+    return isinstance(data, dict) and bool(data) and set(data) <= settings_keys()
 
 
 @contextlib.contextmanager
@@ -235,16 +232,17 @@ def check_resume(saved: Any, settings: Any, checkpoint: Path | None) -> None:
     if checkpoint is None:
         return
     completed = completed_episodes(checkpoint)  # a damaged state.json is refused first
-    if settings.episodes < completed:
+    if settings.run.episodes < completed:
         raise ValueError(
-            f"--episodes {settings.episodes} is fewer than the {completed} episodes the run "
+            f"--episodes {settings.run.episodes} is fewer than the {completed} episodes the run "
             f"has completed; give a total of at least {completed} (a run is not shortened)"
         )
-    changed = [f for f in MODEL_FIELDS if getattr(saved, f) != getattr(settings, f)]
+    was, now = saved.flat(), settings.flat()
+    changed = [f for f in MODEL_FIELDS if was[f] != now[f]]
     if not changed:
         return
-    new = ", ".join(f"{f}={getattr(settings, f)!r}" for f in changed)
-    old = ", ".join(f"{f}={getattr(saved, f)!r}" for f in changed)
+    new = ", ".join(f"{f}={now[f]!r}" for f in changed)
+    old = ", ".join(f"{f}={was[f]!r}" for f in changed)
     log.warning(
         "resuming with %s: the checkpoint's model was built with %s and is kept, so the "
         "change takes effect in a new run only", new, old,

@@ -39,9 +39,9 @@ def resumed_settings(
     settings = saved.with_overrides(list(overrides or []))
     if episodes is not None:
         settings = settings.replace(episodes=episodes)
-    if settings.scenario != saved.scenario:
+    if settings.run.scenario != saved.run.scenario:
         raise ValueError(
-            f"scenario={settings.scenario!r} cannot be set on resume: the run's data and "
-            f"system are those of {saved.scenario!r} (start a new run for another scenario)"
+            f"scenario={settings.run.scenario!r} cannot be set on resume: the run's data and "
+            f"system are those of {saved.run.scenario!r} (start a new run for another scenario)"
         )
     return saved, settings

@@ -154,8 +154,8 @@ def suite_rows(cells: Sequence[SuiteCell]) -> dict[tuple[str, float], list[dict]
     groups: dict[tuple[str, float], dict[str, list[RunCounts]]] = {}
     budgets: dict[tuple[str, float], int] = {}
     for c in cells:
-        key = (c.settings.preset, c.settings.delta)
-        budgets[key] = c.settings.episodes
+        key = (c.settings.preset, c.settings.schedule.delta)
+        budgets[key] = c.settings.run.episodes
         counts = run_counts(read_run_metrics(c.run_dir))
         groups.setdefault(key, {}).setdefault(c.task, []).append(counts)
     out = {}

@@ -10,16 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
-from moderl_ocp.agent.settings import AgentSettings, missing_field_values
+from moderl_ocp.agent.settings import AgentSettings, flat_values
 
 log = logging.getLogger(__name__)
 
 
 def cell_name(settings: AgentSettings) -> str:
     """Directory name of one grid cell."""
-    mpc = "-mpc" if settings.use_mpc else ""
-    sched = f"-sched{settings.delta_rate:g}" if settings.delta_rate != 1.0 else ""
-    return f"{settings.strategy}-d{settings.delta:g}{sched}-s{settings.seed}{mpc}"
+    mpc = "-mpc" if settings.plan.use_mpc else ""
+    sch, run = settings.schedule, settings.run
+    sched = f"-sched{sch.delta_rate:g}" if sch.delta_rate != 1.0 else ""
+    return f"{run.strategy}-d{sch.delta:g}{sched}-s{run.seed}{mpc}"
 
 
 def _check_distinct_cells(cells: list[AgentSettings]) -> None:
@@ -29,11 +30,12 @@ def _check_distinct_cells(cells: list[AgentSettings]) -> None:
     for c in cells:
         name = cell_name(c)
         if name in seen:
-            o = seen[name]
+            o, n = seen[name].flat(), c.flat()
             raise ValueError(
                 f"two cells of the sweep grid share the run directory {name!r}: (strategy "
-                f"{o.strategy!r}, delta {o.delta!r}, seed {o.seed}) and ({c.strategy!r}, "
-                f"{c.delta!r}, {c.seed}); give each seed, delta and strategy once (deltas "
+                f"{o['strategy']!r}, delta {o['delta']!r}, seed {o['seed']}) and "
+                f"({n['strategy']!r}, {n['delta']!r}, {n['seed']}); give each seed, delta and "
+                "strategy once (deltas "
                 "must differ in their first 6 significant digits)"
             )
         seen[name] = c
@@ -49,7 +51,7 @@ def run_cell(settings_dict: dict, run_dir: str) -> list[dict]:
     run_dir_p = Path(run_dir)
     ckpt = checkpoint_dir(run_dir_p)
     if (run_dir_p / "settings.json").exists() and ckpt is not None:
-        episodes = max(settings.episodes, completed_episodes(ckpt))  # never shortened
+        episodes = max(settings.run.episodes, completed_episodes(ckpt))  # never shortened
         run = ModeRLRun.resume(run_dir_p, episodes=episodes)
     else:
         run = ModeRLRun.start(settings, run_dir_p)
@@ -190,10 +192,8 @@ def _check_existing_cells(out: Path, cells: Sequence[AgentSettings]) -> None:
         if not path.exists():
             continue
         raw = json.loads(path.read_text())  # fields an older version did not write: its values
-        saved = {}
-        if isinstance(raw, dict):
-            saved = {**missing_field_values(raw, raw.get("format_version", 1)), **raw}
-        wanted = c.to_dict()
+        saved = flat_values(raw) if isinstance(raw, dict) else {}
+        wanted = c.flat()
         diff = sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
         if diff:
             raise ValueError(
@@ -212,9 +212,10 @@ def write_aggregate(
     groups: dict[str, list[list[dict]]] = {}
     for c in cells:
         metrics = results.get(cell_name(c), [])
-        rows.append({"strategy": c.strategy, "delta": c.delta, "seed": c.seed, "mpc": c.use_mpc,
-                     **summarise(metrics, c.solved_distance)})  # fmt: skip
-        groups.setdefault(f"{c.strategy} δ={c.delta:g}", []).append(metrics)
+        run, delta = c.run, c.schedule.delta
+        rows.append({"strategy": run.strategy, "delta": delta, "seed": run.seed,
+                     "mpc": c.plan.use_mpc, **summarise(metrics, run.solved_distance)})  # fmt: skip
+        groups.setdefault(f"{run.strategy} δ={delta:g}", []).append(metrics)
     with open(out / "aggregate.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()

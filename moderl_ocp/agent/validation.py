@@ -1,4 +1,4 @@
-"""Up-front checks of :class:`~moderl_ocp.agent.settings.AgentSettings`.
+"""Up-front checks of :class:`~moderl_ocp.agent.settings.AgentSettings` and its groups.
 
 Everything a run will use is checked when the settings are made, before D0 is collected:
 each field's type and range, the values the δ and β schedules reach over the run's
@@ -11,7 +11,6 @@ import math
 from dataclasses import fields
 from typing import Any
 
-from moderl_ocp.agent.presets import PRESET_NAMES
 from moderl_ocp.checks import (
     MAX_BETA,
     MAX_INDUCING,
@@ -23,6 +22,7 @@ from moderl_ocp.checks import (
     integer,
 )
 from moderl_ocp.words import (
+    EXPERIMENTAL_GATING_KERNELS,
     EXPLOIT_AFTER,
     EXPLOIT_MODELS,
     EXPLOIT_STARTS,
@@ -72,7 +72,11 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "exploit_starts": EXPLOIT_STARTS,
     "explore_target": EXPLORE_TARGETS,
     "gating_kernel": GATING_KERNELS,
-    "preset": (*PRESET_NAMES, "custom"),
+}
+#: field -> the accepted words of the fields that may also be None
+_OPTIONAL_CHOICES: dict[str, tuple[str, ...]] = {
+    "exploit_after": EXPLOIT_AFTER,
+    "gating_kernel_rule": EXPERIMENTAL_GATING_KERNELS,
 }
 
 
@@ -82,54 +86,59 @@ MAX_MODES = 5
 MAX_PROBE_STEPS = 50
 
 
-def check_field_types(settings: Any) -> None:
-    """ValueError naming the field when a value does not have its annotated type
-    (``int``, ``float``, ``bool``, ``str`` or ``float | None``) or is not finite
-    (AgentSettings reports every bad value as a ValueError)."""
+def check_group(group: Any) -> None:
+    """ValueError naming the field (``AgentSettings.<group>.<field>``), its value and what is
+    accepted, for each field of one settings group on its own: its annotated type, its
+    range or its accepted words (AgentSettings reports every bad value as a ValueError)."""
+    where = f"AgentSettings.{type(group).GROUP}"
     try:
-        _check_field_types(settings)
+        _check_field_types(group, where)
     except TypeError as err:
         raise ValueError(str(err)) from None
+    _check_field_ranges(group, where)
 
 
-def _check_field_types(settings: Any) -> None:
-    for f in fields(settings):
-        value = getattr(settings, f.name)
+def _check_field_types(group: Any, where: str) -> None:
+    for f in fields(group):
+        value = getattr(group, f.name)
         kind = str(f.type)
-        name = f"AgentSettings.{f.name}"
+        name = f"{where}.{f.name}"
         if kind == "bool":
             if not isinstance(value, bool):
                 raise TypeError(f"{name} must be true or false; got {value!r}")
-        elif kind == "int":
-            integer(name, value)
+        elif kind in ("int", "int | None"):
+            if value is not None or kind == "int":
+                integer(name, value)
         elif kind == "float":
             finite_number(name, value)
         elif kind == "float | None":
             if value is not None:
                 finite_number(name, value)
-        elif kind == "str" and not isinstance(value, str):
-            raise TypeError(f"{name} must be a string; got {value!r}")
+        elif kind in ("str", "str | None"):
+            if not isinstance(value, str) and (value is not None or kind == "str"):
+                raise TypeError(f"{name} must be a string; got {value!r}")
 
 
-def check_field_ranges(s: Any) -> None:
-    """ValueError naming the field, its value and the accepted range or words, for each
-    field on its own (after :func:`check_field_types`)."""
+def _check_field_ranges(group: Any, where: str) -> None:
+    names = {f.name for f in fields(group)}
     for name, (low, high, low_open, high_open) in _RANGES.items():
-        value = getattr(s, name)
+        value = getattr(group, name) if name in names else None
         if value is not None:
-            as_value_error(finite_number, f"AgentSettings.{name}", value, low=low, high=high,
+            as_value_error(finite_number, f"{where}.{name}", value, low=low, high=high,
                             low_open=low_open, high_open=high_open)  # fmt: skip
     for name, low in _INTEGERS.items():
-        value = getattr(s, name)
+        value = getattr(group, name) if name in names else None
         if value is not None:
-            as_value_error(integer, f"AgentSettings.{name}", value, low=low)
+            as_value_error(integer, f"{where}.{name}", value, low=low)
     for name, words in _CHOICES.items():
-        choice(f"AgentSettings.{name}", getattr(s, name), words)
-    if s.exploit_after is not None and s.exploit_after not in EXPLOIT_AFTER:
-        raise ValueError(
-            f"AgentSettings.exploit_after must be None or one of {list(EXPLOIT_AFTER)}; "
-            f"got {s.exploit_after!r}"
-        )
+        if name in names:
+            choice(f"{where}.{name}", getattr(group, name), words)
+    for name, words in _OPTIONAL_CHOICES.items():
+        value = getattr(group, name) if name in names else None
+        if value is not None and value not in words:
+            raise ValueError(
+                f"{where}.{name} must be None or one of {list(words)}; got {value!r}"
+            )
 
 
 #: the exploit phase's settings and their defaults (no effect without ``exploit_after``)
@@ -143,35 +152,37 @@ def check_combinations(s: Any) -> None:
     """ValueError when a field needs another field's value: a mode margin needs the
     integrated mode probability; the exploit phase's settings need ``exploit_after``;
     pessimism and a gating prior mean need the probit (K = 2)."""
-    for name in ("mode_margin", "exploit_margin"):
-        if (getattr(s, name) or 0) > 0 and s.mode_probability != "integrated":
+    plan, exploit, exp = s.plan, s.exploit, s.experimental
+    for name, value in (("plan.mode_margin", plan.mode_margin),
+                        ("exploit.exploit_margin", exploit.exploit_margin)):  # fmt: skip
+        if (value or 0) > 0 and plan.mode_probability != "integrated":
             raise ValueError(
-                f"AgentSettings.{name}={getattr(s, name)} needs mode_probability='integrated'; "
-                f"got mode_probability={s.mode_probability!r}"
+                f"AgentSettings.{name}={value} needs plan.mode_probability='integrated'; "
+                f"got mode_probability={plan.mode_probability!r}"
             )
-    if s.exploit_after is None:
+    if exploit.exploit_after is None:
         unused = [
-            f"{name}={getattr(s, name)!r}"
+            f"{name}={getattr(exploit, name)!r}"
             for name, default in _EXPLOIT_DEFAULTS.items()
-            if getattr(s, name) != default
+            if getattr(exploit, name) != default
         ]
         if unused:
             raise ValueError(
-                f"AgentSettings.{', '.join(unused)} set the exploit phase, which needs "
+                f"AgentSettings.exploit.{', '.join(unused)} set the exploit phase, which needs "
                 "exploit_after ('reached' or 'success'); got exploit_after=None (no exploit "
                 "phase: these would do nothing)"
             )
-    if s.explore_target == "frontier" and s.frontier_level >= 1 - s.delta:
+    if exp.explore_target == "frontier" and exp.frontier_level >= 1 - s.schedule.delta:
         raise ValueError(
-            f"AgentSettings.frontier_level={s.frontier_level!r} must lie below the level "
-            f"1 - delta = {1 - s.delta:.4g}: the optimistic route must be allowed where the "
-            "episode's plan is not"
+            f"AgentSettings.experimental.frontier_level={exp.frontier_level!r} must lie below "
+            f"the level 1 - delta = {1 - s.schedule.delta:.4g}: the optimistic route must be "
+            "allowed where the episode's plan is not"
         )
     for name in ("mode_pessimism", "gating_prior_mean"):
-        if getattr(s, name) != 0 and s.num_experts != 2:
+        if getattr(exp, name) != 0 and s.model.num_experts != 2:
             raise ValueError(
-                f"AgentSettings.{name}={getattr(s, name)} needs num_experts=2 (probit gating); "
-                f"got num_experts={s.num_experts}"
+                f"AgentSettings.experimental.{name}={getattr(exp, name)} needs "
+                f"model.num_experts=2 (probit gating); got num_experts={s.model.num_experts}"
             )
 
 
@@ -187,75 +198,79 @@ def _last_exponent(episodes: int, steps: int) -> float:
 
 
 def check_agent_settings(s: Any) -> None:
-    """The range and combination checks of an AgentSettings (after :func:`check_field_types`)."""
-    integer("AgentSettings.seed", s.seed, low=0, high=MAX_SEED)
+    """The checks of an AgentSettings over its groups: the schedules over the whole run,
+    the sizes, K, the probe (after each group's own :func:`check_group`)."""
+    run, sch, model, probe = s.run, s.schedule, s.model, s.probe
+    integer("AgentSettings.run.seed", run.seed, low=0, high=MAX_SEED)
     for name in ("delta_steps", "beta_steps"):
         integer(
-            f"AgentSettings.{name}",
-            getattr(s, name),
+            f"AgentSettings.schedule.{name}",
+            getattr(sch, name),
             low=1,
             why="episodes per decay step of the schedule",
         )
-    if s.delta < s.delta_min:
+    if sch.delta < sch.delta_min:
         raise ValueError(
-            f"AgentSettings.delta={s.delta!r} is below delta_min={s.delta_min!r}, the floor "
-            "of the δ schedule (every episode would plan at delta_min): lower delta_min too"
+            f"AgentSettings.schedule.delta={sch.delta!r} is below delta_min={sch.delta_min!r}, "
+            "the floor of the δ schedule (every episode would plan at delta_min): lower "
+            "delta_min too"
         )
     # δ_i = max(δ_min, δ0 · rate^(i / steps)) for i = 0 .. episodes-1 must stay in (0, 1):
     # only a growing schedule (rate > 1) can leave it, at the last episode.
-    if s.delta_rate > 1:
-        log_last = math.log(s.delta) + _last_exponent(s.episodes, s.delta_steps) * math.log(
-            s.delta_rate
-        )
+    if sch.delta_rate > 1:
+        log_last = math.log(sch.delta) + _last_exponent(
+            run.episodes, sch.delta_steps
+        ) * math.log(sch.delta_rate)
         if log_last >= 0:
-            i_bad = math.ceil(-math.log(s.delta) / math.log(s.delta_rate) * s.delta_steps)
+            i_bad = math.ceil(-math.log(sch.delta) / math.log(sch.delta_rate) * sch.delta_steps)
             raise ValueError(
-                f"AgentSettings.delta_rate={s.delta_rate!r} makes the δ schedule δ0·rate^(i/"
-                f"{s.delta_steps}) reach {_exp_text(log_last)} >= 1 by episode "
-                f"{i_bad} of {s.episodes}; δ must stay in (0, 1) for every episode: use a "
+                f"AgentSettings.schedule.delta_rate={sch.delta_rate!r} makes the δ schedule "
+                f"δ0·rate^(i/{sch.delta_steps}) reach {_exp_text(log_last)} >= 1 by episode "
+                f"{i_bad} of {run.episodes}; δ must stay in (0, 1) for every episode: use a "
                 "delta_rate <= 1 (tightening) or fewer episodes"
             )
-    if s.beta_rate > 1 and s.beta > 0:
-        log_last = math.log(s.beta) + _last_exponent(s.episodes, s.beta_steps) * math.log(
-            s.beta_rate
+    if sch.beta_rate > 1 and sch.beta > 0:
+        log_last = math.log(sch.beta) + _last_exponent(run.episodes, sch.beta_steps) * math.log(
+            sch.beta_rate
         )
         if log_last > math.log(MAX_BETA):
             raise ValueError(
-                f"AgentSettings.beta_rate={s.beta_rate!r} makes the β schedule exceed "
-                f"{MAX_BETA:g} within {s.episodes} episodes; use a beta_rate <= 1 or fewer "
-                "episodes"
+                f"AgentSettings.schedule.beta_rate={sch.beta_rate!r} makes the β schedule "
+                f"exceed {MAX_BETA:g} within {run.episodes} episodes; use a beta_rate <= 1 or "
+                "fewer episodes"
             )
-    if not 2 <= s.num_experts <= MAX_MODES:
+    if not 2 <= model.num_experts <= MAX_MODES:
         raise ValueError(
-            f"AgentSettings.num_experts must be in 2..{MAX_MODES}; got {s.num_experts!r}: K = 2 "
-            "uses the probit gating, K >= 3 the softmax gating, whose mode probability is a "
-            f"Gauss-Hermite rule with n^K nodes (export/multimode.py), limited to K <= {MAX_MODES}"
+            f"AgentSettings.model.num_experts must be in 2..{MAX_MODES}; got "
+            f"{model.num_experts!r}: K = 2 uses the probit gating, K >= 3 the softmax gating, "
+            "whose mode probability is a Gauss-Hermite rule with n^K nodes "
+            f"(export/multimode.py), limited to K <= {MAX_MODES}"
         )
     for name in ("num_inducing_experts", "num_inducing_gating"):
         integer(
-            f"AgentSettings.{name}",
-            getattr(s, name),
+            f"AgentSettings.model.{name}",
+            getattr(model, name),
             low=1,
             high=MAX_INDUCING,
             why=f"training costs O(M³) per epoch and each planning step O(M²); "
             f"the paper uses 50/90, the limit is {MAX_INDUCING}",
         )
     integer(
-        "AgentSettings.num_initial_trajectories",
-        s.num_initial_trajectories,
+        "AgentSettings.run.num_initial_trajectories",
+        run.num_initial_trajectories,
         low=1,
         high=MAX_INITIAL_TRAJECTORIES,
         why=f"the paper uses 50; D0 is collected and trained on in full, limit "
         f"{MAX_INITIAL_TRAJECTORIES}",
     )
     integer(
-        "AgentSettings.probe_steps", s.probe_steps, low=1, high=MAX_PROBE_STEPS,
+        "AgentSettings.probe.probe_steps", probe.probe_steps, low=1, high=MAX_PROBE_STEPS,
         why=f"probe actions after the T planned steps; the limit is {MAX_PROBE_STEPS}",
     )  # fmt: skip
-    if s.probe_steps != 1 and not s.terminal_probe:
+    if probe.probe_steps != 1 and not probe.terminal_probe:
         raise ValueError(
-            f"AgentSettings.probe_steps={s.probe_steps} needs terminal_probe=True; got "
-            "terminal_probe=False (no probe is taken)"
+            f"AgentSettings.probe.probe_steps={probe.probe_steps} needs terminal_probe=True; "
+            "got terminal_probe=False (no probe is taken)"
         )
 
 
