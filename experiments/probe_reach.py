@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from moderl_ocp.agent import AgentSettings, rundir
+from moderl_ocp.agent.decisions import probe_count
 from moderl_ocp.agent.retrain import training_settings
 from moderl_ocp.envs import Transitions
 
@@ -32,10 +33,10 @@ def main() -> None:
     ap.add_argument("--level", type=float, default=0.9, help="the contour, 1 − δ")
     a = ap.parse_args()
     settings = AgentSettings.from_dict(json.loads((a.run / "settings.json").read_text()))
-    if not settings.terminal_probe:
+    if not settings.probe.terminal_probe:
         raise SystemExit(f"{a.run} ran without terminal_probe: its last transition is no probe")
     data = rundir.read_transitions(a.run / "checkpoint" / "data.npz")
-    first_probe = len(data) - settings.probe_count  # the probes come last, s_T's first
+    first_probe = len(data) - probe_count(settings)  # the probes come last, s_T's first
     s_T = data.states[first_probe]
     angles = np.linspace(0, 360, 8, endpoint=False)
     dirs = np.stack([np.cos(np.radians(angles)), np.sin(np.radians(angles))], axis=1)

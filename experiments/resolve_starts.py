@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from moderl_ocp.agent import AgentSettings
+from moderl_ocp.agent.decisions import probe_count
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.system import build_system
 from moderl_ocp.runfiles import read_snapshot
@@ -31,7 +32,7 @@ def main() -> None:
     ap.add_argument("episodes", type=int, nargs="+", help="episodes to re-solve (≥ 1)")
     a = ap.parse_args()
     settings = AgentSettings.from_dict(json.loads((a.run / "settings.json").read_text()))
-    task = build_system(settings.scenario, settings.probe_count, None, None, None).task
+    task = build_system(settings.run.scenario, probe_count(settings), None, None, None).task
     metrics = [json.loads(x) for x in (a.run / "metrics.jsonl").read_text().splitlines() if x]
     planner, target = Planner(task, settings), np.asarray(task.target)
     out = sys.stdout

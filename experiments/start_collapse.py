@@ -44,7 +44,7 @@ def main() -> None:
         p0 = start_probability(model, start)
         if "refresh" in variant:
             visited = np.vstack([data.states, data.next_states])
-            refresh_gating_inducing(model, visited, seed=settings.seed + 1)
+            refresh_gating_inducing(model, visited, seed=settings.run.seed + 1)
         if "fresh" in variant:
             reset_optimizer_state(model)
         train(model, data, training_settings(settings, 1))

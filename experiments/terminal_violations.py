@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from moderl_ocp.agent.settings import flat_values
 from moderl_ocp.envs import get_scenario
 
 
 def _episode_kinds(run: Path) -> list[str]:
     """Per episode: ``ok``, ``final`` (only s_T left the desired mode) or ``mid``."""
-    scenario = json.loads((run / "settings.json").read_text())["scenario"]
+    scenario = flat_values(json.loads((run / "settings.json").read_text()))["scenario"]
     k_star = get_scenario(scenario).desired_mode
     kinds = []
     for path in sorted((run / "episodes").glob("ep_*.npz")):

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from moderl_ocp.agent.settings import flat_values
 from moderl_ocp.envs import get_scenario
 
 
@@ -36,7 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     for sweep in args.sweeps:
         depths, xs = [], []
         for run in sorted(p.parent for p in sweep.glob("*/settings.json")):
-            scenario = get_scenario(json.loads((run / "settings.json").read_text())["scenario"])
+            scenario = get_scenario(
+                flat_values(json.loads((run / "settings.json").read_text()))["scenario"]
+            )
             k_star = scenario.desired_mode
             for path in sorted((run / "episodes").glob("ep_*.npz")):
                 with np.load(path) as ep:

@@ -189,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
         "demo",
         help="the `make demo` job: a short ModeRL run (obstacle scenario, MPC) that stops at "
         "its first success",
-        epilog=_settings_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=_settings_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_run_options(p, episodes_default=None)
     for add in (_add_plot, _add_sweep, _add_solve, _add_export, _add_rollout):

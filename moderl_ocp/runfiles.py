@@ -47,6 +47,15 @@ def read_json(path: str | os.PathLike, kind: type = dict) -> Any:
     return data
 
 
+def setting(settings: dict, group: str, name: str, default: Any = None) -> Any:
+    """Field ``name`` of ``group`` in a run's ``settings.json`` of any version: nested
+    (version 3, ``settings[group][name]``) or flat (versions 1 and 2, ``settings[name]``)."""
+    nested = settings.get(group)
+    if isinstance(nested, dict):
+        return nested.get(name, default)
+    return settings.get(name, default)
+
+
 def read_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
     """Every array of an ``.npz`` file (read in full, so a truncated file is detected), or a
     DamagedRunError naming the file and what is wrong."""

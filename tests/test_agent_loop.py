@@ -172,12 +172,38 @@ def test_resume_warns_about_settings_an_older_version_did_not_write(tmp_path, ca
     ModeRLRun.start(TINY_SETTINGS.replace(episodes=1), tmp_path / "old")
     path = tmp_path / "old" / "settings.json"
     raw = json.loads(path.read_text())
-    del raw["state_margin"], raw["beta_after_reached"]
+    del raw["plan"]["state_margin"], raw["schedule"]["beta_after_reached"]
     path.write_text(json.dumps(raw))
     with caplog.at_level("WARNING", logger="moderl_ocp.agent.loop"):
         run = ModeRLRun.resume(tmp_path / "old")
-    assert "beta_after_reached, state_margin" in caplog.text
-    assert run.settings.state_margin == AgentSettings.from_preset("paper").state_margin
+    assert "plan.state_margin, schedule.beta_after_reached" in caplog.text
+    assert run.settings.plan.state_margin == AgentSettings.from_preset("paper").plan.state_margin
+    run.close()
+
+
+def test_a_flat_version_2_settings_file_resumes_and_is_rewritten_nested(tmp_path, caplog):
+    """A run whose settings.json is the flat version 2 (written before the groups) resumes
+    with the settings it was started with; a resume that changes a field (dotted here)
+    rewrites the file as version 3, which reads back equal."""
+    from moderl_ocp.agent.loop import ModeRLRun
+
+    started = TINY_SETTINGS.replace(episodes=1, gating_kernel="learned", mode_pessimism=0.1)
+    ModeRLRun.start(started, tmp_path / "v2").close()
+    path = tmp_path / "v2" / "settings.json"
+    flat = {"format_version": 2, **started.flat()}
+    flat["gating_kernel"] = flat.pop("gating_kernel_rule")  # as version 2 wrote it
+    path.write_text(json.dumps(flat))
+    with caplog.at_level("WARNING", logger="moderl_ocp.agent.loop"):
+        run = ModeRLRun.resume(tmp_path / "v2")
+    assert run.settings == started and "older version" not in caplog.text
+    run.close()
+    run = ModeRLRun.resume(tmp_path / "v2", episodes=2, overrides=["schedule.beta=2"])
+    assert run.settings == started.replace(episodes=2, beta=2.0)
+    run.close()
+    raw = json.loads(path.read_text())
+    assert raw["format_version"] == 3 and raw["schedule"]["beta"] == 2.0
+    assert raw["experimental"]["gating_kernel_rule"] == "learned"
+    assert AgentSettings.from_dict(raw) == run.settings
 
 
 def test_resume_warns_that_a_checkpoint_keeps_its_model(tmp_path, caplog):
@@ -235,8 +261,10 @@ def test_episode_risk_probe_calibration_and_refresh_in_the_loop(tmp_path):
         assert m["success"] == (m["reached_target"] and not m["violated"])
     assert planned > 0  # the budget check is not vacuous
     v0 = float(metrics[0]["inferred_violation"])
-    expected = settings.delta * np.exp(eta * (settings.delta - v0) / settings.delta)
-    assert metrics[0]["risk_budget"] == pytest.approx(settings.delta)
+    expected = settings.schedule.delta * np.exp(
+        eta * (settings.schedule.delta - v0) / settings.schedule.delta
+    )
+    assert metrics[0]["risk_budget"] == pytest.approx(settings.schedule.delta)
     assert metrics[1]["risk_budget"] == pytest.approx(expected)
     # the refreshed gating inputs reach beyond D0's initial region S0 = s0 ± 1
     z = run.model.gating.inducing_variable.Z.numpy()
@@ -261,8 +289,12 @@ def test_per_step_calibration_sets_the_next_episode_delta(tmp_path):
     settings = TINY_SETTINGS.replace(episodes=2, seed=3, risk_calibration=eta)
     metrics = ModeRLRun.start(settings, tmp_path / "run").run()
     v0 = float(metrics[0]["inferred_violation"])
-    expected = min(settings.delta * np.exp(eta * (settings.delta - v0) / settings.delta), 0.5)
-    assert metrics[0]["delta"] == pytest.approx(settings.delta)
+    expected = min(
+        settings.schedule.delta
+        * np.exp(eta * (settings.schedule.delta - v0) / settings.schedule.delta),
+        0.5,
+    )
+    assert metrics[0]["delta"] == pytest.approx(settings.schedule.delta)
     assert metrics[1]["delta"] == pytest.approx(expected)
     assert metrics[1]["risk_budget"] is None
 

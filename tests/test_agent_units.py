@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from moderl_ocp.agent.checkpoint import atomic_write_json, replace_directory
+from moderl_ocp.agent.decisions import probe_count
 from moderl_ocp.agent.loop import read_metrics
 from moderl_ocp.agent.rundir import checkpoint_dir
 from moderl_ocp.agent.schedules import ExponentialSchedule
@@ -19,7 +20,9 @@ from moderl_ocp.cli import build_parser
 
 
 def test_beta_schedule_matches_paper_decay():
-    s = AgentSettings.from_preset("paper").beta_schedule  # β0 = 10, rate 0.96 every 10 episodes
+    s = AgentSettings.from_preset(
+        "paper"
+    ).schedule.beta_schedule  # β0 = 10, rate 0.96 every 10 episodes
     assert s(0) == 10.0
     assert s(10) == pytest.approx(9.6)
     assert s(25) == pytest.approx(10 * 0.96**2.5)
@@ -30,16 +33,22 @@ def test_beta_schedule_matches_paper_decay():
 def test_delta_schedule_tightens_and_is_clipped():
     s = AgentSettings.from_preset(
         "paper", delta=0.4, delta_rate=0.5, delta_steps=10, delta_min=0.1
-    ).delta_schedule
+    ).schedule.delta_schedule
     assert s(0) == 0.4 and s(10) == pytest.approx(0.2)
     assert s(100) == 0.1
-    assert AgentSettings.from_preset("paper").delta_schedule(50) == 0.3  # constant by default
+    assert (
+        AgentSettings.from_preset("paper").schedule.delta_schedule(50) == 0.3
+    )  # constant by default
 
 
 @pytest.mark.parametrize(
     "field,value,match",
     [
-        ("delta", 1.0, r"AgentSettings.delta must be a finite number in \(0, 1\); got 1.0"),
+        (
+            "delta",
+            1.0,
+            r"AgentSettings.schedule.delta must be a finite number in \(0, 1\); got 1.0",
+        ),
         ("delta", 0.0, r"delta must be a finite number in \(0, 1\); got 0.0"),
         ("beta", -1.0, r"beta must be a finite number in \[0, 1e\+06\]; got -1.0"),
         ("exploit_after", "x", r"exploit_after must be None or one of \['success', 'reached'\]"),
@@ -254,18 +263,19 @@ def test_planner_problem_carries_the_domain_back_off():
 
 def test_beta_after_reached_replaces_the_schedule_once_reached():
     s = AgentSettings.from_preset("paper", beta_after_reached=0.0)
-    assert s.beta_for(12, reached_before=False) == s.beta_schedule(12) > 9
-    assert s.beta_for(12, reached_before=True) == 0.0
-    assert AgentSettings.from_preset("paper").beta_for(12, reached_before=True) == s.beta_schedule(
-        12
-    )
+    from moderl_ocp.agent.decisions import beta_for
+
+    assert beta_for(s, 12, reached_before=False) == s.schedule.beta_schedule(12) > 9
+    assert beta_for(s, 12, reached_before=True) == 0.0
+    paper = AgentSettings.from_preset("paper")
+    assert beta_for(paper, 12, reached_before=True) == s.schedule.beta_schedule(12)
     assert (
         AgentSettings.from_preset("paper")
         .with_overrides(["beta_after_reached=0.5"])
-        .beta_after_reached
+        .schedule.beta_after_reached
         == 0.5
     )
-    assert s.with_overrides(["beta_after_reached=none"]).beta_after_reached is None
+    assert s.with_overrides(["beta_after_reached=none"]).schedule.beta_after_reached is None
     with pytest.raises(ValueError, match="beta_after_reached"):
         AgentSettings.from_preset("paper", beta_after_reached=-1.0)
 
@@ -304,8 +314,10 @@ def test_gating_kernel_is_learned_only_from_the_first_arrival_on(tmp_path):
     model, _, status = retrain(model, data, s, 2, tmp_path, 0, reached_before=True)
     assert status == "ok" and not model.fix_gating_kernel and not model.fix_gating_variance
     assert abs(variance(model) - 1.0) > 1e-4
-    assert AgentSettings.from_preset("paper", gating_kernel="learned").learns_gating_kernel(False)
-    assert not AgentSettings.from_preset("paper").learns_gating_kernel(True)  # fixed: the paper
+    from moderl_ocp.agent.decisions import learns_gating_kernel
+
+    assert learns_gating_kernel(AgentSettings.from_preset("paper", gating_kernel="learned"), False)
+    assert not learns_gating_kernel(AgentSettings.from_preset("paper"), True)  # fixed: the paper
     with pytest.raises(ValueError, match="gating_kernel"):
         AgentSettings.from_preset("paper", gating_kernel="sometimes")
 
@@ -331,7 +343,9 @@ def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
         latent[v] = float(np.max(np.abs(mean.numpy())))
     assert latent[9.0] > 1.5 * latent[1.0]
     assert (
-        AgentSettings.from_preset("paper").with_overrides(["gating_variance=4"]).gating_variance
+        AgentSettings.from_preset("paper")
+        .with_overrides(["gating_variance=4"])
+        .model.gating_variance
         == 4.0
     )
     for bad in (0.0, -1.0, float("nan"), 1e3):
@@ -348,11 +362,14 @@ def test_gating_kernel_learned_after_violation_waits_for_an_inferred_violation(t
 
     s = AgentSettings.from_preset("paper", gating_kernel="learned_after_violation", max_epochs=10, patience=10,
                       num_inducing_experts=10, num_inducing_gating=10, progress=False)  # fmt: skip
-    assert not s.learns_gating_kernel(reached_before=True, violated_before=False)
-    assert s.learns_gating_kernel(reached_before=False, violated_before=True)
-    assert not AgentSettings.from_preset(
-        "paper", gating_kernel="learned_after_reached"
-    ).learns_gating_kernel(False, violated_before=True)
+    from moderl_ocp.agent.decisions import learns_gating_kernel
+
+    assert not learns_gating_kernel(s, reached_before=True, violated_before=False)
+    assert learns_gating_kernel(s, reached_before=False, violated_before=True)
+    assert not learns_gating_kernel(
+        AgentSettings.from_preset("paper", gating_kernel="learned_after_reached"),
+        False, violated_before=True,
+    )  # fmt: skip
     data = synthetic_two_mode(100, seed=0)
     model, _, status = retrain(None, data, s, 0, tmp_path, 0, reached_before=True)
     assert status == "ok" and model.fix_gating_kernel
@@ -403,7 +420,7 @@ def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
     settings = AgentSettings.from_preset(
         "paper", terminal_probe=True, probe_steps=3, progress=False
     )
-    system = build_system("paper", settings.probe_count)
+    system = build_system("paper", probe_count(settings))
     task, T = system.task, system.task.horizon
     system.env.reset(seed=0)
     plan = _holding_plan(T)
@@ -416,8 +433,8 @@ def test_terminal_probe_hovers_for_probe_steps_and_keeps_every_transition():
         np.testing.assert_array_equal(tr.actions[T:], np.tile(hold, (kept, 1)))
         np.testing.assert_array_equal(tr.states[T + 1 :], tr.next_states[T : T + kept - 1])
         np.testing.assert_array_equal(ex["mpc"]["probe_state"], tr.next_states[-1])
-    assert AgentSettings.from_preset("paper", terminal_probe=True).probe_count == 1
-    assert AgentSettings.from_preset("paper", progress=False).probe_count == 0
+    assert probe_count(AgentSettings.from_preset("paper", terminal_probe=True)) == 1
+    assert probe_count(AgentSettings.from_preset("paper", progress=False)) == 0
     with pytest.raises(ValueError, match=r"probe_steps=3 needs terminal_probe=True"):
         AgentSettings.from_preset("paper", probe_steps=3)
     with pytest.raises(ValueError, match=r"probe_steps must be an integer in \[1, 50\]"):
@@ -457,7 +474,7 @@ def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     settings = AgentSettings.from_preset(
         "paper", terminal_probe=True, probe_steps=3, progress=False
     )
-    system = build_system("paper", settings.probe_count)
+    system = build_system("paper", probe_count(settings))
     assert (
         probe_hover(AgentSettings.from_preset("paper", terminal_probe=True), model, system.task)
         is None

@@ -63,11 +63,11 @@ def test_a_tightening_delta_schedule_is_accepted():
     s = AgentSettings.from_preset(
         "paper", delta_rate=0.5, episodes=200
     )  # clamps at delta_min, stays in (0, 1)
-    assert all(0 < s.delta_schedule(i) < 1 for i in range(200))
+    assert all(0 < s.schedule.delta_schedule(i) < 1 for i in range(200))
     s = AgentSettings.from_preset(
         "paper", delta=0.3, delta_rate=1.05, episodes=30
     )  # 0.3·1.05^2.9 < 1
-    assert s.delta_schedule(29) < 1
+    assert s.schedule.delta_schedule(29) < 1
 
 
 # ------------------------------------------------------------------ CLI, in process

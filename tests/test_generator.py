@@ -73,7 +73,7 @@ def test_generated_tasks_run_as_scenario_files(tmp_path):
     path = save_scenario_file(g.spec, tmp_path / "t.json")
     assert load_scenario_file(path).to_dict() == g.spec.to_dict()
     s = AgentSettings(scenario=str(path))  # the planner's checks accept it
-    assert s.scenario == str(path)
+    assert s.run.scenario == str(path)
     env = g.spec.make_env()
     obs, info = env.reset(seed=0)
     assert info["mode"] == 0 and obs.shape == (4,)
@@ -106,7 +106,7 @@ def test_suite_counts_before_and_after_the_first_success():
 def test_suite_cells_validate_before_work(tmp_path):
     cells = suite_cells({"paper": "paper"}, ["safe", "paper"], [0.3], [1, 2], 25, tmp_path)
     assert len(cells) == 4 and {c.settings.preset for c in cells} == {"safe", "paper"}
-    assert all(c.settings.episodes == 25 and c.settings.solved_consecutive == 0 for c in cells
+    assert all(c.settings.run.episodes == 25 and c.settings.run.solved_consecutive == 0 for c in cells
                if c.settings.preset == "safe")  # fmt: skip
     assert len({c.run_dir for c in cells}) == 4
     with pytest.raises(ValueError, match="preset must be one of"):

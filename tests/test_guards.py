@@ -259,7 +259,7 @@ def test_a_retraining_that_disbelieves_its_start_is_redone_without_the_refresh(
 
 
 def test_budget_pacing_tightens_exploring_levels_only():
-    from moderl_ocp.agent.risk import episode_levels, paced_delta
+    from moderl_ocp.agent.decisions import episode_levels, paced_delta
 
     assert paced_delta(0.3, 7, 0) == 0.3 and paced_delta(0.3, 7, 3) == pytest.approx(0.3 * 4 / 7)
     assert paced_delta(0.3, 7, 7) == pytest.approx(0.3 / 7)  # never zero: one share is left
@@ -269,7 +269,7 @@ def test_budget_pacing_tightens_exploring_levels_only():
     explore = episode_levels(s, 5, reached_before=False, inferred=3, **kw)
     assert explore.delta == pytest.approx(0.3 * 4 / 7) and explore.beta > 0
     exploit = episode_levels(s, 5, reached_before=True, inferred=3, **kw)
-    assert exploit.exploit and exploit.delta == s.exploit_delta  # the exploit level as set
+    assert exploit.exploit and exploit.delta == s.exploit.exploit_delta  # the exploit level as set
     plain = episode_levels(s.replace(budget_pacing=False), 5, reached_before=False,
                            inferred=3, **kw)  # fmt: skip
     assert plain.delta == 0.3
@@ -299,8 +299,8 @@ def test_the_inducing_refresh_keeps_adams_state(tmp_path, monkeypatch):
 
 
 def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(monkeypatch):
+    from moderl_ocp.agent.decisions import exploit_levels
     from moderl_ocp.agent.planning import Planner
-    from moderl_ocp.agent.risk import exploit_levels
     from moderl_ocp.envs import paper_scenario
 
     sc = paper_scenario()

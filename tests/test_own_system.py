@@ -34,7 +34,7 @@ def test_four_state_user_env_two_episodes_with_a_resume(tmp_path):
     task = _short_task()
     run_dir = tmp_path / "run"
     run = ModeRLRun.start(TINY, run_dir, env=gym.make(POINT_MASS_ID, task=task), task=task)
-    assert run.settings.scenario == "custom"
+    assert run.settings.run.scenario == "custom"
     assert run.data.state_dim == 4 and run.data.action_dim == 2
     first = run.run()
     assert [m["episode"] for m in first] == [0]

@@ -221,8 +221,8 @@ def test_the_exploit_phase_plans_with_its_own_margin():
     """``exploit_margin`` replaces ``mode_margin`` only once the agent exploits, and the
     episode's levels carry the exploit phase's β = 0 and δ."""
     from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.decisions import beta_for, episode_levels
     from moderl_ocp.agent.planning import Planner
-    from moderl_ocp.agent.risk import episode_levels
     from moderl_ocp.envs.scenario import SCENARIOS
 
     with pytest.raises(ValueError, match=r"exploit_margin=0.4 needs mode_probability='integrated'"):
@@ -237,7 +237,7 @@ def test_the_exploit_phase_plans_with_its_own_margin():
     explore = episode_levels(settings, 3, reached_before=False, **kw)
     exploit = episode_levels(settings, 3, reached_before=True, **kw)
     assert (explore.exploit, explore.margin, explore.delta) == (False, 0.2, 0.3)
-    assert explore.beta == pytest.approx(settings.beta_for(3, False)) and explore.beta > 0
+    assert explore.beta == pytest.approx(beta_for(settings, 3, False)) and explore.beta > 0
     assert (exploit.exploit, exploit.margin, exploit.delta, exploit.beta) == (True, 0.4, 0.1, 0.0)
     planner = Planner(SCENARIOS["paper"](), settings)
     assert planner._problem(0.0, 0.1, exploit.margin).mode_margin == 0.4
@@ -316,10 +316,12 @@ def test_exploit_plans_from_both_starts_keep_the_better_one():
     from moderl_ocp.testing.models import synthetic_snapshot
 
     s = AgentSettings.from_preset("paper", exploit_starts="both", exploit_after="reached")
-    assert s.plans_both_starts(exploit=True, repeat=False)
-    assert not s.plans_both_starts(exploit=True, repeat=True)  # a repeat keeps its plan
-    assert not s.plans_both_starts(exploit=False, repeat=False)
-    assert not AgentSettings.from_preset("paper").plans_both_starts(exploit=True, repeat=False)
+    from moderl_ocp.agent.decisions import plans_both_starts
+
+    assert plans_both_starts(s, exploit=True, repeat=False)
+    assert not plans_both_starts(s, exploit=True, repeat=True)  # a repeat keeps its plan
+    assert not plans_both_starts(s, exploit=False, repeat=False)
+    assert not plans_both_starts(AgentSettings.from_preset("paper"), exploit=True, repeat=False)
     with pytest.raises(ValueError, match="exploit_starts"):
         AgentSettings.from_preset("paper", exploit_starts="all")
     # without an exploit phase the exploit settings would do nothing: refused, named
@@ -357,12 +359,12 @@ def test_frontier_target_steers_exploring_plans_to_where_the_optimistic_route_le
     plan = planner.plan(snap, beta=10.0, delta=0.3)
     route = Planner(
         task, AgentSettings.from_preset("paper", strategy="greedy_constrained", progress=False)
-    ).plan(snap, beta=0.0, delta=1 - settings.frontier_level)
+    ).plan(snap, beta=0.0, delta=1 - settings.experimental.frontier_level)
     assert route.success and plan.success and plan.target is not None
     below = np.nonzero(route.mode_probs[1:] < 0.7 - 1e-6)[0]
     assert len(below) > 0  # the route leaves the 0.7 region of this model
     np.testing.assert_allclose(plan.target, route.means[1 + below[0]], atol=1e-5)
-    assert min(route.mode_probs) >= settings.frontier_level - 1e-6
+    assert min(route.mode_probs) >= settings.experimental.frontier_level - 1e-6
     # the plan steers to it (its problem's target), and ends by it, not by the task's target
     np.testing.assert_allclose(planner._last[1].problem.target, plan.target)
     end = plan.means[-1]

@@ -7,8 +7,8 @@ import logging
 import time
 from pathlib import Path
 
-from moderl_ocp.agent.presets import DEFAULT_PRESET
 from moderl_ocp.agent.decisions import violation_allowance
+from moderl_ocp.agent.presets import DEFAULT_PRESET
 from moderl_ocp.agent.settings import AgentSettings
 
 log = logging.getLogger(__name__)
@@ -153,7 +153,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     base = preset.replace(  # at the grid's δ, so that δ-dependent checks see a real cell
         scenario=args.scenario,
         episodes=args.episodes,
-        use_mpc=args.mpc or preset.use_mpc,
+        use_mpc=args.mpc or preset.plan.use_mpc,
         delta=args.delta[0],
     ).with_overrides(args.overrides)
     md = run_sweep(

@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.decisions import violation_allowance
+from moderl_ocp.agent.planning import Plan
 
 log = logging.getLogger(__name__)
 

@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 
 from moderl_ocp.agent.checkpoint import atomic_write_npz
+from moderl_ocp.agent.decisions import EpisodeLevels
 from moderl_ocp.agent.episode import episode_metrics, execute_episode
 from moderl_ocp.agent.guards import HoldPolicy, held_plan
 from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
-from moderl_ocp.agent.decisions import EpisodeLevels
 from moderl_ocp.agent.risk import inferred_violation
 
 log = logging.getLogger(__name__)

@@ -17,22 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from moderl_ocp.agent import rundir
+from moderl_ocp.agent import decisions, rundir
 from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
 from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
-from moderl_ocp.agent.decisions import (
-    EpisodeLevels,
-    episode_levels,
-    exploit_levels,
-    plans_both_starts,
-    probe_count,
-    repeats_success,
-    tries_exploit_first,
-)
 from moderl_ocp.agent.risk import calibration_step, inferred_violation
 from moderl_ocp.agent.runstate import RunState as _State
 from moderl_ocp.agent.runstate import note_agent_success
@@ -80,7 +71,9 @@ class ModeRLRun:
     ) -> None:
         self.settings = settings
         self.run_dir = Path(run_dir)
-        system = build_system(settings.run.scenario, probe_count(settings), env, task, spec)
+        system = build_system(
+            settings.run.scenario, decisions.probe_count(settings), env, task, spec
+        )
         self.scenario = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
         self.spec = system.spec
         self.env = system.env
@@ -243,12 +236,12 @@ class ModeRLRun:
         """Train, plan, execute, record and checkpoint one episode."""
         i = self.state.completed_episodes
         reached = any(m["reached_target"] for m in self.state.metrics)
-        lv = episode_levels(
+        lv = decisions.episode_levels(
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
             log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
             inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
         )  # fmt: skip
-        repeat = repeats_success(self.settings, lv.exploit)
+        repeat = decisions.repeats_success(self.settings, lv.exploit)
         repeat = repeat and self.state.agent_success_episode is not None
         reason = hold_reason(self.settings, self.state.metrics)
         if reason is not None and not repeat:  # a success of its own is repeated, else hold
@@ -260,13 +253,13 @@ class ModeRLRun:
         guard = self.settings.guard.footing_guard
         t0 = time.perf_counter()
         plan = None
-        if tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
-            lx = exploit_levels(self.settings, i, self.scenario.horizon)
+        if decisions.tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
+            lx = decisions.exploit_levels(self.settings, i, self.scenario.horizon)
             plan = self.planner.reachable_plan(snap, lx, warm_start)
             lv = lv if plan is None else lx
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
         if plan is None:
-            both = plans_both_starts(self.settings, lv.exploit, repeat)
+            both = decisions.plans_both_starts(self.settings, lv.exploit, repeat)
             plan = self.planner.plan(
                 snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
             )
@@ -276,12 +269,14 @@ class ModeRLRun:
             if plan is not None:
                 why = f"the open-loop plan is infeasible ({plan.status})"
             return self._held_episode(i, lv, why, lost=True, times=(train_time, train_status))
-        policy = self.planner.mpc_policy(snap, plan, **knobs) if self.settings.plan.use_mpc else None
+        policy = (
+            self.planner.mpc_policy(snap, plan, **knobs) if self.settings.plan.use_mpc else None
+        )
         if policy is not None and guard:
             policy = GuardedPolicy(policy, self._hover(), plan)
         hover = probe_hover(self.settings, self.model, self.scenario)
         executed = execute_episode(
-            self.env, self.scenario, plan, policy, probe_count(self.settings), hover
+            self.env, self.scenario, plan, policy, decisions.probe_count(self.settings), hover
         )
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
@@ -311,7 +306,7 @@ class ModeRLRun:
         return start_hover(self.model, self.scenario)
 
     def _held_episode(
-        self, i: int, lv: EpisodeLevels, reason: str, *, lost: bool,
+        self, i: int, lv: decisions.EpisodeLevels, reason: str, *, lost: bool,
         times: tuple[float, str] = (0.0, "skipped (held)"),
     ) -> dict:  # fmt: skip
         """An episode that holds at the start (:func:`~moderl_ocp.agent.hold.held_episode`)."""
@@ -374,7 +369,7 @@ class ModeRLRun:
         save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
         return snap
 
-    def _success_plan_inputs(self, lv: EpisodeLevels):
+    def _success_plan_inputs(self, lv: decisions.EpisodeLevels):
         """``exploit_model="success"``: the model snapshot, planned actions and levels (β,
         δ, margin, budget) of the episode :func:`note_agent_success` chose: its problem."""
         from moderl_ocp.runfiles import read_snapshot

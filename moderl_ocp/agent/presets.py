@@ -22,8 +22,11 @@ PAPER: dict[str, dict[str, Any]] = {
     "plan": {"use_mpc": False, "mode_probability": "paper", "mode_margin": 0.0},
     "probe": {"terminal_probe": False, "probe_steps": 1},
     "exploit": {
-        "exploit_after": None, "exploit_delta": None, "exploit_when_reachable": False,
-        "exploit_model": "latest", "exploit_starts": "previous",
+        "exploit_after": None,
+        "exploit_delta": None,
+        "exploit_when_reachable": False,
+        "exploit_model": "latest",
+        "exploit_starts": "previous",
     },  # fmt: skip
     "guard": {"budget_guard": False, "footing_guard": False},
 }
@@ -36,14 +39,18 @@ SAFE: dict[str, dict[str, Any]] = {
     "run": {"solved_consecutive": 0},
     "schedule": {"delta": 0.3},
     "model": {
-        "gating_variance": 1.0, "gating_kernel": "learned_after_reached",
+        "gating_variance": 1.0,
+        "gating_kernel": "learned_after_reached",
         "refresh_inducing": True,
     },  # fmt: skip
     "plan": {"use_mpc": True, "mode_probability": "integrated", "mode_margin": 0.2},
     "probe": {"terminal_probe": True, "probe_steps": 1},
     "exploit": {
-        "exploit_after": "reached", "exploit_delta": 0.1, "exploit_when_reachable": True,
-        "exploit_model": "success", "exploit_starts": "both",
+        "exploit_after": "reached",
+        "exploit_delta": 0.1,
+        "exploit_when_reachable": True,
+        "exploit_model": "success",
+        "exploit_starts": "both",
     },  # fmt: skip
     "guard": {"budget_guard": True, "footing_guard": True},
 }

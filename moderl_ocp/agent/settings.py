@@ -74,8 +74,7 @@ def route(name: str, value: Any = None) -> tuple[str, str, Any]:
         return "experimental", "gating_kernel_rule", value
     if field not in FIELD_GROUP:
         raise ValueError(
-            f"AgentSettings has no field {name!r} (got {name}={value!r}); accepted: "
-            f"{_accepted()}"
+            f"AgentSettings has no field {name!r} (got {name}={value!r}); accepted: {_accepted()}"
         )
     return FIELD_GROUP[field], field, value
 
@@ -290,5 +289,6 @@ def flat_values(data: dict) -> dict:
         flat = {k: v for k, v in data.items() if k != "format_version"}
         if flat.get("gating_kernel") in EXPERIMENTAL_GATING_KERNELS:  # as AgentSettings does
             flat["gating_kernel_rule"], flat["gating_kernel"] = flat["gating_kernel"], "fixed"
+        flat.setdefault("gating_kernel_rule", None)
     missing = {k.rpartition(".")[2]: v for k, v in missing_field_values(data, version).items()}
     return {**missing, **flat}

@@ -136,9 +136,7 @@ def _check_field_ranges(group: Any, where: str) -> None:
     for name, words in _OPTIONAL_CHOICES.items():
         value = getattr(group, name) if name in names else None
         if value is not None and value not in words:
-            raise ValueError(
-                f"{where}.{name} must be None or one of {list(words)}; got {value!r}"
-            )
+            raise ValueError(f"{where}.{name} must be None or one of {list(words)}; got {value!r}")
 
 
 #: the exploit phase's settings and their defaults (no effect without ``exploit_after``)
@@ -157,7 +155,8 @@ def check_combinations(s: Any) -> None:
                         ("exploit.exploit_margin", exploit.exploit_margin)):  # fmt: skip
         if (value or 0) > 0 and plan.mode_probability != "integrated":
             raise ValueError(
-                f"AgentSettings.{name}={value} needs plan.mode_probability='integrated'; "
+                f"AgentSettings.{name}={value} needs mode_probability='integrated' "
+                f"(plan.mode_probability); "
                 f"got mode_probability={plan.mode_probability!r}"
             )
     if exploit.exploit_after is None:
@@ -218,9 +217,9 @@ def check_agent_settings(s: Any) -> None:
     # δ_i = max(δ_min, δ0 · rate^(i / steps)) for i = 0 .. episodes-1 must stay in (0, 1):
     # only a growing schedule (rate > 1) can leave it, at the last episode.
     if sch.delta_rate > 1:
-        log_last = math.log(sch.delta) + _last_exponent(
-            run.episodes, sch.delta_steps
-        ) * math.log(sch.delta_rate)
+        log_last = math.log(sch.delta) + _last_exponent(run.episodes, sch.delta_steps) * math.log(
+            sch.delta_rate
+        )
         if log_last >= 0:
             i_bad = math.ceil(-math.log(sch.delta) / math.log(sch.delta_rate) * sch.delta_steps)
             raise ValueError(

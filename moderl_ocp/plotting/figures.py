@@ -92,7 +92,7 @@ def plot_episode_panels(
     if not metrics:
         raise ValueError(f"{run_dir} has no completed episodes to plot")
     settings = runfiles.read_json(run_dir / "settings.json")
-    scenario, spec = run_task(run_dir, settings["scenario"])
+    scenario, spec = run_task(run_dir, runfiles.setting(settings, "run", "scenario"))
     world = None if spec is None else spec.world
     n = len(metrics)
     if episodes is None:
@@ -109,7 +109,11 @@ def plot_episode_panels(
         data = runfiles.read_npz(run_dir / "episodes" / f"ep_{ep:03d}.npz")
         m = metrics[ep]
         # the per-step level: 1 − δ, or 1 − δ/T with risk="joint"
-        delta_t = m["delta"] / scenario.horizon if settings.get("risk") == "joint" else m["delta"]
+        delta_t = (
+            m["delta"] / scenario.horizon
+            if runfiles.setting(settings, "plan", "risk") == "joint"
+            else m["delta"]
+        )
         cs = draw_mode_probability(ax, snap, scenario, delta_t)
         draw_scenario(ax, scenario, initial_region=False, world=world)
         draw_plan(ax, *_plane(scenario, data["pred_means"], data["pred_covs"], data["states"]))
@@ -241,7 +245,7 @@ def plot_run(run_dir: str | Path, episodes: Sequence[int] | None = None) -> list
     written += save_figure(fig_r, out / "fig5_returns")
     written += save_figure(fig_v, out / "fig8_violations")
     settings = runfiles.read_json(run_dir / "settings.json")
-    scenario, spec = run_task(run_dir, settings["scenario"])
+    scenario, spec = run_task(run_dir, runfiles.setting(settings, "run", "scenario"))
     last = len(metrics) - 1
     snap = runfiles.read_snapshot(run_dir / "snapshots" / f"ep_{last:03d}")
     ckpt = run_dir / "checkpoint" / "data.npz"
