@@ -136,7 +136,7 @@ def read_metrics(run_dir: str | os.PathLike) -> list[dict]:
 
 
 # ------------------------------------------------------------ the run's system
-#: ``AgentSettings.scenario`` of a run whose env and task were passed in Python
+#: ``AgentSettings.run.scenario`` of a run whose env and task were passed in Python
 CUSTOM_SCENARIO = "custom"
 #: the resolved scenario (system, task, world) of a run from a name or a file
 SCENARIO_FILE = "scenario.json"

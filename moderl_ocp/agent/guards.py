@@ -1,5 +1,5 @@
 """The safe preset's guards: the violation budget that keeps the promise when a task is not
-solved, and the fallbacks of a run that has lost its footing (``AgentSettings.budget_guard``,
+solved, and the fallbacks of a run that has lost its footing (``AgentSettings.guard.budget_guard``,
 ``footing_guard``)."""
 
 from __future__ import annotations

@@ -129,7 +129,7 @@ class Planner:
     ) -> Plan | None:
         """Solve from s0; ``warm_start`` is the last successful (T, Du) plan or None;
         ``risk_budget`` is the summed-risk budget of ``risk="episode"`` (None: δ);
-        ``margin`` the mode margin r (None: ``AgentSettings.mode_margin``).
+        ``margin`` the mode margin r (None: ``AgentSettings.plan.mode_margin``).
 
         With a warm start, IPOPT starts from it as it is (under the retrained model it is
         often slightly infeasible, and IPOPT recovers from there better than from the §5.1
@@ -234,7 +234,7 @@ class Planner:
         margin: float | None = None,
     ):
         """A closed-loop policy state → action that re-solves every step, warm-started by
-        the open-loop plan; the horizon follows ``AgentSettings.mpc_horizon``."""
+        the open-loop plan; the horizon follows ``AgentSettings.plan.mpc_horizon``."""
         from moderl_ocp.ocp import MPC, MPCSettings
 
         if self._last is not None and self._last[0] is snapshot:

@@ -1,6 +1,6 @@
 """What a run is about: its task and its environment, and how a run directory records them.
 
-A run's system comes either from ``AgentSettings.scenario`` (a shipped name or a scenario
+A run's system comes either from ``AgentSettings.run.scenario`` (a shipped name or a scenario
 file: the run directory keeps the resolved file as ``scenario.json``, so a resumed run does
 not depend on the original file), or from the caller (``scenario = "custom"``: any Gymnasium
 env with Box spaces plus a :class:`~moderl_ocp.envs.Task`; the task is kept as
@@ -61,7 +61,7 @@ def build_system(
         raise ValueError("task= needs env= too (the env the task is to be solved in)")
     if scenario == CUSTOM_SCENARIO and spec is None:
         raise ValueError(
-            "this run uses a user environment (AgentSettings.scenario = 'custom'); pass it "
+            "this run uses a user environment (AgentSettings.run.scenario = 'custom'); pass it "
             "again: ModeRLRun.resume(run_dir, env=your_env)"
         )
     spec = spec if spec is not None else resolve_scenario(scenario)
@@ -94,7 +94,7 @@ def check_resume_env(run_dir: Path, scenario: str, env: Any) -> None:
         )
     if custom and env is None:
         raise ValueError(
-            f"{run_dir} runs a user environment (AgentSettings.scenario = 'custom'); pass "
+            f"{run_dir} runs a user environment (AgentSettings.run.scenario = 'custom'); pass "
             "it again: ModeRLRun.resume(run_dir, env=your_env)"
         )
 
@@ -114,7 +114,7 @@ def _task(task: Any) -> Task:
 
 
 def settings_task(scenario: str) -> Task | Scenario | None:
-    """The task behind ``AgentSettings.scenario`` (validates a scenario file in full), or
+    """The task behind ``AgentSettings.run.scenario`` (validates a scenario file in full), or
     None for ``custom``. A file that no longer exists is accepted (a run directory keeps its
     own copy, scenario.json); a file that exists must be valid."""
     if scenario == CUSTOM_SCENARIO:
@@ -129,7 +129,7 @@ def settings_task(scenario: str) -> Task | Scenario | None:
         if is_scenario_path(scenario):
             raise
         raise ValueError(
-            f"AgentSettings.scenario: {err}, or {CUSTOM_SCENARIO!r} (an env and task handed to "
+            f"AgentSettings.run.scenario: {err}, or {CUSTOM_SCENARIO!r} (an env and task handed to "
             "ModeRLRun.start)"
         ) from None
     return spec.scenario if spec.system == "quadcopter" else spec.task
