@@ -164,3 +164,13 @@ def test_a_preset_builds_its_groups():
         s = AgentSettings.from_preset(name)
         for group, values in groups.items():
             assert getattr(s, group) == GROUPS[group](**values), (name, group)
+
+
+def test_the_figures_read_a_field_of_every_settings_json_version():
+    from moderl_ocp.runfiles import setting
+
+    s = AgentSettings(scenario="tip", risk="joint")
+    for data in (s.to_dict(), _version_2(s), s.flat()):
+        assert setting(data, "run", "scenario") == "tip"
+        assert setting(data, "plan", "risk") == "joint"
+    assert setting({"format_version": 3, "run": {}}, "run", "scenario", "paper") == "paper"

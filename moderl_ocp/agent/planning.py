@@ -186,7 +186,7 @@ class Planner:
 
     def reachable_plan(self, snapshot, levels, warm_start=None) -> Plan | None:
         """``exploit_when_reachable``: the plan at the exploit ``levels`` (an
-        :class:`~moderl_ocp.agent.risk.EpisodeLevels`, β = 0) when it is feasible and its
+        :class:`~moderl_ocp.agent.decisions.EpisodeLevels`, β = 0) when it is feasible and its
         predicted final state lies within ``solved_distance`` of the target; else None
         (the episode explores)."""
         plan = self.plan(
