@@ -516,7 +516,9 @@ def test_a_sweep_checks_its_settings_at_the_grid_delta_and_reads_old_cells(tmp_p
     assert main(argv + ["--out", str(tmp_path / "s")]) == 2
     assert "share the run directory" in capsys.readouterr().err  # past the δ checks
     cell = AgentSettings.from_preset("paper", delta=0.3, seed=1, progress=False)
-    old = {k: v for k, v in cell.to_dict().items() if k not in ("probe_steps", "explore_target")}
+    old = {"format_version": 2, **cell.flat()}  # flat, and without two fields of today
+    for name in ("probe_steps", "explore_target", "gating_kernel_rule"):
+        del old[name]
     (tmp_path / "o" / cell_name(cell)).mkdir(parents=True)
     (tmp_path / "o" / cell_name(cell) / "settings.json").write_text(json.dumps(old))
     _check_existing_cells(tmp_path / "o", [cell])  # the same settings: accepted

@@ -282,11 +282,13 @@ def flat_values(data: dict) -> dict:
     (:func:`missing_field_values`), without validating them: for comparing a saved run's
     settings with requested ones by field name."""
     version = data.get("format_version", 1)
+    flat = {"preset": "custom" if version == 1 else "safe"}  # as from_dict reads them
     if version == 3:
-        flat = {k: v for g in GROUPS if isinstance(data.get(g), dict) for k, v in data[g].items()}
-        flat["preset"] = data.get("preset")
+        flat.update({k: v for g in GROUPS if isinstance(data.get(g), dict)
+                     for k, v in data[g].items()})  # fmt: skip
+        flat["preset"] = data.get("preset", "safe")
     else:
-        flat = {k: v for k, v in data.items() if k != "format_version"}
+        flat.update({k: v for k, v in data.items() if k != "format_version"})
         if flat.get("gating_kernel") in EXPERIMENTAL_GATING_KERNELS:  # as AgentSettings does
             flat["gating_kernel_rule"], flat["gating_kernel"] = flat["gating_kernel"], "fixed"
         flat.setdefault("gating_kernel_rule", None)
