@@ -517,7 +517,7 @@ def test_a_sweep_checks_its_settings_at_the_grid_delta_and_reads_old_cells(tmp_p
     assert "share the run directory" in capsys.readouterr().err  # past the δ checks
     cell = AgentSettings.from_preset("paper", delta=0.3, seed=1, progress=False)
     old = {"format_version": 2, **cell.flat()}  # flat, and without two fields of today
-    for name in ("probe_steps", "explore_target", "gating_kernel_rule"):
+    for name in ("mode_pessimism", "explore_target", "gating_kernel_rule"):
         del old[name]
     (tmp_path / "o" / cell_name(cell)).mkdir(parents=True)
     (tmp_path / "o" / cell_name(cell) / "settings.json").write_text(json.dumps(old))

@@ -31,7 +31,8 @@ PAPER: dict[str, dict[str, Any]] = {
     "guard": {"budget_guard": False, "footing_guard": False},
 }
 
-#: the safe preset (the field defaults): MPC, a probe of the final state, an inducing-input
+#: the safe preset (the field defaults): MPC, a dwell of four hover actions at the final
+#: state (the gating sees more evidence where a plan meets the frontier), an inducing-input
 #: refresh, a margin round the learned boundary, an exploit phase from the first arrival
 #: (or as soon as an exploit-level plan reaches the target) that repeats its own
 #: successes, and the two guards (violation budget, lost footing)
@@ -44,7 +45,7 @@ SAFE: dict[str, dict[str, Any]] = {
         "refresh_inducing": True,
     },  # fmt: skip
     "plan": {"use_mpc": True, "mode_probability": "integrated", "mode_margin": 0.2},
-    "probe": {"terminal_probe": True, "probe_steps": 1},
+    "probe": {"terminal_probe": True, "probe_steps": 4},
     "exploit": {
         "exploit_after": "reached",
         "exploit_delta": 0.1,
@@ -55,13 +56,12 @@ SAFE: dict[str, dict[str, Any]] = {
     "guard": {"budget_guard": True, "footing_guard": True},
 }
 
-#: the strict preset, for δ = 0.1: the safe preset with a dwell of four hover actions at
-#: the final state, a larger gating variance and a tighter exploit level
+#: the strict preset, for δ = 0.1: the safe preset with a larger gating variance and a
+#: tighter exploit level
 STRICT: dict[str, dict[str, Any]] = {
     **SAFE,
     "schedule": {**SAFE["schedule"], "delta": 0.1},
     "model": {**SAFE["model"], "gating_variance": 9.0},
-    "probe": {**SAFE["probe"], "probe_steps": 4},
     "exploit": {**SAFE["exploit"], "exploit_delta": 0.03},
 }
 

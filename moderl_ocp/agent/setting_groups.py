@@ -185,8 +185,8 @@ class ProbeSettings:
         terminal_probe: after the T planned steps take one more (zero) action and keep the
             transition, so the mode at the final state s_T is observed like every other
             (the probe's own next state counts for neither return nor violation).
-        probe_steps: how many actions the terminal probe takes (default 1, the zero
-            action; with ``terminal_probe``). For n > 1 every probe action is the hover
+        probe_steps: how many actions the terminal probe takes (``safe``: 4; the paper's
+            probe is 1, the zero action; with ``terminal_probe``). For n > 1 every probe action is the hover
             action (the smallest predicted drift under the desired expert): the agent
             dwells at s_T and keeps every transition. The states the dwell passes through
             after s_T count for ``violated``.
@@ -195,7 +195,7 @@ class ProbeSettings:
     GROUP: ClassVar[str] = "probe"
 
     terminal_probe: bool = True
-    probe_steps: int = 1
+    probe_steps: int = 4
 
     def __post_init__(self) -> None:
         check_group(self)
