@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
@@ -10,6 +11,7 @@ import pytest
 
 from moderl_ocp.agent.guards import (
     GuardedPolicy,
+    held_plan,
     hold_reason,
     violation_allowance,
 )
@@ -63,10 +65,12 @@ class _FakeMPC:
 
 def _plan(actions, success=True, violation=0.0) -> Plan:
     n = len(actions)
-    return Plan(actions=np.asarray(actions, float), means=np.zeros((n + 1, 2)),
-                covariances=np.zeros((n + 1, 2, 2)), mode_probs=np.ones(n + 1), status="",
-                success=success, usable=success, iterations=1, entropy=0.0,
-                max_violation=violation)  # fmt: skip
+    result = dataclasses.replace(
+        held_plan(n, 2, "").result, actions=np.asarray(actions, float),
+        means=np.zeros((n + 1, 2)), covariances=np.zeros((n + 1, 2, 2)),
+        mode_probs=np.ones(n + 1), success=success, iterations=1, max_violation=violation,
+    )  # fmt: skip
+    return Plan(result=result, usable=success)
 
 
 def test_guarded_policy_falls_back_on_the_last_feasible_plan_then_the_hover():
@@ -113,18 +117,18 @@ def test_a_spent_budget_holds_at_the_start(tmp_path, capsys):
     assert "the violation budget allows no episode that leaves the desired mode" in out
     assert "stopped exploring at episode 0 and held at the start from then on (2 episodes)" in out
     metrics = _lines(tmp_path / "r" / "metrics.jsonl")
-    run = SimpleNamespace(scenario=paper_scenario())
+    run = SimpleNamespace(task=paper_scenario())
     assert [m["held"] for m in metrics] == [True, True]
     assert metrics[0]["train_status"] == "ok" and metrics[1]["train_status"] == "skipped (held)"
     assert all(m["solver_status"] == "held" and not m["violated"] for m in metrics)
     assert "violation budget is spent" in metrics[0]["hold_reason"]
-    start = np.array(run.scenario.start)
+    start = np.array(run.task.start)
     for i in range(2):
         states = np.load(tmp_path / "r" / "episodes" / f"ep_{i:03d}.npz")["states"]
-        assert len(states) == run.scenario.horizon + 1
+        assert len(states) == run.task.horizon + 1
         # the step back to the start: a zero action drifts 0.4 per step on the paper task
         # (6 over the episode); the hold stays within half of S0's half-width all along
-        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.scenario.initial_width
+        assert np.max(np.linalg.norm(states - start, axis=1)) < 0.5 * run.task.initial_width
     assert metrics[1]["dataset_size"] == metrics[0]["dataset_size"]  # no data added
     assert any(p.name == "fig2_episodes.png" for p in plot_run(tmp_path / "r"))
 
@@ -167,7 +171,7 @@ def test_the_planner_refuses_a_start_below_the_level_only_when_asked(monkeypatch
     snap = synthetic_snapshot(num_inducing=20, num_gating_inducing=30)
     assert planner.plan(snap, beta=0.0, delta=0.3, refuse_unsafe_start=True) is None
     plan = planner.plan(snap, beta=0.0, delta=0.3)
-    assert plan is not None and np.all(np.isfinite(plan.actions))
+    assert plan is not None and np.all(np.isfinite(plan.result.actions))
 
 
 def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
@@ -193,7 +197,8 @@ def test_the_loop_counts_the_mpc_steps_that_fell_back(tmp_path):
 
 def _point_mass_checkpoint(tmp_path):
     """A tiny 4-state model trained on the point mass's D0, written as a run checkpoint."""
-    from moderl_ocp.agent.retrain import retrain, write_checkpoint
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.agent.rundir_write import write_checkpoint
     from moderl_ocp.envs import collect_initial_dataset
     from moderl_ocp.envs.scenario_file import point_mass_spec
 
@@ -316,7 +321,7 @@ def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(mo
             p = _plan(np.zeros((sc.horizon, 2)), success, violation)
             means = np.zeros((sc.horizon + 1, 2))
             means[-1] = final
-            return Plan(**{**p.__dict__, "means": means})
+            return dataclasses.replace(p, result=dataclasses.replace(p.result, means=means))
 
         return plan
 
@@ -354,3 +359,89 @@ def test_a_success_that_fails_when_repeated_is_dropped():
     held = {**ep, "episode": 9, "reached_target": False, "held": True}
     note_agent_success(state, held, np.zeros((2, 2)), inferred=True)
     assert state.agent_success_episode == 8  # a held episode is no repeat
+
+
+def _reaching_plan(final, horizon: int, success: bool = True) -> Plan:
+    p = _plan(np.zeros((horizon, 2)), success)
+    means = np.zeros((horizon + 1, 2))
+    means[-1] = final
+    return dataclasses.replace(p, result=dataclasses.replace(p.result, means=means))
+
+
+def test_an_exploit_plan_that_falls_short_solves_the_exploring_success_greedily(monkeypatch):
+    """In the exploit phase, when the exploit level's plan stops short of the target, the
+    episode solves its exploring success's problem (that episode's model, δ and margin, its
+    plan as the warm start) with β = 0, and executes it only when it reaches the target."""
+    from moderl_ocp.agent.plan_choice import choose_plan
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.agent.decisions import EpisodeLevels, exploit_levels
+    from moderl_ocp.envs import paper_scenario
+
+    sc = paper_scenario()
+    s = AgentSettings()
+    planner = Planner(sc, s)
+    far, near = np.array(sc.target) - [0.0, 3.3], np.array(sc.target) + [0.1, 0.0]
+    answers, calls = {}, []
+
+    def plan(snapshot, **kw):
+        calls.append((snapshot, kw))
+        return _reaching_plan(answers[snapshot], sc.horizon)
+
+    monkeypatch.setattr(planner, "plan", plan)
+    lv = exploit_levels(s, 9, sc.horizon)
+    explored = EpisodeLevels(False, beta=9.8, target_delta=0.3, delta=0.3, margin=0.2, budget=None)
+    success_actions = np.ones((sc.horizon, 2))
+
+    def inputs():
+        return "success snapshot", success_actions, explored
+
+    answers.update({"latest": far, "success snapshot": near})
+    chosen, levels, fell_back = choose_plan(
+        planner, "latest", lv, None, episode=9, repeat=False, explore_success=inputs
+    )
+    assert fell_back and levels.exploit and (levels.beta, levels.delta) == (0.0, 0.3)
+    assert np.allclose(chosen.result.means[-1], near)
+    snapshot, kw = calls[-1]
+    assert snapshot == "success snapshot" and kw["warm_start"] is success_actions
+    assert (kw["beta"], kw["delta"], kw["margin"]) == (0.0, 0.3, 0.2)
+
+    answers["success snapshot"] = far  # it falls short as well: the exploit plan stays
+    chosen, levels, fell_back = choose_plan(
+        planner, "latest", lv, None, episode=9, repeat=False, explore_success=inputs
+    )
+    assert not fell_back and levels is lv and np.allclose(chosen.result.means[-1], far)
+
+    answers["success snapshot"] = near
+    for repeat, levels_in in ((True, lv), (False, explored)):  # a repeat; an exploring episode
+        calls.clear()
+        chosen, levels, fell_back = choose_plan(
+            planner, "latest", levels_in, None, episode=9, repeat=repeat,
+            explore_success=inputs,
+        )  # fmt: skip
+        assert not fell_back and "success snapshot" not in [c[0] for c in calls]
+
+    answers["latest"] = near  # an exploit plan that reaches needs no fallback
+    calls.clear()
+    _, levels, fell_back = choose_plan(
+        planner, "latest", lv, None, episode=9, repeat=False, explore_success=inputs
+    )
+    assert not fell_back and levels is lv and len(calls) == 1
+
+
+def test_the_first_exploring_success_is_kept_and_dropped_when_its_repeat_violates():
+    from moderl_ocp.agent.runstate import RunState, note_agent_success
+
+    state = RunState(0, [], None, {}, 0, 0)
+    explore = {"episode": 0, "reached_target": True, "exploit": False}
+    note_agent_success(state, explore, np.ones((2, 2)), inferred=False)
+    assert state.explore_success_episode == 0 and state.agent_success_episode is None
+    note_agent_success(state, {**explore, "episode": 3}, np.zeros((2, 2)), inferred=False)
+    assert state.explore_success_episode == 0  # the first one is kept
+    assert state.explore_success_actions == np.ones((2, 2)).tolist()
+    fell = {"episode": 4, "reached_target": True, "exploit": True, "repeats_explore_success": True}
+    note_agent_success(state, fell, np.zeros((2, 2)), inferred=False)
+    assert state.explore_success_episode == 0 and state.agent_success_episode == 4
+    note_agent_success(state, {**fell, "episode": 5}, np.zeros((2, 2)), inferred=True)
+    assert state.explore_success_episode is None and state.explore_success_actions is None
+    note_agent_success(state, {**explore, "episode": 6}, np.ones((2, 2)), inferred=True)
+    assert state.explore_success_episode is None  # a violating arrival is no success

@@ -5,7 +5,8 @@ snapshot it → solve the strategy's problem from s0, warm-started from the last
 execute the plan in the environment (open loop, or with MPC) → append the transitions →
 checkpoint everything and append one line to ``metrics.jsonl``.
 
-The run directory's layout is in :mod:`moderl_ocp.agent.rundir`.
+The run directory's layout is in :mod:`moderl_ocp.runfiles`; the loop writes it through
+:mod:`moderl_ocp.agent.rundir_write`.
 """
 
 from __future__ import annotations
@@ -13,18 +14,21 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from moderl_ocp.agent import decisions, rundir
-from moderl_ocp.agent.checkpoint import atomic_write_json, atomic_write_npz, to_jsonable
+from moderl_ocp.agent import rundir_write as write
 from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_hover
 from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
+from moderl_ocp.agent.plan_choice import choose_plan
 from moderl_ocp.agent.planning import Planner
-from moderl_ocp.agent.retrain import restore_optimizer, retrain, write_checkpoint, write_metrics
+from moderl_ocp.agent.retrain import restore_optimizer, retrain
 from moderl_ocp.agent.risk import calibration_step, inferred_violation
+from moderl_ocp.agent.rundir_write import to_jsonable
 from moderl_ocp.agent.runstate import RunState as _State
 from moderl_ocp.agent.runstate import note_agent_success
 from moderl_ocp.agent.settings import AgentSettings
@@ -47,8 +51,10 @@ def default_run_dir(settings: AgentSettings) -> Path:
     """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]`` (a scenario file by its stem)."""
     mpc = "-mpc" if settings.plan.use_mpc else ""
     name = Path(settings.run.scenario).stem
-    run, delta = settings.run, settings.schedule.delta
-    return Path("runs") / f"{name}-{run.strategy}-d{delta:g}-s{run.seed}{mpc}"
+    return (
+        Path("runs")
+        / f"{name}-{settings.run.strategy}-d{settings.schedule.delta:g}-s{settings.run.seed}{mpc}"
+    )
 
 
 class ModeRLRun:
@@ -74,21 +80,26 @@ class ModeRLRun:
         system = build_system(
             settings.run.scenario, decisions.probe_count(settings), env, task, spec
         )
-        self.scenario = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
+        self.task = system.task  # the task (a quadcopter Scenario for shipped 2-D ones)
         self.spec = system.spec
         self.env = system.env
         if system.spec is None:  # a user task: the planner's checks, before any work
             from moderl_ocp.ocp.problem import OCPProblem
 
-            OCPProblem.from_scenario(
-                self.scenario, state_margin=settings.plan.state_margin,
+            OCPProblem.from_task(
+                self.task, state_margin=settings.plan.state_margin,
                 state_backoff=settings.plan.state_backoff,
             )  # fmt: skip
         self.model = None
         self.data: Transitions | None = None
         self.state: _State | None = None
-        self.planner = Planner(self.scenario, settings)
+        self.planner = Planner(self.task, settings)
         self._lock: rundir.RunLock | None = None  # held from start()/resume() until close()
+
+    @property
+    def scenario(self):
+        """The old name of :attr:`task` (read-only)."""
+        return self.task
 
     def close(self) -> None:
         """Release the run directory's lock (also released when the process exits)."""
@@ -117,32 +128,28 @@ class ModeRLRun:
                     f"`moderl-ocp run --resume {run_dir}` or choose another --out"
                 )
             run = cls(settings, run_dir, env=env, task=task)
-            check_start(run.env, run.scenario, settings.run.seed)
+            check_start(run.env, run.task, settings.run.seed)
             run._lock = lock
-            run.run_dir.mkdir(parents=True, exist_ok=True)
-            atomic_write_json(run.run_dir / "settings.json", settings.to_dict())
+            write.write_settings(run.run_dir, settings.to_dict())
             save_system(run.run_dir, system=run._system())
             run.env.reset(seed=settings.run.seed)
             d0 = collect_initial_dataset(
                 run.env,
                 num_trajectories=settings.run.num_initial_trajectories,
-                width=run.scenario.initial_width,
+                width=run.task.initial_width,
                 seed=settings.run.seed,
                 min_transitions=_min_d0(settings),
                 task=run._user_task(),
             )
             run.data = d0
-            d0.save(run.run_dir / "d0.npz")
-            atomic_write_json(
-                run.run_dir / "d0_rng.json", to_jsonable(run.env.np_random.bit_generator.state)
-            )
+            write.write_d0(run.run_dir, d0, run.env.np_random.bit_generator.state)
             run.state = _State(
                 completed_episodes=0,
                 metrics=[],
                 last_actions=None,
                 env_rng=to_jsonable(run.env.np_random.bit_generator.state),
                 consecutive_solved=0,
-                desired_mode=run.scenario.desired_mode,
+                desired_mode=run.task.desired_mode,
             )
         return run
 
@@ -165,7 +172,7 @@ class ModeRLRun:
                 ``scenario.json``).
         """
         run_dir = Path(run_dir)
-        settings_path = run_dir / "settings.json"
+        settings_path = run_dir / rundir.SETTINGS_FILE
         lock = rundir.lock_existing_run(run_dir)  # every file below is verified when read
         saved, settings = resumed_settings(settings_path, overrides, episodes)
         ckpt = rundir.verified_checkpoint(run_dir)  # refuses an incomplete checkpoint
@@ -174,35 +181,35 @@ class ModeRLRun:
         check_resume_env(run_dir, settings.run.scenario, env)
         task = saved_task(run_dir) if custom else None
         if custom and task is None:
-            raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no task.json")
+            raise rundir.DamagedRunError(f"{run_dir} runs a user env but has no {rundir.TASK_FILE}")
         spec = None if custom else saved_spec(run_dir)  # None: an older run, by name
         run = cls(settings, run_dir, env=env, task=task, spec=spec)
         run._lock = lock
         if ckpt is None:
             # killed before the first episode finished: start over from D0 and its RNG state
-            d0_path, rng_path = run_dir / "d0.npz", run_dir / "d0_rng.json"
+            d0_path, rng_path = run_dir / rundir.D0_FILE, run_dir / rundir.D0_RNG_FILE
             if not d0_path.exists() or not rng_path.exists():
                 raise FileNotFoundError(
-                    f"{run_dir} has neither a checkpoint nor d0.npz/d0_rng.json"
+                    f"{run_dir} has neither a checkpoint nor {d0_path.name}/{rng_path.name}"
                 )
             run.data = rundir.read_transitions(d0_path)
             run.env.reset(seed=settings.run.seed)
             env_rng = rundir.read_json(rng_path)
             run.env.np_random.bit_generator.state = env_rng
-            run.state = _State(0, [], None, env_rng, 0, run.scenario.desired_mode)
+            run.state = _State(0, [], None, env_rng, 0, run.task.desired_mode)
             if settings != saved:  # only once every file has been read and verified
-                atomic_write_json(settings_path, settings.to_dict())
+                write.write_settings(run_dir, settings.to_dict())
             return run
-        raw = rundir.check_state(rundir.read_json(ckpt / "state.json"), ckpt / "state.json")
-        run.state = _State(**raw)
-        run.data = rundir.read_transitions(ckpt / "data.npz")
-        run.model = rundir.load_model(ckpt / "model")
-        run._restore_optimizer(ckpt)
+        state_path = ckpt / rundir.STATE_FILE
+        run.state = _State(**rundir.check_state(rundir.read_json(state_path), state_path))
+        run.data = rundir.read_transitions(ckpt / rundir.DATA_FILE)
+        run.model = rundir.load_model(ckpt / rundir.MODEL_DIR)
+        restore_optimizer(run.model, ckpt, settings)
         run.env.reset(seed=settings.run.seed)
         run.env.np_random.bit_generator.state = run.state.env_rng
         if settings != saved:  # only once every file has been read and verified
-            atomic_write_json(settings_path, settings.to_dict())
-        run._write_metrics()  # drop lines of an episode that did not complete
+            write.write_settings(run_dir, settings.to_dict())
+        write.write_metrics(run_dir, run.state.metrics)  # drop an unfinished episode's line
         log.info("resumed %s after episode %d", run_dir, run.state.completed_episodes - 1)
         return run
 
@@ -238,7 +245,7 @@ class ModeRLRun:
         reached = any(m["reached_target"] for m in self.state.metrics)
         lv = decisions.episode_levels(
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
-            log_offset=self.state.risk_log_offset, horizon=self.scenario.horizon,
+            log_offset=self.state.risk_log_offset, horizon=self.task.horizon,
             inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
         )  # fmt: skip
         repeat = decisions.repeats_success(self.settings, lv.exploit)
@@ -252,38 +259,35 @@ class ModeRLRun:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         guard = self.settings.guard.footing_guard
         t0 = time.perf_counter()
-        plan = None
-        if decisions.tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
-            lx = decisions.exploit_levels(self.settings, i, self.scenario.horizon)
-            plan = self.planner.reachable_plan(snap, lx, warm_start)
-            lv = lv if plan is None else lx
+        explore_success = None  # exploit_model="success" keeps the first exploring success
+        if self.settings.exploit.exploit_model == "success" and self.state.explored_success:
+            explore_success = partial(self._success_plan_inputs, lv, explored=True)
+        plan, lv, fell_back = choose_plan(
+            self.planner, snap, lv, warm_start, episode=i, repeat=repeat,
+            explore_success=explore_success,
+        )  # fmt: skip
         knobs = {"beta": lv.beta, "delta": lv.delta, "risk_budget": lv.budget, "margin": lv.margin}
-        if plan is None:
-            both = decisions.plans_both_starts(self.settings, lv.exploit, repeat)
-            plan = self.planner.plan(
-                snap, warm_start=warm_start, both_starts=both, refuse_unsafe_start=guard, **knobs
-            )
         solve_time = time.perf_counter() - t0
         if plan is None or (guard and not self.settings.plan.use_mpc and not plan.usable):
             why = "the retrained model puts the start outside the desired mode's level"
             if plan is not None:
-                why = f"the open-loop plan is infeasible ({plan.status})"
+                why = f"the open-loop plan is infeasible ({plan.result.status})"
             return self._held_episode(i, lv, why, lost=True, times=(train_time, train_status))
         policy = (
             self.planner.mpc_policy(snap, plan, **knobs) if self.settings.plan.use_mpc else None
         )
         if policy is not None and guard:
             policy = GuardedPolicy(policy, self._hover(), plan)
-        hover = probe_hover(self.settings, self.model, self.scenario)
+        hover = probe_hover(self.settings, self.model, self.task)
         executed = execute_episode(
-            self.env, self.scenario, plan, policy, decisions.probe_count(self.settings), hover
+            self.env, self.task, plan, policy, decisions.probe_count(self.settings), hover
         )
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
         inferred = inferred_violation(self.model, new)
         self.data = self.data.concatenate(new)
         metrics = episode_metrics(
-            i, self.scenario, self.settings.run.solved_distance, plan, executed, lv.beta, lv.delta,
+            i, self.task, self.settings.run.solved_distance, plan, executed, lv.beta, lv.delta,
             train_time, train_status, solve_time, len(self.data),
         )  # fmt: skip
         metrics.update(
@@ -291,11 +295,12 @@ class ModeRLRun:
             risk_budget=None if lv.budget is None else float(lv.budget), held=False,
             lost_footing=bool(getattr(policy, "lost_footing", False)),
             fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
+            repeats_explore_success=fell_back,
         )  # fmt: skip
-        atomic_write_npz(
-            self.run_dir / "episodes" / f"ep_{i:03d}.npz",
-            actions=plan.actions, pred_means=plan.means, pred_covs=plan.covariances,
-            pred_mode_probs=plan.mode_probs, states=executed["states"],
+        r = plan.result
+        write.write_episode(
+            self.run_dir, i, actions=r.actions, pred_means=r.means, pred_covs=r.covariances,
+            pred_mode_probs=r.mode_probs, states=executed["states"],
             executed_actions=executed["actions"], modes=executed["modes"], **executed["mpc"],
         )  # fmt: skip
         self._record(metrics, plan, inferred, lv.target_delta)
@@ -303,7 +308,7 @@ class ModeRLRun:
 
     def _hover(self):
         """State → the greedy step back to the start under the current model."""
-        return start_hover(self.model, self.scenario)
+        return start_hover(self.model, self.task)
 
     def _held_episode(
         self, i: int, lv: decisions.EpisodeLevels, reason: str, *, lost: bool,
@@ -321,7 +326,7 @@ class ModeRLRun:
     def _record(self, metrics: dict, plan, inferred: bool, target_delta: float) -> None:
         """Fold one finished episode into the run state and checkpoint it."""
         if plan.usable:
-            self.state.last_actions = np.asarray(plan.actions).tolist()
+            self.state.last_actions = np.asarray(plan.result.actions).tolist()
         self.state.metrics.append(metrics)
         self.state.completed_episodes = metrics["episode"] + 1
         self.state.consecutive_solved = (
@@ -329,7 +334,7 @@ class ModeRLRun:
         )
         if metrics["success"] and self.state.first_success is None:
             self.state.first_success = metrics["episode"]
-        note_agent_success(self.state, metrics, plan.actions, inferred)
+        note_agent_success(self.state, metrics, plan.result.actions, inferred)
         if self.settings.experimental.risk_calibration > 0:
             self.state.risk_log_offset += calibration_step(
                 self.settings.experimental.risk_calibration, target_delta, inferred
@@ -341,54 +346,50 @@ class ModeRLRun:
     def _system(self):
         from moderl_ocp.agent.system import RunSystem
 
-        return RunSystem(self.env, self.scenario, self.spec)
+        return RunSystem(self.env, self.task, self.spec)
 
     def _user_task(self):
         """The task to pass where an env's own task is not the plan's (a user env)."""
-        return self.scenario if self.spec is None else None
+        return self.task if self.spec is None else None
 
     def _train(self, episode: int, reached: bool) -> tuple[float, str]:
         violated = any(m.get("inferred_violation", False) for m in self.state.metrics)
         self.model, seconds, status = retrain(
             self.model, self.data, self.settings, episode, self.run_dir,
-            self.scenario.desired_mode, reached, violated, start=self.scenario.start,
+            self.task.desired_mode, reached, violated, start=self.task.start,
         )  # fmt: skip
         return seconds, status
 
-    def _restore_optimizer(self, ckpt: Path) -> None:
-        restore_optimizer(self.model, ckpt, self.settings)
-
     def _snapshot(self, episode: int):
-        from moderl_ocp.export import save_snapshot, snapshot
+        from moderl_ocp.export import snapshot
 
-        names = getattr(self.scenario, "state_names", None)
+        names = getattr(self.task, "state_names", None)
         meta = None
         if self.spec is None or self.spec.system != "quadcopter":  # name the state entries
             meta = {"state": [{"name": n, "unit": None} for n in names]} if names else None
-        snap = snapshot(self.model, scenario=self.scenario, data=self.data, metadata=meta)
-        save_snapshot(snap, self.run_dir / "snapshots" / f"ep_{episode:03d}")
+        snap = snapshot(self.model, scenario=self.task, data=self.data, metadata=meta)
+        write.write_snapshot(self.run_dir, episode, snap)
         return snap
 
-    def _success_plan_inputs(self, lv: decisions.EpisodeLevels):
+    def _success_plan_inputs(self, lv: decisions.EpisodeLevels, explored: bool = False):
         """``exploit_model="success"``: the model snapshot, planned actions and levels (β,
-        δ, margin, budget) of the episode :func:`note_agent_success` chose: its problem."""
-        from moderl_ocp.runfiles import read_snapshot
+        δ, margin, budget) of the episode :func:`note_agent_success` chose (its exploring
+        success with ``explored``): its problem."""
+        from moderl_ocp.runfiles import read_snapshot, snapshot_dir
 
-        k = self.state.agent_success_episode
+        st = self.state
+        k = st.explore_success_episode if explored else st.agent_success_episode
         m = self.state.metrics[k]
         lv = replace(
             lv, beta=float(m["beta"]), delta=float(m["delta"]),
             margin=float(m.get("mode_margin", lv.margin)), budget=m.get("risk_budget"),
         )  # fmt: skip
-        snap = read_snapshot(self.run_dir / "snapshots" / f"ep_{k:03d}")
-        return snap, self.state.agent_success_actions, lv
+        snap = read_snapshot(snapshot_dir(self.run_dir, k))
+        return snap, st.explore_success_actions if explored else st.agent_success_actions, lv
 
     def _checkpoint(self) -> None:
-        write_checkpoint(self.run_dir, self.data, self.model, self.state.to_dict())
-        self._write_metrics()
-
-    def _write_metrics(self) -> None:
-        write_metrics(self.run_dir, self.state.metrics)
+        write.write_checkpoint(self.run_dir, self.data, self.model, self.state.to_dict())
+        write.write_metrics(self.run_dir, self.state.metrics)
 
 
 def _min_d0(settings: AgentSettings) -> int:

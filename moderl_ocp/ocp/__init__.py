@@ -5,7 +5,7 @@ No TensorFlow is imported here. Typical use::
     from moderl_ocp.ocp import OCPProblem, TrajectoryOptimizer, load_model
 
     model = load_model("models/paper_d0")
-    problem = OCPProblem.from_scenario(model.scenario, strategy="moderl", beta=10.0, delta=0.3)
+    problem = OCPProblem.from_task(model.scenario, strategy="moderl", beta=10.0, delta=0.3)
     result = TrajectoryOptimizer(model, problem).solve()
     result.actions, result.means, result.mode_probs, result.status
 
@@ -18,6 +18,7 @@ from moderl_ocp.ocp.problem import (
     STRATEGIES,
     OCPProblem,
     constraint_level,
+    recovery_levels,
 )
 from moderl_ocp.ocp.result import OCPResult
 from moderl_ocp.ocp.rti import RTISettings
@@ -37,4 +38,5 @@ __all__ = [
     "TrajectoryOptimizer",
     "constraint_level",
     "load_model",
+    "recovery_levels",
 ]
