@@ -372,9 +372,9 @@ def test_an_exploit_plan_that_falls_short_solves_the_exploring_success_greedily(
     """In the exploit phase, when the exploit level's plan stops short of the target, the
     episode solves its exploring success's problem (that episode's model, δ and margin, its
     plan as the warm start) with β = 0, and executes it only when it reaches the target."""
+    from moderl_ocp.agent.decisions import EpisodeLevels, exploit_levels
     from moderl_ocp.agent.plan_choice import choose_plan
     from moderl_ocp.agent.planning import Planner
-    from moderl_ocp.agent.decisions import EpisodeLevels, exploit_levels
     from moderl_ocp.envs import paper_scenario
 
     sc = paper_scenario()
