@@ -63,11 +63,11 @@ def test_a_tightening_delta_schedule_is_accepted():
     s = AgentSettings.from_preset(
         "paper", delta_rate=0.5, episodes=200
     )  # clamps at delta_min, stays in (0, 1)
-    assert all(0 < s.delta_schedule(i) < 1 for i in range(200))
+    assert all(0 < s.schedule.delta_schedule(i) < 1 for i in range(200))
     s = AgentSettings.from_preset(
         "paper", delta=0.3, delta_rate=1.05, episodes=30
     )  # 0.3·1.05^2.9 < 1
-    assert s.delta_schedule(29) < 1
+    assert s.schedule.delta_schedule(29) < 1
 
 
 # ------------------------------------------------------------------ CLI, in process
@@ -516,7 +516,9 @@ def test_a_sweep_checks_its_settings_at_the_grid_delta_and_reads_old_cells(tmp_p
     assert main(argv + ["--out", str(tmp_path / "s")]) == 2
     assert "share the run directory" in capsys.readouterr().err  # past the δ checks
     cell = AgentSettings.from_preset("paper", delta=0.3, seed=1, progress=False)
-    old = {k: v for k, v in cell.to_dict().items() if k not in ("max_lost_episodes", "explore_target")}
+    old = {"format_version": 2, **cell.flat()}  # flat, and without two fields of today
+    for name in ("mode_pessimism", "explore_target", "gating_kernel_rule"):
+        del old[name]
     (tmp_path / "o" / cell_name(cell)).mkdir(parents=True)
     (tmp_path / "o" / cell_name(cell) / "settings.json").write_text(json.dumps(old))
     _check_existing_cells(tmp_path / "o", [cell])  # the same settings: accepted
