@@ -147,8 +147,8 @@ class PlanSettings:
             (always T steps ahead) when ``use_mpc``.
         mpc_scheme: how each MPC step solves (``MPCSettings.scheme``): ``ipopt`` (a full
             re-solve: what every preset was measured with) or ``rti`` (one real-time SQP
-            iteration with zero-order uncertainty, the library's MPC default; not yet
-            measured in the loop's safety tables).
+            iteration with zero-order uncertainty, the library's MPC default; in the loop's
+            safety screen it succeeded on fewer tasks, so no preset uses it).
         mode_probability: ``paper`` (Eq. 18b) or ``integrated`` (Eq. 15) constraint.
         mode_margin: a margin r ≥ 0 (state units) around the learned mode boundary
             (``OCPProblem.mode_margin``; needs ``mode_probability="integrated"``): the mode
