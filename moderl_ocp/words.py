@@ -3,17 +3,28 @@ imports it from here (pure Python, so ``moderl-ocp --help`` stays instant)."""
 
 from __future__ import annotations
 
-STRATEGIES: tuple[str, ...] = ("greedy", "greedy_constrained", "moderl", "myopic", "aleatoric")
+from typing import Literal, get_args
+
+Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
+"""The type of a strategy name (``OCPProblem.strategy``); :data:`STRATEGIES` lists it."""
+
+Risk = Literal["per_step", "joint", "episode"]
+"""The type of a risk name (``OCPProblem.risk``); :data:`RISKS` lists it."""
+
+ModeProbabilityVariant = Literal["paper", "integrated"]
+"""The type of a mode-probability variant; :data:`MODE_PROBABILITY_VARIANTS` lists it."""
+
+STRATEGIES: tuple[str, ...] = get_args(Strategy)
 """Planning strategies, in the order of the paper's experiments."""
 
-RISKS: tuple[str, ...] = ("per_step", "joint", "episode")
+RISKS: tuple[str, ...] = get_args(Risk)
 """What δ bounds: each step (paper), each step at δ/T (Bonferroni), or the episode's
 summed risk Σ_t (1 − p_t) ≤ δ with the allocation over the steps left to the optimiser."""
 
 ENTROPY_KINDS: tuple[str, ...] = ("joint", "myopic", "aleatoric")
 """The exploration terms: joint gating entropy, mean marginal entropy, mode-indicator entropy."""
 
-MODE_PROBABILITY_VARIANTS: tuple[str, ...] = ("paper", "integrated")
+MODE_PROBABILITY_VARIANTS: tuple[str, ...] = get_args(ModeProbabilityVariant)
 """Pr(α = k*): gating GP at the state mean (Eq. 18b) or integrated over the state (Eq. 15)."""
 
 HORIZON_MODES: tuple[str, ...] = ("receding", "shrinking")

@@ -588,3 +588,31 @@ def test_export_errors_have_the_cli_form(tmp_path, capsys):
     assert main(["export", str(MODEL), "--out", str(busy)]) == 2
     assert "already exists; pass --force to replace it" in _one_error_line(capsys, "export")
     assert [p.name for p in busy.iterdir()] == ["mine.txt"]
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"scheme": "sqp"}, r"MPCSettings.scheme must be one of \['rti', 'ipopt'\]; got 'sqp'"),
+        ({"horizon_mode": "fixed"}, r"MPCSettings.horizon_mode must be one of"),
+        ({"fill": "mean"}, r"MPCSettings.fill must be one of \['repeat', 'zero'\]"),
+        ({"episode_length": 0}, r"MPCSettings.episode_length must be an integer >= 1; got 0"),
+        ({"min_horizon": 2.5}, r"MPCSettings.min_horizon must be an integer"),
+        ({"recovery_steps": True}, r"MPCSettings.recovery_steps must be an integer"),
+        (
+            {"recovery_margin": 1.0},
+            r"MPCSettings.recovery_margin must be a finite number in \[0, 1\)",
+        ),
+        (
+            {"min_risk_budget": 0.0},
+            r"MPCSettings.min_risk_budget must be a finite number in \(0, 1\)",
+        ),
+        ({"min_risk_budget": float("nan")}, r"MPCSettings.min_risk_budget must be a finite number"),
+    ],
+)
+def test_mpc_settings_name_the_field_the_value_and_what_is_accepted(changes, message):
+    from moderl_ocp.ocp import MPCSettings
+
+    with pytest.raises(ValueError, match=message):
+        MPCSettings(**changes)
+    assert MPCSettings(episode_length=20.0, recovery_steps=3).episode_length == 20  # as before

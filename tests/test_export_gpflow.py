@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -268,3 +270,26 @@ def test_snapshot_of_real_mixture():
     m, v = sparse_gp_function(snap.experts[1])(np.hstack([X, X])[2])
     np.testing.assert_allclose(np.array(m).ravel(), ref_m[1, 2], rtol=1e-9)
     np.testing.assert_allclose(np.array(v).ravel(), ref_v[1, 2], rtol=1e-9)
+
+
+def test_a_scenario_snapshot_carries_its_signal_names_in_the_metadata():
+    """The quadcopter scenario's names travel in the snapshot's metadata (not guessed from
+    its dimension on export); given metadata wins."""
+    from moderl_ocp.envs import paper_scenario
+    from moderl_ocp.export.contract import signal_names
+
+    model = _FakeMixture(0)
+    snap = snapshot(model, scenario=paper_scenario())
+    assert [e["name"] for e in snap.metadata["state"]] == ["x", "y"]
+    assert [(e["name"], e["unit"]) for e in snap.metadata["action"]] == [
+        ("vx", "m/s"),
+        ("vy", "m/s"),
+    ]
+    assert snap.metadata["time_unit"] == "s"
+    state, action, unit = signal_names(dataclasses.replace(snap, scenario=None))
+    assert [e["name"] for e in state] == ["x", "y"] and unit == "s"  # from the metadata alone
+    mine = snapshot(model, scenario=paper_scenario(), metadata={"state": [{"name": "p"}] * 2})
+    assert mine.metadata["state"] == [{"name": "p"}] * 2  # the caller's names are kept
+    assert (
+        snapshot(model, scenario={"name": "x"}).metadata.get("state") is None
+    )  # a dict names nothing

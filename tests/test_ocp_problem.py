@@ -189,3 +189,17 @@ def test_the_mpc_and_the_planner_take_the_recovery_levels_from_one_function(monk
     np.testing.assert_array_equal(level, np.full(3, -1.0))
     assert recovered and budget is None
     assert calls == [(pytest.approx(0.7), 0.5, 4), (0.7, 0.5, 3)]
+
+
+def test_the_problem_field_types_are_the_vocabulary():
+    """The Literal types of OCPProblem's word fields list exactly the words of
+    ``moderl_ocp.words`` (one definition, so a word added there is accepted here)."""
+    from typing import get_args, get_type_hints
+
+    from moderl_ocp import words
+    from moderl_ocp.ocp import OCPProblem
+
+    hints = get_type_hints(OCPProblem)
+    assert get_args(hints["strategy"]) == words.STRATEGIES
+    assert get_args(hints["risk"]) == words.RISKS
+    assert get_args(hints["mode_probability"]) == words.MODE_PROBABILITY_VARIANTS

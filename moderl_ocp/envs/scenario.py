@@ -136,6 +136,14 @@ class Scenario(TaskViews):
         """The two state indices figures project on."""
         return (0, 1)
 
+    def signals(self) -> dict:
+        """Names and units of the state and action entries and the time unit, as a
+        snapshot's metadata carries them (``export.signal_names``): positions in m,
+        velocity commands in m/s (x, y and vx, vy in 2-D), time in s."""
+        state = [{"name": n, "unit": "m"} for n in self.state_names]
+        action = [{"name": f"v{n}", "unit": "m/s"} for n in self.state_names]
+        return {"state": state, "action": action, "time_unit": "s"}
+
     # ----------------------------------------------------------------- modes
     def modes_at(self, states: np.ndarray) -> np.ndarray:
         """(N,) true mode at each of (N, D) states (later regions win overlaps)."""

@@ -29,7 +29,8 @@ EXPORT_FORMAT = "moderl_ocp.export"
 EXPORT_VERSION = 2
 SCHEMA_FILE = "model_schema.json"
 
-#: names and units of the quadcopter scenarios' signals (paper App. C: s = (x, y), a = (v_x, v_y))
+#: names and units of the quadcopter scenarios' signals (paper App. C: s = (x, y), a = (v_x, v_y)),
+#: for snapshot files written before ``snapshot()`` recorded them in the metadata
 _QUADCOPTER = {
     "state": [{"name": "x", "unit": "m"}, {"name": "y", "unit": "m"}],
     "action": [{"name": "vx", "unit": "m/s"}, {"name": "vy", "unit": "m/s"}],
@@ -63,8 +64,10 @@ def signal_names(
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], str | None]:
     """Names and units of the state and action entries, in order, and the time unit.
 
-    Precedence: the arguments, then ``snapshot.metadata["state"]``/``["action"]``, then the
-    quadcopter names when the snapshot's scenario is a 2-D quadcopter scenario, then
+    Precedence: the arguments, then ``snapshot.metadata["state"]``/``["action"]`` (where
+    every snapshot ``snapshot()`` makes of a named task carries them), then, for snapshot
+    files written before that, the quadcopter names when the scenario is a 2-D quadcopter
+    scenario, then
     ``s0, s1, ...`` / ``a0, ...`` with unit ``None`` (unspecified).
     """
     scenario = snapshot.scenario or {}

@@ -232,7 +232,10 @@ def snapshot(
             ``.desired_mode``, ``.state_dim`` and ``.action_dim``.
         scenario: optional ``Scenario`` or its ``to_dict()``; defaults to ``model.scenario``
             when the model has one.
-        metadata: optional JSON-serialisable information stored with the snapshot.
+        metadata: optional JSON-serialisable information stored with the snapshot. A
+            scenario with ``signals()`` (the quadcopter's ``Scenario``) adds the names and
+            units of its state and action entries and the time unit (``state``,
+            ``action``, ``time_unit``) where ``metadata`` does not give them.
         data: optional training set (a ``Transitions``); its size and bounding box are
             stored as ``metadata["training_data"]`` (see :func:`training_data_record`).
 
@@ -257,9 +260,12 @@ def snapshot(
         sign = 1.0
     if scenario is None:
         scenario = getattr(model, "scenario", None)
+    meta = dict(metadata or {})
+    if callable(getattr(scenario, "signals", None)):  # the scenario names its signals
+        for key, value in scenario.signals().items():
+            meta.setdefault(key, value)
     if scenario is not None and hasattr(scenario, "to_dict"):
         scenario = scenario.to_dict()
-    meta = dict(metadata or {})
     meta["parameters"] = parameter_record(model)
     if data is not None:
         meta["training_data"] = training_data_record(data)

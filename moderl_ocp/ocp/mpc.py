@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from moderl_ocp import checks
 from moderl_ocp.ocp.model import ModelFunctions
 from moderl_ocp.ocp.problem import RECOVERY_MARGIN, OCPProblem, recovery_levels
 from moderl_ocp.ocp.result import OCPResult
@@ -74,54 +75,29 @@ class MPCSettings:
     rti: RTISettings = field(default_factory=RTISettings)
 
     def __post_init__(self) -> None:
-        if self.scheme not in MPC_SCHEMES:
-            raise ValueError(
-                f"MPCSettings.scheme must be one of {list(MPC_SCHEMES)}; got {self.scheme!r}"
-            )
+        name = "MPCSettings."
+        checks.choice(name + "scheme", self.scheme, MPC_SCHEMES)
         if not isinstance(self.rti, RTISettings):
-            raise TypeError(
-                f"MPCSettings.rti must be an RTISettings; got {type(self.rti).__name__}"
-            )
-        if self.horizon_mode not in HORIZON_MODES:
-            raise ValueError(
-                f"MPCSettings.horizon_mode must be 'receding' or 'shrinking'; got {self.horizon_mode!r}"
-            )
-        if self.episode_length is not None and (
-            int(self.episode_length) != self.episode_length or self.episode_length < 1
-        ):
-            raise ValueError(
-                f"MPCSettings.episode_length must be None or an integer >= 1; got {self.episode_length!r}"
-            )
-        if int(self.min_horizon) != self.min_horizon or self.min_horizon < 1:
-            raise ValueError(
-                f"MPCSettings.min_horizon must be an integer >= 1; got {self.min_horizon!r}"
-            )
-        if not (0.0 <= self.recovery_margin < 1.0):
-            raise ValueError(
-                f"MPCSettings.recovery_margin must be in [0, 1); got {self.recovery_margin!r}"
-            )
-        if self.recovery_steps is not None:
-            if (
-                isinstance(self.recovery_steps, bool)
-                or not isinstance(self.recovery_steps, int | float)
-                or int(self.recovery_steps) != self.recovery_steps
-                or self.recovery_steps < 1
-            ):
-                raise ValueError(
-                    "MPCSettings.recovery_steps must be None or an integer >= 1; "
-                    f"got {self.recovery_steps!r}"
-                )
-            object.__setattr__(self, "recovery_steps", int(self.recovery_steps))
-        if not (
-            isinstance(self.min_risk_budget, int | float)
-            and np.isfinite(self.min_risk_budget)
-            and 0 < self.min_risk_budget < 1
-        ):
-            raise ValueError(
-                f"MPCSettings.min_risk_budget must be in (0, 1); got {self.min_risk_budget!r}"
-            )
-        if self.fill not in ("repeat", "zero"):
-            raise ValueError(f"MPCSettings.fill must be 'repeat' or 'zero'; got {self.fill!r}")
+            raise TypeError(f"{name}rti must be an RTISettings; got {type(self.rti).__name__}")
+        checks.choice(name + "horizon_mode", self.horizon_mode, HORIZON_MODES)
+        checks.choice(name + "fill", self.fill, ("repeat", "zero"))
+        for field_name, optional in (("episode_length", True), ("min_horizon", False),
+                                     ("recovery_steps", True)):  # fmt: skip
+            value = getattr(self, field_name)
+            if value is None and optional:
+                continue
+            if checks.is_number(value) and float(value).is_integer():
+                value = int(value)  # 20.0 is accepted as 20
+            v = checks.as_value_error(checks.integer, name + field_name, value, low=1)
+            object.__setattr__(self, field_name, v)
+        checks.as_value_error(
+            checks.finite_number, name + "recovery_margin", self.recovery_margin, low=0.0,
+            high=1.0, high_open=True,
+        )  # fmt: skip
+        checks.as_value_error(
+            checks.finite_number, name + "min_risk_budget", self.min_risk_budget, low=0.0,
+            high=1.0, low_open=True, high_open=True,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ live in :mod:`moderl_ocp.ocp.problem_checks`.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,15 +24,14 @@ from moderl_ocp.words import (  # noqa: F401  (re-exported)
     MODE_PROBABILITY_VARIANTS,
     RISKS,
     STRATEGIES,
+    ModeProbabilityVariant,
+    Risk,
+    Strategy,
 )
 
 if TYPE_CHECKING:
     from moderl_ocp.envs.scenario import Scenario
     from moderl_ocp.envs.task import Task
-
-Strategy = Literal["greedy", "greedy_constrained", "moderl", "myopic", "aleatoric"]
-Risk = Literal["per_step", "joint", "episode"]
-ModeProbabilityVariant = Literal["paper", "integrated"]
 
 
 #: Which entropy (``gating_entropy(kind=...)``) each strategy maximises; None = no exploration.
