@@ -596,9 +596,12 @@ def test_export_errors_have_the_cli_form(tmp_path, capsys):
         ({"scheme": "sqp"}, r"MPCSettings.scheme must be one of \['rti', 'ipopt'\]; got 'sqp'"),
         ({"horizon_mode": "fixed"}, r"MPCSettings.horizon_mode must be one of"),
         ({"fill": "mean"}, r"MPCSettings.fill must be one of \['repeat', 'zero'\]"),
-        ({"episode_length": 0}, r"MPCSettings.episode_length must be an integer >= 1; got 0"),
+        (
+            {"episode_length": 0},
+            r"MPCSettings.episode_length must be None or an integer >= 1; got 0",
+        ),
         ({"min_horizon": 2.5}, r"MPCSettings.min_horizon must be an integer"),
-        ({"recovery_steps": True}, r"MPCSettings.recovery_steps must be an integer"),
+        ({"recovery_steps": True}, r"MPCSettings.recovery_steps must be None or an integer"),
         (
             {"recovery_margin": 1.0},
             r"MPCSettings.recovery_margin must be a finite number in \[0, 1\)",

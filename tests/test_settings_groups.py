@@ -112,7 +112,7 @@ def test_the_experimental_levers_of_an_old_file_land_in_the_experimental_group()
 @pytest.mark.parametrize(
     "overrides,match",
     [
-        (["bogus=1"], r"AgentSettings has no field 'bogus' \(got bogus='1'\); accepted: preset"),
+        (["bogus=1"], r"AgentSettings has no field 'bogus' \(got bogus='1'\); accepted: a group \(run, "),
         (["plan.delta=0.2"], r"AgentSettings.plan has no field 'delta' \(it is schedule.delta\)"),
         (["nope.delta=0.2"], r"AgentSettings has no group 'nope' \(in nope.delta='0.2'\)"),
         (["schedule.delta"], r"--set expects FIELD=VALUE or GROUP.FIELD=VALUE; got "),
@@ -174,3 +174,13 @@ def test_the_figures_read_a_field_of_every_settings_json_version():
         assert setting(data, "run", "scenario") == "tip"
         assert setting(data, "plan", "risk") == "joint"
     assert setting({"format_version": 3, "run": {}}, "run", "scenario", "paper") == "paper"
+
+
+def test_the_preset_is_no_setting_and_the_probe_says_how_to_turn_it_off():
+    with pytest.raises(ValueError, match=r"the preset is chosen with --preset NAME"):
+        AgentSettings.from_preset("safe").with_overrides(["preset=paper"])
+    with pytest.raises(ValueError, match=r"set probe.probe_steps=1 as well"):
+        AgentSettings(terminal_probe=False)
+    assert AgentSettings(terminal_probe=False, probe_steps=1).probe.terminal_probe is False
+    with pytest.raises(ValueError, match=r"are experimental.gating_kernel_rule"):
+        AgentSettings(gating_kernel="bogus")

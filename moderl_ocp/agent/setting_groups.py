@@ -182,9 +182,10 @@ class ProbeSettings:
     """What the agent does after the T planned steps, to observe the mode at s_T.
 
     Attributes:
-        terminal_probe: after the T planned steps take one more (zero) action and keep the
-            transition, so the mode at the final state s_T is observed like every other
-            (the probe's own next state counts for neither return nor violation).
+        terminal_probe: after the T planned steps take ``probe_steps`` more actions and keep
+            the transitions, so the mode at the final state s_T is observed like every other
+            (with one probe action, the zero action, its next state counts for neither
+            return nor violation).
         probe_steps: how many actions the terminal probe takes (``safe``: 4; the paper's
             probe is 1, the zero action; with ``terminal_probe``). For n > 1 every probe action is the hover
             action (the smallest predicted drift under the desired expert): the agent

@@ -47,7 +47,7 @@ _V1_DEFAULTS: dict = {
 
 def _accepted() -> str:
     return (
-        f"preset, a group ({', '.join(GROUPS)}) or a field, flat or as GROUP.FIELD ("
+        f"a group ({', '.join(GROUPS)}) or a field, flat or as GROUP.FIELD ("
         f"{accepted_text()}; and the experimental group's, docs/agent.md)"
     )
 
@@ -72,6 +72,11 @@ def route(name: str, value: Any = None) -> tuple[str, str, Any]:
         return group, field, value
     if field == "gating_kernel" and value in EXPERIMENTAL_GATING_KERNELS:
         return "experimental", "gating_kernel_rule", value
+    if field == "preset":
+        raise ValueError(
+            f"the preset is chosen with --preset NAME or AgentSettings.from_preset(NAME), not "
+            f"as a setting (got {name}={value!r})"
+        )
     if field not in FIELD_GROUP:
         raise ValueError(
             f"AgentSettings has no field {name!r} (got {name}={value!r}); accepted: {_accepted()}"

@@ -132,7 +132,15 @@ def _check_field_ranges(group: Any, where: str) -> None:
             as_value_error(integer, f"{where}.{name}", value, low=low)
     for name, words in _CHOICES.items():
         if name in names:
-            choice(f"{where}.{name}", getattr(group, name), words)
+            try:
+                choice(f"{where}.{name}", getattr(group, name), words)
+            except ValueError as err:
+                if name != "gating_kernel":
+                    raise
+                raise ValueError(
+                    f"{err} (the screened rules {list(EXPERIMENTAL_GATING_KERNELS)} are "
+                    "experimental.gating_kernel_rule)"
+                ) from None
     for name, words in _OPTIONAL_CHOICES.items():
         value = getattr(group, name) if name in names else None
         if value is not None and value not in words:
@@ -269,7 +277,8 @@ def check_agent_settings(s: Any) -> None:
     if probe.probe_steps != 1 and not probe.terminal_probe:
         raise ValueError(
             f"AgentSettings.probe.probe_steps={probe.probe_steps} needs terminal_probe=True; "
-            "got terminal_probe=False (no probe is taken)"
+            "got terminal_probe=False (no probe is taken; to turn the probe off, set "
+            "probe.probe_steps=1 as well)"
         )
 
 

@@ -88,7 +88,12 @@ class MPCSettings:
                 continue
             if checks.is_number(value) and float(value).is_integer():
                 value = int(value)  # 20.0 is accepted as 20
-            v = checks.as_value_error(checks.integer, name + field_name, value, low=1)
+            try:
+                v = checks.as_value_error(checks.integer, name + field_name, value, low=1)
+            except ValueError as err:
+                if not optional:
+                    raise
+                raise ValueError(str(err).replace(" must be ", " must be None or ", 1)) from None
             object.__setattr__(self, field_name, v)
         checks.as_value_error(
             checks.finite_number, name + "recovery_margin", self.recovery_margin, low=0.0,
