@@ -112,7 +112,10 @@ def test_the_experimental_levers_of_an_old_file_land_in_the_experimental_group()
 @pytest.mark.parametrize(
     "overrides,match",
     [
-        (["bogus=1"], r"AgentSettings has no field 'bogus' \(got bogus='1'\); accepted: a group \(run, "),
+        (
+            ["bogus=1"],
+            r"AgentSettings has no field 'bogus' \(got bogus='1'\); accepted: a group \(run, ",
+        ),
         (["plan.delta=0.2"], r"AgentSettings.plan has no field 'delta' \(it is schedule.delta\)"),
         (["nope.delta=0.2"], r"AgentSettings has no group 'nope' \(in nope.delta='0.2'\)"),
         (["schedule.delta"], r"--set expects FIELD=VALUE or GROUP.FIELD=VALUE; got "),
