@@ -12,7 +12,6 @@ the gcc time, the C file's size and the largest difference between the two outpu
 from __future__ import annotations
 
 import argparse
-import statistics
 import subprocess
 import tempfile
 import time
@@ -30,6 +29,7 @@ from moderl_ocp.ocp import (
     load_model,
 )
 from moderl_ocp.testing.models import point_mass_problem, point_mass_snapshot
+from moderl_ocp.testing.timing import median_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,13 +47,7 @@ def _cases() -> list[tuple[str, ModelFunctions, OCPProblem]]:
 
 
 def _median_ms(fn: ca.Function, args: list, calls: int) -> float:
-    fn(*args)  # first call outside the timing
-    times = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        fn(*args)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_seconds(lambda: fn(*args), calls)
 
 
 def main() -> None:

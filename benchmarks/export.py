@@ -28,18 +28,13 @@ from moderl_ocp.export import (
     state_propagation_step,
 )
 from moderl_ocp.testing.sparse_gps import random_model_snapshot
+from moderl_ocp.testing.timing import median_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def median_us(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e6 * float(np.median(times))
+    return 1e6 * median_seconds(fn, repeats)
 
 
 def in_casadi_us(f: ca.Function, args, repeats: int, n: int = 100) -> float:

@@ -31,6 +31,7 @@ import numpy as np
 import moderl_ocp  # noqa: F401  (registers the environments)
 from moderl_ocp.envs import POINT_MASS_ID, QuadcopterNavigation, Task, paper_scenario
 from moderl_ocp.ocp import MPC, ModelFunctions, MPCSettings, OCPProblem, load_model
+from moderl_ocp.testing.timing import median_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -175,13 +176,7 @@ def section_point_mass(seeds: list[int], epochs: int) -> None:
 
 
 def _median_ms(fn, repeats: int = 200) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+    return 1e3 * median_seconds(fn, repeats)
 
 
 def _phase_cells(model: ModelFunctions, prob: OCPProblem) -> list[float]:

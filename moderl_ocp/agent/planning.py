@@ -36,14 +36,6 @@ class Plan:
     target: tuple[float, ...] | None = None
 
 
-def reaches(plan: Plan | None, target, distance: float) -> bool:
-    """The plan is feasible and its predicted final state lies within ``distance`` of
-    ``target``."""
-    if plan is None or not plan.result.success or plan.result.max_violation > 1e-4:
-        return False
-    return float(np.linalg.norm(plan.result.means[-1] - np.asarray(target))) <= distance
-
-
 class Planner:
     """Solves one episode's problem per :class:`AgentSettings` (strategy, δ, β, variant)."""
 
@@ -176,9 +168,12 @@ class Planner:
             risk_budget=levels.budget, margin=levels.margin,
             refuse_unsafe_start=self.settings.guard.footing_guard,
         )  # fmt: skip
-        if not reaches(plan, self.task.target, self.settings.run.solved_distance):
+        if plan is None or not plan.result.success or plan.result.max_violation > 1e-4:
             return None
-        log.info("a plan at the exploit level reaches the target: exploiting")
+        miss = float(np.linalg.norm(plan.result.means[-1] - np.asarray(self.task.target)))
+        if miss > self.settings.run.solved_distance:
+            return None
+        log.info("a plan at the exploit level reaches the target (%.3f): exploiting", miss)
         return plan
 
     @staticmethod

@@ -9,6 +9,7 @@ in TensorFlow by itself):
   disc (``point_mass_*``) for the scaling benchmarks;
 * :mod:`.sparse_gps` — random sparse-GP and model snapshots (export tests and benchmarks);
 * :mod:`.data` — a 1-D two-mode regression data set with a known boundary;
+* :mod:`.timing` — the benchmarks' timer (median wall time of repeated calls);
 * :mod:`.gating_reference` — GPflow probit classifiers fitted to the true mode labels, the
   best any gating with the same prior can do (needs TensorFlow).
 """
