@@ -32,15 +32,16 @@ PAPER: dict[str, dict[str, Any]] = {
 }
 
 #: the safe preset (the field defaults): MPC, a dwell of four hover actions at the final
-#: state (the gating sees more evidence where a plan meets the frontier), an inducing-input
-#: refresh, a margin round the learned boundary, an exploit phase from the first arrival
+#: state (the gating sees more evidence where a plan meets the frontier), a gating variance
+#: of 9 (one violating episode already marks its region), an inducing-input refresh, a
+#: margin round the learned boundary, an exploit phase from the first arrival
 #: (or as soon as an exploit-level plan reaches the target) that repeats its own
 #: successes, and the two guards (violation budget, lost footing)
 SAFE: dict[str, dict[str, Any]] = {
     "run": {"solved_consecutive": 0},
     "schedule": {"delta": 0.3},
     "model": {
-        "gating_variance": 1.0,
+        "gating_variance": 9.0,
         "gating_kernel": "learned_after_reached",
         "refresh_inducing": True,
     },  # fmt: skip
@@ -56,12 +57,10 @@ SAFE: dict[str, dict[str, Any]] = {
     "guard": {"budget_guard": True, "footing_guard": True},
 }
 
-#: the strict preset, for δ = 0.1: the safe preset with a larger gating variance and a
-#: tighter exploit level
+#: the strict preset, for δ = 0.1: the safe preset with a tighter exploit level
 STRICT: dict[str, dict[str, Any]] = {
     **SAFE,
     "schedule": {**SAFE["schedule"], "delta": 0.1},
-    "model": {**SAFE["model"], "gating_variance": 9.0},
     "exploit": {**SAFE["exploit"], "exploit_delta": 0.03},
 }
 

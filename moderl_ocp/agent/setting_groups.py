@@ -107,9 +107,11 @@ class ModelSettings:
         gating_lengthscale: the gating kernel's lengthscale, fixed during training (paper:
             0.8); a smaller one lets the learned boundary follow sharper corners but
             extends the δ-region less far beyond the data.
-        gating_variance: the gating kernel's variance σ²_h in (0, 100] (paper: 1), fixed
-            while the gating kernel is. A larger one lets the latent h grow further from 0
-            where data pin it down, so the 1 − δ contour reaches further beyond the data.
+        gating_variance: the gating kernel's variance σ²_h in (0, 100] (paper: 1; safe and
+            strict: 9), fixed while the gating kernel is. A larger one lets the latent h
+            grow further from 0 where data pin it down: the 1 − δ contour reaches further
+            beyond the data, and a few transitions of another mode already mark their
+            region.
         gating_kernel: ``fixed`` (the paper: ``gating_variance`` and ``gating_lengthscale``
             kept) or ``learned_after_reached`` (fixed while exploring, trained from the
             retraining after the first episode that reached the target on: once the way is
@@ -127,7 +129,7 @@ class ModelSettings:
     num_inducing_experts: int = 50
     num_inducing_gating: int = 90
     gating_lengthscale: float = 0.8
-    gating_variance: float = 1.0
+    gating_variance: float = 9.0
     gating_kernel: str = "learned_after_reached"
     max_epochs: int = 20000
     patience: int = 50
