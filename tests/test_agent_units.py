@@ -355,6 +355,38 @@ def test_gating_variance_is_the_fixed_gating_kernel_variance(tmp_path):
             AgentSettings.from_preset("paper", gating_variance=bad)
 
 
+def test_safe_gating_variance_marks_a_few_turbulent_transitions(tmp_path):
+    """The safe preset's gating variance (9): a handful of transitions of another mode next
+    to plenty of desired-mode data (one exploring episode's violation) already sit well
+    below Pr(k*) = ½ after one retraining; with the paper's 1 they stay near ½."""
+    from moderl_ocp.agent.retrain import retrain
+    from moderl_ocp.envs.transitions import Transitions
+    from moderl_ocp.testing.data import SYNTHETIC_BOUNDARY, SYNTHETIC_NOISE, synthetic_two_mode
+
+    rng = np.random.default_rng(0)
+    base = synthetic_two_mode(400, seed=0)
+    keep = base.states[:, 0] <= SYNTHETIC_BOUNDARY  # the desired mode's side only
+    s1 = rng.uniform(0.6, 1.0, size=(6, 1))  # six turbulent states just past the boundary
+    a1 = rng.uniform(-1.0, 1.0, size=(6, 1))
+    d1 = -0.6 + 0.2 * s1 - 0.3 * a1 + np.sqrt(SYNTHETIC_NOISE[1]) * rng.standard_normal((6, 1))
+    data = Transitions(
+        np.vstack([base.states[keep], s1]), np.vstack([base.actions[keep], a1]),
+        np.vstack([base.next_states[keep], s1 + d1]), np.r_[base.modes[keep], np.ones(6, int)],
+    )  # fmt: skip
+    kw = dict(max_epochs=300, patience=300, num_inducing_experts=10, num_inducing_gating=10,
+              progress=False)  # fmt: skip
+    assert AgentSettings().model.gating_variance == 9.0
+    median = {}
+    for v in (1.0, 9.0):
+        model, _, status = retrain(None, data, AgentSettings.from_preset("paper", gating_variance=v, **kw), 0,
+                                   tmp_path / str(v), 0, reached_before=False)  # fmt: skip
+        assert status == "ok"
+        p = np.asarray(model.predict_mode_probability(s1))[:, model.desired_mode]
+        median[v] = float(np.median(p))
+    assert median[9.0] < 0.3 < 0.35 < median[1.0]
+    assert median[9.0] < median[1.0] - 0.15
+
+
 def test_gating_kernel_learned_after_violation_waits_for_an_inferred_violation(tmp_path):
     """``gating_kernel="learned_after_violation"``: the kernel stays fixed until an earlier
     episode's transitions were judged to leave the desired mode, an arrival alone does not
