@@ -11,9 +11,8 @@ state itself, Eq. 18b), and whether that next episode left the mode too.
 Measured on the shipped point mass, agent seed 1 (docs/results/safety_suite.md): with the
 gating variance 1, the model after the first violating episode still put its 5 turbulent
 states at a median Pr = 0.27 (0.17–0.65), and each of the next 6 episodes left the mode
-too (two only in the dwell); with
-the gating variance 9 the same episode's 8 turbulent states sat at a median 0.12
-(0.03–0.33), and no later episode left it.
+too (two only in the dwell); with the gating variance 9 its first violating episode's 8
+turbulent states sat at a median 0.12 (0.03–0.33), and no later episode left it.
 """
 
 from __future__ import annotations
