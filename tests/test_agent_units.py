@@ -491,6 +491,44 @@ class _LinearDrift:
         return np.stack([mean, mean + 1.0]), np.ones((2, *mean.shape))
 
 
+def test_dwell_guard_stops_the_dwell_where_the_model_puts_the_state_below_the_level():
+    """``probe.dwell_guard``: probes 2..n are taken only while the rule accepts the current
+    state (the first probe always, so s_T is observed); the rule reads Pr(α = k* | s) of the
+    model against the level, and is off without the guard or without a dwell."""
+    from types import SimpleNamespace
+
+    from moderl_ocp.agent.episode import dwell_rule, execute_episode
+    from moderl_ocp.agent.system import build_system
+
+    settings = AgentSettings.from_preset("paper", terminal_probe=True, probe_steps=3,
+                                         progress=False)  # fmt: skip
+    system = build_system("paper", probe_count(settings))
+    task, T = system.task, system.task.horizon
+    plan, hold = _holding_plan(T), np.array([-0.08, 2.0])
+    for accepted, kept in ((0, 1), (1, 2), (5, 3)):  # the rule accepts `accepted` states
+        seen: list = []
+
+        def rule(state, seen=seen, accepted=accepted):
+            seen.append(np.array(state))
+            return len(seen) <= accepted
+
+        system.env.reset(seed=0)
+        ex = execute_episode(system.env, task, plan, probe_final=3, hover=lambda s: hold,
+                             dwell_continues=rule)  # fmt: skip
+        tr = ex["transitions"]
+        assert len(tr.states) == T + kept and len(ex["dwell_modes"]) == kept - 1
+        np.testing.assert_array_equal(seen[0], tr.next_states[T])  # the state after probe 1
+    # the rule: Pr(k* | s) of the model (desired mode 1 here) against the level
+    model = SimpleNamespace(desired_mode=1,
+                            predict_mode_probability=lambda s: np.array([[0.1, s[0, 0]]]))  # fmt: skip
+    guarded = AgentSettings.from_preset("strict", dwell_guard=True)
+    rule = dwell_rule(guarded, model, 0.9)
+    assert rule(np.array([0.95, 0.0])) and rule(np.array([0.9, 0.0]))
+    assert not rule(np.array([0.89, 0.0]))
+    assert dwell_rule(AgentSettings.from_preset("strict"), model, 0.9) is None  # off by default
+    assert dwell_rule(guarded.replace(probe_steps=1), model, 0.9) is None  # no dwell
+
+
 def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     """The hover action is the closed form a* = −B⁻¹c of a linear drift (to the search's
     resolution), the dwell executes it, and a dwell state outside the desired mode makes

@@ -39,14 +39,17 @@ def _applied(info: dict, a: np.ndarray, sc: Task | Scenario) -> np.ndarray:
 def execute_episode(
     env: Any, sc: Task | Scenario, plan: Plan, policy: Any = None, probe_final: int = 0,
     hover: Callable[[np.ndarray], np.ndarray] | None = None,
+    dwell_continues: Callable[[np.ndarray], bool] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Run one episode: ``plan.result.actions`` open loop, or ``policy(state)`` (an ``MPC``) if
     given. With ``probe_final`` = n ≥ 1 (True: 1) n more actions are taken from s_T
     (``hover(state)``, else zero; fewer if the env ends first) and kept as transitions;
     they are not in ``states`` nor in the return. The states the dwell passes through
     after s_T (the inputs of probes 2..n) are in ``dwell_modes``, and a violation there
-    is the episode's; the last probe's next state counts for nothing. Modes the env does
-    not report (no ``info["mode"]``) are recorded as -1."""
+    is the episode's; the last probe's next state counts for nothing. With
+    ``dwell_continues``, probes 2..n are taken only while it accepts the current state
+    (``probe.dwell_guard``). Modes the env does not report (no ``info["mode"]``) are
+    recorded as -1."""
     obs, info = env.reset()
     obs = np.asarray(obs, dtype=np.float64)
     states, actions, modes = [obs], [], [_mode(info)]
@@ -76,7 +79,8 @@ def execute_episode(
         if terminated or truncated:
             break
     total += sc.terminal_reward(obs)
-    probes = _probe(env, sc, obs, modes[-1], int(probe_final), terminated or truncated, hover)
+    probes = _probe(env, sc, obs, modes[-1], int(probe_final), terminated or truncated, hover,
+                    dwell_continues)  # fmt: skip
     mpc_record = _mpc_record(policy)
     states_arr = np.array(states)
     transitions = _transitions(states_arr, actions, next_states, modes, probes)
@@ -93,12 +97,18 @@ def execute_episode(
 
 
 def _probe(env: Any, sc: Task | Scenario, obs: np.ndarray, mode: int, steps: int,
-           ended: bool, hover: Callable | None) -> list[tuple]:  # fmt: skip
+           ended: bool, hover: Callable | None,
+           dwell_continues: Callable | None = None) -> list[tuple]:  # fmt: skip
     """Up to ``steps`` probe actions from s_T (``hover(s)``, else zero), as (s, a, s',
-    mode at s) tuples; none after the episode ended, and no more once the env ends."""
+    mode at s) tuples; none after the episode ended, and no more once the env ends or, from
+    the second on, once ``dwell_continues`` refuses the current state."""
     probes: list[tuple] = []
     zero = np.clip(np.zeros(len(sc.action_low)), sc.action_low, sc.action_high)
     while len(probes) < steps and not ended:
+        if probes and dwell_continues is not None and not dwell_continues(obs):
+            log.info("the dwell stops after %d probe actions: the model puts the state "
+                     "below the level", len(probes))  # fmt: skip
+            break
         a = zero if hover is None else np.clip(hover(obs), sc.action_low, sc.action_high)
         nxt, _, terminated, truncated, info = env.step(a)
         nxt = np.asarray(nxt, dtype=np.float64)
@@ -116,6 +126,19 @@ def probe_hover(settings: Any, model: Any, task: Any) -> Callable[[np.ndarray], 
         return None
     low, high = np.asarray(task.action_low), np.asarray(task.action_high)
     return lambda state: hover_action(model, state, low, high)
+
+
+def dwell_rule(settings: Any, model: Any, level: float) -> Callable[[np.ndarray], bool] | None:
+    """``probe.dwell_guard``: state → whether the dwell may go on from it, Pr(α = k* | s)
+    ≥ ``level`` under ``model``; None without the guard or without a dwell."""
+    if not settings.probe.dwell_guard or probe_count(settings) <= 1:
+        return None
+
+    def continues(state: np.ndarray) -> bool:
+        s = np.asarray(state, dtype=np.float64).reshape(1, -1)
+        return bool(np.asarray(model.predict_mode_probability(s))[0, model.desired_mode] >= level)
+
+    return continues
 
 
 def _mpc_record(policy: Any) -> dict[str, np.ndarray]:

@@ -193,12 +193,18 @@ class ProbeSettings:
             action (the smallest predicted drift under the desired expert): the agent
             dwells at s_T and keeps every transition. The states the dwell passes through
             after s_T count for ``violated``.
+        dwell_guard: the dwell takes its next hover action only while the episode's model
+            puts the current state at Pr(α = k*) ≥ the episode's level (1 − δ per step);
+            a stopped dwell's last state counts for nothing, like the one-step probe's.
+            Off in every preset (screened on the point mass at δ = 0.1:
+            docs/results/safety_suite.md).
     """
 
     GROUP: ClassVar[str] = "probe"
 
     terminal_probe: bool = True
     probe_steps: int = 4
+    dwell_guard: bool = False
 
     def __post_init__(self) -> None:
         check_group(self)
