@@ -196,8 +196,8 @@ class ProbeSettings:
         dwell_guard: the dwell takes its next hover action only while the episode's model
             puts the current state at Pr(α = k*) ≥ the episode's level (1 − δ per step);
             a stopped dwell's last state counts for nothing, like the one-step probe's.
-            Off in every preset (screened on the point mass at δ = 0.1:
-            docs/results/safety_suite.md).
+            Off in every preset: on the point mass at δ = 0.1 it removed the dwell's
+            violations but brought no success (docs/results/safety_suite.md).
     """
 
     GROUP: ClassVar[str] = "probe"
