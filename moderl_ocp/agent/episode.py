@@ -16,6 +16,7 @@ from moderl_ocp.agent.hover import hover_action
 from moderl_ocp.agent.planning import Plan
 from moderl_ocp.agent.rundir_write import to_jsonable
 from moderl_ocp.envs import Scenario, Task, Transitions
+from moderl_ocp.ocp.problem import constraint_level
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +140,18 @@ def dwell_rule(settings: Any, model: Any, level: float) -> Callable[[np.ndarray]
         return bool(np.asarray(model.predict_mode_probability(s))[0, model.desired_mode] >= level)
 
     return continues
+
+
+def probe_rules(
+    settings: Any, model: Any, task: Any, delta: float
+) -> tuple[int, Callable[[np.ndarray], np.ndarray] | None, Callable[[np.ndarray], bool] | None]:
+    """The terminal probe of an episode planned at per-step ``delta``: how many actions
+    (:func:`~moderl_ocp.agent.decisions.probe_count`), the hover rule
+    (:func:`probe_hover`) and the dwell guard at the episode's level (:func:`dwell_rule`),
+    the last three arguments of :func:`execute_episode`."""
+    level = constraint_level(delta, task.horizon, settings.plan.risk)
+    return (probe_count(settings), probe_hover(settings, model, task),
+            dwell_rule(settings, model, level))  # fmt: skip
 
 
 def _mpc_record(policy: Any) -> dict[str, np.ndarray]:

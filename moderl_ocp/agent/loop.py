@@ -20,7 +20,7 @@ import numpy as np
 
 from moderl_ocp.agent import decisions, rundir
 from moderl_ocp.agent import rundir_write as write
-from moderl_ocp.agent.episode import dwell_rule, episode_metrics, execute_episode, probe_hover
+from moderl_ocp.agent.episode import episode_metrics, execute_episode, probe_rules
 from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
@@ -279,14 +279,8 @@ class ModeRLRun:
         )
         if policy is not None and guard:
             policy = GuardedPolicy(policy, self._hover(), plan)
-        from moderl_ocp.ocp.problem import constraint_level
-
-        hover = probe_hover(self.settings, self.model, self.task)
-        level = constraint_level(lv.delta, self.task.horizon, self.settings.plan.risk)
-        executed = execute_episode(
-            self.env, self.task, plan, policy, decisions.probe_count(self.settings), hover,
-            dwell_rule(self.settings, self.model, level),
-        )  # fmt: skip
+        probes = probe_rules(self.settings, self.model, self.task, lv.delta)
+        executed = execute_episode(self.env, self.task, plan, policy, *probes)
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
         inferred = inferred_violation(self.model, new)
