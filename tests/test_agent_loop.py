@@ -388,3 +388,79 @@ def test_the_loop_hands_violations_and_both_starts_to_retrain_and_planner(tmp_pa
     assert seen["violated"] == [False, True, True]
     assert seen["both"] == [False, True, False]
     assert not run.model.fix_gating_kernel  # learned since the inferred violation
+
+
+def _ep(reached=False, exploit=False, inferred=False, held=False) -> dict:
+    return {"reached_target": reached, "exploit": exploit, "inferred_violation": inferred,
+            "held": held}  # fmt: skip
+
+
+def test_a_run_without_a_success_of_its_own_explores_again_after_stalled_exploits():
+    """``exploit_patience``: after an arrival that left the desired mode, the exploit phase
+    lasts until ``exploit_patience`` exploit episodes in a row missed the target; then the
+    run explores until it arrives again. A success of its own keeps it exploiting."""
+    from moderl_ocp.agent.decisions import episode_levels, exploits, stalled_exploits
+
+    arrival = _ep(reached=True, inferred=True)
+    miss = _ep(exploit=True)
+    assert stalled_exploits([arrival, miss, miss]) == 2
+    assert stalled_exploits([arrival, miss, _ep(exploit=True, held=True), miss]) == 2
+    assert stalled_exploits([miss, arrival]) == 0  # counted since the last arrival
+    assert stalled_exploits([arrival, miss, _ep(), miss]) == 2  # exploring ones don't count
+    s = AgentSettings(exploit_patience=3)
+    assert exploits(s, True, False, stalled=2) and not exploits(s, True, False, stalled=3)
+    assert exploits(s, True, True, stalled=9)  # a success of its own: it keeps exploiting
+    assert not exploits(s, False, False, stalled=0)  # never arrived: explores
+    assert exploits(s.replace(exploit_patience=None), True, False, stalled=50)
+    kw = dict(reached_before=True, agent_succeeded=False, log_offset=0.0, horizon=15)
+    back = episode_levels(s, 6, stalled=3, **kw)
+    assert not back.exploit and back.beta > 0 and back.delta == pytest.approx(0.3)
+    assert episode_levels(s, 6, stalled=2, **kw).exploit
+
+
+def test_the_loop_counts_stalled_exploits_from_its_metrics(tmp_path, monkeypatch):
+    """The loop hands :func:`stalled_exploits` of the run's own metrics to the episode's
+    levels: after ``exploit_patience`` stalled exploit episodes it explores, and an arrival
+    sends it back to exploiting."""
+    from moderl_ocp.agent import decisions
+    from moderl_ocp.agent import loop as loop_mod
+
+    settings = TINY_SETTINGS.replace(episodes=6, exploit_after="reached", exploit_patience=2)
+    run = loop_mod.ModeRLRun.start(settings, tmp_path / "r")
+    seen, real = [], decisions.episode_levels
+
+    class Seen(Exception):
+        pass
+
+    def spy(*args, **kw):
+        seen.append(real(*args, **kw))
+        raise Seen
+
+    monkeypatch.setattr(loop_mod.decisions, "episode_levels", spy)
+    run.state.metrics = [{"episode": k, **m} for k, m in enumerate((
+        _ep(reached=True, inferred=True), _ep(exploit=True), _ep(exploit=True)
+    ))]  # fmt: skip
+    run.state.completed_episodes = 3
+    with pytest.raises(Seen):
+        run.run_episode()
+    assert not seen[-1].exploit and seen[-1].beta > 0  # 2 stalled: it explores again
+    run.state.metrics[-1]["reached_target"] = True  # had the last one arrived instead
+    with pytest.raises(Seen):
+        run.run_episode()
+    assert seen[-1].exploit and seen[-1].beta == 0
+    run.close()
+
+
+def test_settings_files_written_before_exploit_patience_read_without_it():
+    """A settings.json without ``exploit_patience`` (any version) ran without it: it reads,
+    and resumes, with it off, and the resume's warning names it."""
+    from moderl_ocp.agent.settings import missing_field_values
+
+    new = AgentSettings().to_dict()
+    assert new["exploit"]["exploit_patience"] == 3
+    del new["exploit"]["exploit_patience"]
+    assert AgentSettings.from_dict(new).exploit.exploit_patience is None
+    assert missing_field_values(new, 3) == {"exploit.exploit_patience": None}
+    flat = {k: v for k, v in AgentSettings().flat().items() if k != "exploit_patience"}
+    assert AgentSettings.from_dict({"format_version": 2, **flat}).exploit.exploit_patience is None
+    assert AgentSettings.from_dict(AgentSettings().to_dict()) == AgentSettings()

@@ -52,12 +52,31 @@ def paced_delta(delta: float, allowed: int, inferred: int) -> float:
     return float(delta * max(allowed - inferred, 1) / allowed)
 
 
-def exploits(settings: AgentSettings, reached_before: bool, agent_succeeded: bool) -> bool:
+def stalled_exploits(metrics: list[dict]) -> int:
+    """Exploit-phase episodes (not held) since the last one that reached the target that
+    did not reach it: what ``exploit.exploit_patience`` counts."""
+    count = 0
+    for m in reversed(metrics):
+        if m["reached_target"]:
+            break
+        count += bool(m.get("exploit")) and not m.get("held")
+    return count
+
+
+def exploits(
+    settings: AgentSettings, reached_before: bool, agent_succeeded: bool, stalled: int = 0
+) -> bool:
     """Whether an episode belongs to the exploit phase (``exploit.exploit_after``), given
-    whether an earlier episode reached the target and whether the agent inferred a success
-    of its own."""
-    after = settings.exploit.exploit_after
-    return (after == "success" and agent_succeeded) or (after == "reached" and reached_before)
+    whether an earlier episode reached the target, whether the agent inferred a success
+    of its own, and how many exploit episodes since the last arrival did not reach it
+    (:func:`stalled_exploits`; ``exploit_patience`` of them send a run without a success
+    of its own back to exploring)."""
+    after, patience = settings.exploit.exploit_after, settings.exploit.exploit_patience
+    if after == "success":
+        return agent_succeeded
+    if after != "reached" or not reached_before:
+        return False
+    return agent_succeeded or patience is None or stalled < patience
 
 
 def beta_for(settings: AgentSettings, episode: int, reached_before: bool) -> float:
@@ -86,11 +105,14 @@ def episode_levels(
     log_offset: float,
     horizon: int,
     inferred: int = 0,
+    stalled: int = 0,
 ) -> EpisodeLevels:
     """The β, δ, margin and budget of episode ``episode`` under ``settings``, given whether
     an earlier episode reached the target, whether the agent inferred a success of its own,
-    the calibration's log offset, and how many episodes it inferred to have violated."""
-    exploit = exploits(settings, reached_before, agent_succeeded)
+    the calibration's log offset, how many episodes it inferred to have violated, and how
+    many exploit episodes since the last arrival missed the target
+    (:func:`stalled_exploits`)."""
+    exploit = exploits(settings, reached_before, agent_succeeded, stalled)
     beta = 0.0 if exploit else beta_for(settings, episode, reached_before)
     sch, risk = settings.schedule, settings.plan.risk
     target = float(sch.delta_schedule(episode))

@@ -245,6 +245,7 @@ class ModeRLRun:
             self.settings, i, reached_before=reached, agent_succeeded=self.state.agent_succeeded,
             log_offset=self.state.risk_log_offset, horizon=self.task.horizon,
             inferred=sum(bool(m.get("inferred_violation")) for m in self.state.metrics),
+            stalled=decisions.stalled_exploits(self.state.metrics),
         )  # fmt: skip
         repeat = decisions.repeats_success(self.settings, lv.exploit)
         repeat = repeat and self.state.agent_success_episode is not None

@@ -27,6 +27,7 @@ PAPER: dict[str, dict[str, Any]] = {
         "exploit_when_reachable": False,
         "exploit_model": "latest",
         "exploit_starts": "previous",
+        "exploit_patience": None,
     },  # fmt: skip
     "guard": {"budget_guard": False, "footing_guard": False},
 }
@@ -53,6 +54,7 @@ SAFE: dict[str, dict[str, Any]] = {
         "exploit_when_reachable": True,
         "exploit_model": "success",
         "exploit_starts": "both",
+        "exploit_patience": 3,
     },  # fmt: skip
     "guard": {"budget_guard": True, "footing_guard": True},
 }

@@ -236,6 +236,10 @@ class ExploitSettings:
             warm start and the better one is kept: feasible first, then converged, then the
             lower objective). A repeated success keeps its own plan. The episode's
             ``iterations`` are the kept solve's, its ``solve_time_s`` counts both.
+        exploit_patience: with ``exploit_after="reached"``, a run that has reached the
+            target but has no success of its own (every arrival left the desired mode)
+            explores again once this many exploit-phase episodes since the last arrival
+            did not reach the target, until it arrives again (None: it exploits for good).
     """
 
     GROUP: ClassVar[str] = "exploit"
@@ -246,6 +250,7 @@ class ExploitSettings:
     exploit_margin: float | None = None
     exploit_model: str = "success"
     exploit_starts: str = "both"
+    exploit_patience: int | None = 3
 
     def __post_init__(self) -> None:
         check_group(self)

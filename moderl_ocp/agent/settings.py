@@ -45,6 +45,21 @@ _V1_DEFAULTS: dict = {
 }  # fmt: skip
 
 
+#: fields added after settings.json version 3: a file without one ran without the lever,
+#: so it reads (and resumes) with the value that turns it off
+_ADDED_LATER: dict = {"exploit_patience": None}
+
+
+def _with_added_later(data: dict, version: int) -> dict:
+    """``data`` with the :data:`_ADDED_LATER` fields it lacks set to their off values."""
+    if version == 3:
+        group = FIELD_GROUP["exploit_patience"]
+        if isinstance(data.get(group), dict):
+            data[group] = {**_ADDED_LATER, **data[group]}  # all in the exploit group
+        return data
+    return {**_ADDED_LATER, **data}
+
+
 def _accepted() -> str:
     return (
         f"a group ({', '.join(GROUPS)}) or a field, flat or as GROUP.FIELD ("
@@ -201,6 +216,7 @@ class AgentSettings:
                 f"settings format_version {version!r} is not one this version reads "
                 f"({', '.join(map(str, READ_VERSIONS))}); upgrade moderl_ocp to read it"
             )
+        data = _with_added_later(data, version)
         if version == 3:
             unknown = sorted(set(data) - set(GROUPS) - {"preset"})
             if unknown:
@@ -274,6 +290,7 @@ def missing_field_values(data: dict, version: int) -> dict:
         if data.get("gating_kernel") in EXPERIMENTAL_GATING_KERNELS:
             present.add("gating_kernel_rule")
     defaults = {f.name: f.default for cls in GROUPS.values() for f in fields(cls)}
+    defaults.update(_ADDED_LATER)
     if version == 1:
         defaults.update(_V1_DEFAULTS)
     return {

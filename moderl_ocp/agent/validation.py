@@ -59,7 +59,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
 #: field -> the smallest accepted value of the integer fields not checked with a reason below
 _INTEGERS: dict[str, int] = {
     "episodes": 1, "max_epochs": 1, "patience": 1, "solved_consecutive": 0,
-    "stop_after_success": 0, "max_lost_episodes": 1,
+    "stop_after_success": 0, "max_lost_episodes": 1, "exploit_patience": 1,
 }  # fmt: skip
 #: field -> the accepted words
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -151,6 +151,7 @@ def _check_field_ranges(group: Any, where: str) -> None:
 _EXPLOIT_DEFAULTS = {
     "exploit_delta": None, "exploit_margin": None, "exploit_model": "latest",
     "exploit_starts": "previous", "exploit_when_reachable": False,
+    "exploit_patience": None,
 }  # fmt: skip
 
 
