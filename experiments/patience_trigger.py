@@ -27,6 +27,8 @@ from moderl_ocp.runfiles import METRICS_FILE, SETTINGS_FILE
 def first_changed_episode(run: Path, patience: int) -> int | None:
     """The first episode of ``run`` whose exploit-phase decision ``patience`` changes."""
     _, recorded = read_settings(run / SETTINGS_FILE)
+    if recorded.exploit.exploit_after is None:  # no exploit phase: nothing to change
+        return None
     patient = recorded.replace(exploit_patience=patience)
     metrics = [json.loads(x) for x in (run / METRICS_FILE).read_text().splitlines() if x]
     for i in range(len(metrics)):

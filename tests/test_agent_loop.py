@@ -464,3 +464,5 @@ def test_settings_files_written_before_exploit_patience_read_without_it():
     flat = {k: v for k, v in AgentSettings().flat().items() if k != "exploit_patience"}
     assert AgentSettings.from_dict({"format_version": 2, **flat}).exploit.exploit_patience is None
     assert AgentSettings.from_dict(AgentSettings().to_dict()) == AgentSettings()
+    no_group = {k: v for k, v in AgentSettings().to_dict().items() if k != "exploit"}
+    assert AgentSettings.from_dict(no_group).exploit.exploit_patience is None

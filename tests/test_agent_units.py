@@ -212,6 +212,21 @@ def test_sweep_refuses_a_cell_with_other_settings(tmp_path):
     _check_existing_cells(tmp_path, [cell.replace(beta=1.0)])  # only episodes differ: fine
 
 
+def test_the_suite_refuses_a_run_directory_of_other_settings_before_any_work(tmp_path):
+    """A suite run on an --out that holds a cell written with other settings (here: an
+    older safe preset, without exploit_patience and with exploit level 0.1) is refused
+    naming the fields, before Ray starts: it would otherwise resume and pool that run."""
+    from moderl_ocp.agent.suite import run_suite, suite_cells
+
+    cells = suite_cells({"paper": "paper"}, ["safe"], [0.3], [1], 25, tmp_path)
+    old = cells[0].settings.replace(exploit_delta=0.1).to_dict()
+    del old["exploit"]["exploit_patience"]
+    cells[0].run_dir.mkdir(parents=True)
+    atomic_write_json(cells[0].run_dir / "settings.json", old)
+    with pytest.raises(ValueError, match=r"other settings \(exploit_delta, exploit_patience\)"):
+        run_suite(cells, num_cpus=1, progress=False)
+
+
 def test_planner_recovers_from_an_infeasible_warm_start_and_from_a_failed_solve(monkeypatch):
 
     from moderl_ocp.agent.planning import Planner

@@ -237,9 +237,12 @@ class ExploitSettings:
             lower objective). A repeated success keeps its own plan. The episode's
             ``iterations`` are the kept solve's, its ``solve_time_s`` counts both.
         exploit_patience: with ``exploit_after="reached"``, a run that has reached the
-            target but has no success of its own (every arrival left the desired mode)
-            explores again once this many exploit-phase episodes since the last arrival
-            did not reach the target, until it arrives again (None: it exploits for good).
+            target but has no success of its own (it judged every arrival to have left the
+            desired mode) explores again once this many exploit-phase episodes since the
+            last arrival did not reach the target, until it arrives again (None: it
+            exploits for good). Held episodes do not count. An exploring episode still
+            tries the exploit problem first (``exploit_when_reachable``): a plan predicted
+            to reach the target is taken, as an exploit episode.
     """
 
     GROUP: ClassVar[str] = "exploit"

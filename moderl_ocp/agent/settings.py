@@ -52,12 +52,15 @@ _ADDED_LATER: dict = {"exploit_patience": None}
 
 def _with_added_later(data: dict, version: int) -> dict:
     """``data`` with the :data:`_ADDED_LATER` fields it lacks set to their off values."""
-    if version == 3:
-        group = FIELD_GROUP["exploit_patience"]
-        if isinstance(data.get(group), dict):
-            data[group] = {**_ADDED_LATER, **data[group]}  # all in the exploit group
-        return data
-    return {**_ADDED_LATER, **data}
+    if version < 3:
+        return {**_ADDED_LATER, **data}
+    data = dict(data)
+    for field, value in _ADDED_LATER.items():
+        group = FIELD_GROUP[field]
+        given = data.get(group, {})
+        if isinstance(given, dict):
+            data[group] = {field: value, **given}
+    return data
 
 
 def _accepted() -> str:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from moderl_ocp.agent.settings import AgentSettings
-from moderl_ocp.agent.sweep import run_cell, wilson_interval
+from moderl_ocp.agent.sweep import refuse_other_settings, run_cell, wilson_interval
 from moderl_ocp.runfiles import METRICS_FILE
 
 log = logging.getLogger(__name__)
@@ -64,10 +64,13 @@ def suite_cells(
 def run_suite(cells: Sequence[SuiteCell], num_cpus: int | None = None,
               progress: bool = True) -> None:  # fmt: skip
     """Run (or resume) every cell as a Ray task on local Ray; a failed cell is logged and
-    the suite goes on."""
+    the suite goes on. A cell whose directory holds a run of other settings is refused
+    first (:func:`~moderl_ocp.agent.sweep.refuse_other_settings`), before any work."""
     import ray
     from tqdm.auto import tqdm
 
+    for c in cells:
+        refuse_other_settings(c.run_dir, c.settings)
     ray.init(num_cpus=num_cpus, include_dashboard=False, ignore_reinit_error=True,
              log_to_driver=False)  # fmt: skip
     try:

@@ -185,22 +185,30 @@ def run_sweep(
 
 def _check_existing_cells(out: Path, cells: Sequence[AgentSettings]) -> None:
     """Refuse to resume a cell whose saved settings differ from the requested ones."""
+    for c in cells:
+        refuse_other_settings(out / cell_name(c), c)
+
+
+def refuse_other_settings(run_dir: Path, wanted: AgentSettings) -> None:
+    """ValueError naming the fields when ``run_dir`` holds a run whose saved settings differ
+    from ``wanted`` (the episode total and the progress bar aside; fields an older version
+    did not write count with the values of its time), so that a sweep or suite never
+    resumes, and pools, a run of other settings under the requested name."""
     import json
 
+    path = Path(run_dir) / SETTINGS_FILE
+    if not path.exists():
+        return
     ignored = {"episodes", "progress", "format_version"}
-    for c in cells:
-        path = out / cell_name(c) / SETTINGS_FILE
-        if not path.exists():
-            continue
-        raw = json.loads(path.read_text())  # fields an older version did not write: its values
-        saved = flat_values(raw) if isinstance(raw, dict) else {}
-        wanted = c.flat()
-        diff = sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
-        if diff:
-            raise ValueError(
-                f"{path.parent} holds a run with other settings ({', '.join(diff)}); "
-                "use another --out or remove that directory"
-            )
+    raw = json.loads(path.read_text())
+    saved = flat_values(raw) if isinstance(raw, dict) else {}
+    want = wanted.flat()
+    diff = sorted(k for k in want if k not in ignored and saved.get(k) != want[k])
+    if diff:
+        raise ValueError(
+            f"{path.parent} holds a run with other settings ({', '.join(diff)}); "
+            "use another --out or remove that directory"
+        )
 
 
 def write_aggregate(
