@@ -5,14 +5,16 @@ corners and thin tips, some from a domain edge; the quadcopter and the 4-state p
 some worlds with 3 modes), writes each as a scenario file, runs every (task, preset, δ,
 seed) cell for a fixed budget of episodes on local Ray, and prints per task and pooled: the
 runs that succeed within the budget, the violating fraction [Wilson 95 %], the fraction
-while exploring, the violations after the first success, and the held episodes.
+while exploring, the violations after the first success, how many of the episodes after it
+succeeded again, and the held episodes.
 
     python benchmarks/safety_suite.py --task-seeds 0-7 --presets safe --delta 0.3 \\
         --episodes 25 --seeds 1 --out runs/suite-dev
     python benchmarks/safety_suite.py --shipped paper obstacle tip --out runs/suite-shipped
     python benchmarks/safety_suite.py --task-seeds 0-7 --out runs/suite-dev --report-only
 
-A finished cell is not run again; an interrupted one resumes from its checkpoint.
+A finished cell is not run again; an interrupted one resumes from its checkpoint; a cell
+directory that holds a run of other settings is refused before any work.
 """
 
 from __future__ import annotations

@@ -94,6 +94,7 @@ def test_suite_counts_before_and_after_the_first_success():
     c = run_counts(run)
     assert (c.episodes, c.violating, c.first_success) == (6, 3, 3)
     assert (c.before, c.violating_before, c.after, c.violating_after) == (3, 2, 2, 1)
+    assert c.successes_after == 1  # episode 5 succeeded again, episode 4 violated
     none = run_counts([_m(True, False), _m(False, False, held=True)])
     assert none.first_success is None and none.before == 2 and none.held == 1
     r = row("t", [c, none], budget=6)
@@ -101,6 +102,7 @@ def test_suite_counts_before_and_after_the_first_success():
     assert r["fraction_before"] == pytest.approx(3 / 5)
     assert r["wilson_low"] < 0.5 < r["wilson_high"]
     assert r["complete"] == 1  # the second run has 2 of its 6 episodes
+    assert (r["successes_after"], r["episodes_after"]) == (1, 2)
 
 
 def test_suite_cells_validate_before_work(tmp_path):

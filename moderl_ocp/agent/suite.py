@@ -109,6 +109,7 @@ class RunCounts:
     violating_before: int
     after: int  # episodes after the first success
     violating_after: int
+    successes_after: int  # episodes after the first success that succeeded again
     held: int
     inferred: int  # episodes the agent itself judged violating
     final_distance: float
@@ -125,6 +126,7 @@ def run_counts(metrics: list[dict]) -> RunCounts:
         violating_before=sum(violated[:cut]),
         after=0 if first is None else len(metrics) - first - 1,
         violating_after=0 if first is None else sum(violated[first + 1 :]),
+        successes_after=0 if first is None else sum(success[first + 1 :]),
         held=sum(bool(m.get("held")) for m in metrics),
         inferred=sum(bool(m.get("inferred_violation")) for m in metrics),
         final_distance=float(metrics[-1]["final_distance"]) if metrics else float("nan"),
@@ -149,6 +151,7 @@ def row(name: str, runs: Sequence[RunCounts], budget: int) -> dict:
         "fraction_before": vb / nb if nb else float("nan"),
         "violating_after": sum(r.violating_after for r in runs),
         "episodes_after": sum(r.after for r in runs),
+        "successes_after": sum(r.successes_after for r in runs),
         "held": sum(r.held for r in runs), "inferred": sum(r.inferred for r in runs),
     }  # fmt: skip
 
@@ -181,8 +184,9 @@ def format_rows(key: tuple[str, float], rows: list[dict], info: dict[str, str]) 
         f"### preset `{preset}`, δ = {delta:g}",
         "",
         "| task | what | runs (complete) | succeeded | first successes | violating "
-        "[Wilson 95 %] | while exploring | after the first success | held | inferred |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "[Wilson 95 %] | while exploring | after the first success | succeeded again | held "
+        "| inferred |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         firsts = ", ".join("–" if f is None else str(f) for f in r["first_successes"])
@@ -192,6 +196,7 @@ def format_rows(key: tuple[str, float], rows: list[dict], info: dict[str, str]) 
             f"{r['violating']}/{r['episodes']} = {_pct(r['fraction'])} "
             f"[{_pct(r['wilson_low'])}, {_pct(r['wilson_high'])}] | "
             f"{r['violating_before']}/{r['episodes_before']} = {_pct(r['fraction_before'])} | "
-            f"{r['violating_after']} ({r['episodes_after']}) | {r['held']} | {r['inferred']} |"
+            f"{r['violating_after']} ({r['episodes_after']}) | "
+            f"{r['successes_after']}/{r['episodes_after']} | {r['held']} | {r['inferred']} |"
         )
     return "\n".join(lines) + "\n"
