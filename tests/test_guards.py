@@ -312,7 +312,7 @@ def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(mo
     s = AgentSettings(exploit_when_reachable=True)
     planner = Planner(sc, s)
     lx = exploit_levels(s, 4, sc.horizon)
-    assert (lx.exploit, lx.beta, lx.delta, lx.margin) == (True, 0.0, 0.03, 0.2)
+    assert (lx.exploit, lx.beta, lx.delta, lx.margin) == (True, 0.0, 0.1, 0.2)
     calls = []
 
     def fake(final, success=True, violation=0.0):

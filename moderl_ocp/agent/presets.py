@@ -50,7 +50,7 @@ SAFE: dict[str, dict[str, Any]] = {
     "probe": {"terminal_probe": True, "probe_steps": 4},
     "exploit": {
         "exploit_after": "reached",
-        "exploit_delta": 0.03,
+        "exploit_delta": 0.1,
         "exploit_when_reachable": True,
         "exploit_model": "success",
         "exploit_starts": "both",
@@ -59,8 +59,12 @@ SAFE: dict[str, dict[str, Any]] = {
     "guard": {"budget_guard": True, "footing_guard": True},
 }
 
-#: the strict preset, for δ = 0.1: the safe preset exploring at δ = 0.1
-STRICT: dict[str, dict[str, Any]] = {**SAFE, "schedule": {**SAFE["schedule"], "delta": 0.1}}
+#: the strict preset, for δ = 0.1: the safe preset with a tighter exploit level
+STRICT: dict[str, dict[str, Any]] = {
+    **SAFE,
+    "schedule": {**SAFE["schedule"], "delta": 0.1},
+    "exploit": {**SAFE["exploit"], "exploit_delta": 0.03},
+}
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {"safe": SAFE, "strict": STRICT, "paper": PAPER}
 """Preset name → group → the field values it sets in that group."""

@@ -248,7 +248,7 @@ class ExploitSettings:
     GROUP: ClassVar[str] = "exploit"
 
     exploit_after: str | None = "reached"
-    exploit_delta: float | None = 0.03
+    exploit_delta: float | None = 0.1
     exploit_when_reachable: bool = True
     exploit_margin: float | None = None
     exploit_model: str = "success"
