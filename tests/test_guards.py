@@ -329,7 +329,7 @@ def test_exploit_when_reachable_takes_a_feasible_plan_that_reaches_the_target(mo
     monkeypatch.setattr(planner, "plan", fake(near))
     assert planner.reachable_plan(None, lx) is not None
     kw = calls[-1]
-    assert (kw["beta"], kw["delta"], kw["margin"], kw["both_starts"]) == (0.0, 0.03, 0.2, True)
+    assert (kw["beta"], kw["delta"], kw["margin"], kw["both_starts"]) == (0.0, 0.1, 0.2, True)
     monkeypatch.setattr(planner, "plan", fake(np.array(sc.target) + [0.3, 0.0]))
     assert planner.reachable_plan(None, lx) is None  # 0.3 > solved_distance 0.25
     monkeypatch.setattr(planner, "plan", fake(near, success=False, violation=0.2))
