@@ -214,12 +214,12 @@ def test_sweep_refuses_a_cell_with_other_settings(tmp_path):
 
 def test_the_suite_refuses_a_run_directory_of_other_settings_before_any_work(tmp_path):
     """A suite run on an --out that holds a cell written with other settings (here: an
-    older safe preset, without exploit_patience and with exploit level 0.1) is refused
+    older safe preset, without exploit_patience and with another exploit level) is refused
     naming the fields, before Ray starts: it would otherwise resume and pool that run."""
     from moderl_ocp.agent.suite import run_suite, suite_cells
 
     cells = suite_cells({"paper": "paper"}, ["safe"], [0.3], [1], 25, tmp_path)
-    old = cells[0].settings.replace(exploit_delta=0.1).to_dict()
+    old = cells[0].settings.replace(exploit_delta=0.2).to_dict()
     del old["exploit"]["exploit_patience"]
     cells[0].run_dir.mkdir(parents=True)
     atomic_write_json(cells[0].run_dir / "settings.json", old)
