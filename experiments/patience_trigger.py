@@ -31,15 +31,15 @@ def first_changed_episode(run: Path, patience: int) -> int | None:
         return None
     patient = recorded.replace(exploit_patience=patience)
     metrics = [json.loads(x) for x in (run / METRICS_FILE).read_text().splitlines() if x]
-    for i in range(len(metrics)):
-        before = metrics[:i]
-        reached = any(b["reached_target"] for b in before)
-        succeeded = any(b["reached_target"] and not b.get("inferred_violation") for b in before)
-        stalled = stalled_exploits(before)
+    reached = succeeded = False  # before episode i; a success as note_agent_success judges it
+    for i, m in enumerate(metrics):
+        stalled = stalled_exploits(metrics[:i])
         if exploits(recorded, reached, succeeded, stalled) != exploits(
             patient, reached, succeeded, stalled
         ):
             return i
+        reached = reached or m["reached_target"]
+        succeeded = succeeded or (m["reached_target"] and not m.get("inferred_violation"))
     return None
 
 
