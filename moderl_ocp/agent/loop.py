@@ -25,7 +25,7 @@ from moderl_ocp.agent.guards import GuardedPolicy, hold_reason
 from moderl_ocp.agent.hold import held_episode, start_hover
 from moderl_ocp.agent.planning import Planner
 from moderl_ocp.agent.retrain import restore_optimizer, retrain
-from moderl_ocp.agent.risk import calibration_step, inferred_violation
+from moderl_ocp.agent.risk import calibration_step, violation_states
 from moderl_ocp.agent.rundir_write import to_jsonable
 from moderl_ocp.agent.runstate import RunState as _State
 from moderl_ocp.agent.runstate import note_agent_success
@@ -257,6 +257,7 @@ class ModeRLRun:
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         guard = self.settings.guard.footing_guard
+        self.planner.marks = np.asarray(self.state.marks, dtype=np.float64)
         t0 = time.perf_counter()
         plan = None
         if decisions.tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
@@ -284,7 +285,9 @@ class ModeRLRun:
         executed = execute_episode(self.env, self.task, plan, policy, *probes)
         solve_time += executed["mpc_solve_time_s"]
         new = executed["transitions"]
-        inferred = inferred_violation(self.model, new)
+        marked = violation_states(self.model, new)
+        inferred = len(marked) > 0
+        self._remember(marked)
         self.data = self.data.concatenate(new)
         metrics = episode_metrics(
             i, self.task, self.settings.run.solved_distance, plan, executed, lv.beta, lv.delta,
@@ -304,6 +307,17 @@ class ModeRLRun:
         )  # fmt: skip
         self._record(metrics, plan, inferred, lv.target_delta)
         return metrics
+
+    def _remember(self, states: np.ndarray) -> None:
+        """``plan.violation_marks``: keep the states the agent attributed to another mode as
+        marks (:func:`~moderl_ocp.ocp.marks.merge_marks`) for every later plan."""
+        length = self.settings.plan.violation_marks
+        if length is None or len(states) == 0:
+            return
+        from moderl_ocp.ocp.marks import merge_marks
+
+        old = np.asarray(self.state.marks, dtype=np.float64).reshape(-1, states.shape[1])
+        self.state.marks = merge_marks(old, states, length).tolist()
 
     def _hover(self):
         """State → the greedy step back to the start under the current model."""

@@ -43,6 +43,9 @@ class Planner:
         self.task = task
         self.settings = settings
         self._last: tuple[object, object] | None = None  # (snapshot, its optimizer)
+        #: (N, Ds) states every plan keeps clear of with ``plan.violation_marks`` (the loop
+        #: sets them before each episode's planning)
+        self.marks: np.ndarray | None = None
 
     def _problem(self, beta: float, delta: float, margin: float | None = None, **changes):
         from moderl_ocp.ocp import OCPProblem
@@ -67,6 +70,9 @@ class Planner:
             mode_probability=self.settings.plan.mode_probability,
             pessimism=self.settings.experimental.mode_pessimism if pessimism is None else pessimism,
         )
+        length = self.settings.plan.violation_marks
+        if length is not None and self.marks is not None and len(self.marks):
+            model = model.with_marks(self.marks, length)
         return TrajectoryOptimizer(model, self._problem(beta, delta, margin, **changes))
 
     def frontier_target(self, snapshot, delta: float, margin: float | None = None):

@@ -42,12 +42,18 @@ def calibration_step(rate: float, delta: float, violated: bool) -> float:
     return rate * (delta - float(violated)) / delta
 
 
-def inferred_violation(model: Any, transitions: Any) -> bool:
-    """Whether ``model`` attributes any of the transitions to a mode other than k*
-    (responsibility Pr(α = k* | s, a, s') < 1/2): the agent's own judgement, without labels."""
+def violation_states(model: Any, transitions: Any) -> np.ndarray:
+    """The (N, Ds) states s of the transitions ``model`` attributes to a mode other than k*
+    (responsibility Pr(α = k* | s, a, s') < 1/2); none for no model or no transitions."""
     if model is None or len(transitions) == 0:
-        return False
+        return np.asarray(transitions.states, dtype=np.float64)[:0]
     post = model.predict_responsibilities(
         transitions.states, transitions.actions, transitions.next_states
     )
-    return bool(np.any(post[:, model.desired_mode] < 0.5))
+    return np.asarray(transitions.states, dtype=np.float64)[post[:, model.desired_mode] < 0.5]
+
+
+def inferred_violation(model: Any, transitions: Any) -> bool:
+    """Whether ``model`` attributes any of the transitions to a mode other than k*: the
+    agent's own judgement, without labels (:func:`violation_states`)."""
+    return len(violation_states(model, transitions)) > 0

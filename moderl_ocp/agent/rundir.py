@@ -279,6 +279,7 @@ _OPTIONAL_STATE_FIELDS: dict[str, tuple[type, ...]] = {
     "first_success": (int, type(None)),
     "agent_success_episode": (int, type(None)),
     "agent_success_actions": (list, type(None)),
+    "marks": (list,),
 }
 
 

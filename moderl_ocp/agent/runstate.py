@@ -3,7 +3,7 @@ bookkeeping of the agent's own successes."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -23,6 +23,7 @@ class RunState:
     first_success: int | None = None
     agent_success_episode: int | None = None  # the exploit_model="success" repeats this one
     agent_success_actions: list | None = None  # that episode's planned actions
+    marks: list = field(default_factory=list)  # plan.violation_marks: the marked states
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -162,6 +162,11 @@ class PlanSettings:
         state_margin: the plan's predicted means keep this distance from the domain edge
             (the environment terminates an episode that leaves the domain).
         state_backoff: and, in addition, this many predicted standard deviations.
+        violation_marks: None (off), or a length ℓ > 0 (state units): every plan's mode
+            probability is multiplied by the chance of keeping clear of each state where
+            the agent attributed a transition to another mode (a Gaussian bump of width ℓ
+            round it, :mod:`moderl_ocp.ocp.marks`), so a spot once seen turbulent stays
+            marked whatever a later retraining believes.
     """
 
     GROUP: ClassVar[str] = "plan"
@@ -174,6 +179,7 @@ class PlanSettings:
     risk: str = "per_step"
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
+    violation_marks: float | None = None
 
     def __post_init__(self) -> None:
         check_group(self)

@@ -47,7 +47,7 @@ _V1_DEFAULTS: dict = {
 
 #: fields added after settings.json version 3: a file without one ran without the lever,
 #: so it reads (and resumes) with the value that turns it off
-_ADDED_LATER: dict = {"exploit_patience": None}
+_ADDED_LATER: dict = {"exploit_patience": None, "violation_marks": None}
 
 
 def _with_added_later(data: dict, version: int) -> dict:

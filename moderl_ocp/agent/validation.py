@@ -49,6 +49,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool, bool]] = {
     "gating_variance": (0.0, 100.0, True, False),
     "gating_prior_mean": (-5.0, 5.0, False, False),
     "mode_margin": (0.0, 10.0, False, False),
+    "violation_marks": (0.0, 10.0, True, False),
     "mode_pessimism": (0.0, 10.0, False, False),
     "risk_calibration": (0.0, 100.0, False, True),
     "terminal_delta": (0.0, 1.0, True, True),

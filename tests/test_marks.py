@@ -1,0 +1,93 @@
+"""Violation marks: the clearance factor against Monte Carlo, the marked mode probability
+in the solver, and the agent's bookkeeping of marks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from moderl_ocp.ocp import OCPProblem, TrajectoryOptimizer
+from moderl_ocp.ocp.marks import (
+    check_marks,
+    clearance_factor,
+    marked_mode_probability,
+    merge_marks,
+)
+from moderl_ocp.testing.models import linear_gaussian_model
+
+
+def _monte_carlo(mean, cov, marks, length, n=400_000, seed=0):
+    s = np.random.default_rng(seed).multivariate_normal(mean, cov, size=n)
+    out = np.ones(n)
+    for c in marks:
+        out *= 1.0 - np.exp(-0.5 * np.sum((s - c) ** 2, axis=1) / length**2)
+    return float(out.mean()), float(out.std() / np.sqrt(n))
+
+
+@pytest.mark.parametrize("length", [0.15, 0.4])
+def test_clearance_factor_matches_monte_carlo_for_one_mark(length):
+    mean, cov = np.array([0.1, -0.2]), np.array([[0.04, 0.01], [0.01, 0.02]])
+    mark = np.array([[0.2, -0.1]])
+    want, se = _monte_carlo(mean, cov, mark, length)
+    assert abs(clearance_factor(mean, cov, mark, length) - want) < 5 * se + 1e-4
+
+
+def test_symbolic_factor_matches_numpy_and_is_zero_at_a_mark():
+    fns = linear_gaussian_model(boundary_offset=5.0)  # Pr ≈ 1 near the origin
+    marks = np.array([[0.0, 0.0], [0.3, 0.1], [-0.5, 0.4]])
+    prob = marked_mode_probability(fns.mode_probability, marks, 0.2)
+    for mean, cov in [((0.1, 0.05), 0.01 * np.eye(2)), ((1.0, -1.0), np.diag([0.02, 0.05]))]:
+        base = float(fns.mode_probability(np.array(mean), cov))
+        got = float(prob(np.array(mean), cov))
+        assert got == pytest.approx(base * clearance_factor(mean, cov, marks, 0.2), rel=1e-10)
+    assert float(prob(np.zeros(2), np.zeros((2, 2)))) == pytest.approx(0.0, abs=1e-12)
+    far = np.array([4.0, 4.0])
+    assert float(prob(far, np.zeros((2, 2)))) == pytest.approx(
+        float(fns.mode_probability(far, np.zeros((2, 2)))), rel=1e-9
+    )
+
+
+def test_with_marks_survives_a_variant_switch_and_leaves_no_marks_alone():
+    fns = linear_gaussian_model(boundary_offset=5.0)
+    assert fns.with_marks(np.zeros((0, 2)), 0.2) is fns
+    marked = fns.with_marks([[0.0, 0.0]], 0.2)
+    assert float(marked.mode_probability(np.zeros(2), np.zeros((2, 2)))) < 1e-12
+    assert float(fns.mode_probability(np.zeros(2), np.zeros((2, 2)))) > 0.99
+
+
+def test_a_marked_plan_keeps_clear_of_the_mark():
+    """The direct way from (-1, 0.1) to (1, 0.1) passes 0.1 from the origin; a mark there
+    must push the solved plan off it, by about the distance where the factor reaches the
+    level, and the plan still reaches the target."""
+    fns = linear_gaussian_model(boundary_offset=50.0)  # no boundary: only the mark
+    problem = OCPProblem(
+        start=(-1.0, 0.1), target=(1.0, 0.1), action_low=(-5, -5), action_high=(5, 5),
+        horizon=10, strategy="greedy_constrained", delta=0.1,
+    )  # fmt: skip
+    straight = TrajectoryOptimizer(fns, problem).solve(initial_guess=np.full((10, 2), (1.0, 0.0)))
+    assert straight.success
+    assert np.min(np.linalg.norm(straight.means, axis=1)) < 0.15
+    length = 0.2
+    marked = TrajectoryOptimizer(fns.with_marks([[0.0, 0.0]], length), problem)
+    r = marked.solve(initial_guess=np.full((10, 2), (1.0, 0.0)))
+    assert r.success and r.max_violation < 1e-6
+    closest = float(np.min(np.linalg.norm(r.means[1:], axis=1)))
+    # exp(−d²/(2ℓ²)) ≤ 0.1 at the level 0.9 (Σ small): d ≥ ℓ √(2 ln 10)
+    assert closest >= 0.95 * length * np.sqrt(2 * np.log(10.0))
+    assert np.linalg.norm(r.means[-1] - np.array([1.0, 0.1])) < 0.2
+
+
+def test_merge_marks_keeps_distinct_states_only():
+    old = np.array([[0.0, 0.0]])
+    new = np.array([[0.05, 0.0], [1.0, 0.0], [1.02, 0.0], [0.0, 2.0]])
+    merged = merge_marks(old, new, 0.2)
+    np.testing.assert_array_equal(merged, [[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
+
+
+def test_bad_marks_are_refused_by_name():
+    with pytest.raises(ValueError, match=r"marks must be an \(N, 2\) array"):
+        check_marks(np.zeros((3, 4)), 2, 0.2)
+    with pytest.raises(ValueError, match="finite"):
+        check_marks([[np.nan, 0.0]], 2, 0.2)
+    with pytest.raises((TypeError, ValueError), match="marks length"):
+        check_marks([[0.0, 0.0]], 2, 0.0)
