@@ -466,3 +466,50 @@ def test_settings_files_written_before_exploit_patience_read_without_it():
     assert AgentSettings.from_dict(AgentSettings().to_dict()) == AgentSettings()
     no_group = {k: v for k, v in AgentSettings().to_dict().items() if k != "exploit"}
     assert AgentSettings.from_dict(no_group).exploit.exploit_patience is None
+
+
+def test_the_loop_keeps_violation_marks_and_plans_clear_of_them(tmp_path, monkeypatch):
+    """``plan.violation_marks``: the states the agent attributes to another mode become
+    marks in the run state (and its checkpoint), every later plan's mode probability is 0
+    at a mark, and a resumed run plans with the marks it had."""
+    from moderl_ocp.agent import loop as loop_mod
+    from moderl_ocp.agent.planning import Planner
+
+    settings = TINY_SETTINGS.replace(episodes=2, violation_marks=0.2)
+    run = loop_mod.ModeRLRun.start(settings, tmp_path / "r")
+    mark = np.array([0.5, 0.25])
+    real_states = loop_mod.violation_states
+    monkeypatch.setattr(
+        loop_mod, "violation_states",
+        lambda model, new: np.vstack([real_states(model, new), mark, mark + 0.01]),
+    )  # fmt: skip
+    built = []
+    real_optimizer = Planner._optimizer
+
+    def spy(self, *args, **kw):
+        opt = real_optimizer(self, *args, **kw)
+        built.append(float(opt.model.mode_probability(mark, np.zeros((2, 2)))))
+        return opt
+
+    monkeypatch.setattr(Planner, "_optimizer", spy)
+    run.run_episode()
+    assert built and min(built) > 1e-6  # episode 0 had no marks
+    m0 = run.state.metrics[0]
+    assert m0["inferred_violation"]  # the attributed transitions count as inferred
+    assert any(np.allclose(m, mark) for m in run.state.marks)
+    assert not any(np.allclose(m, mark + 0.01) for m in run.state.marks)  # merged
+    state = json.loads((tmp_path / "r" / "checkpoint" / "state.json").read_text())
+    assert state["marks"] == run.state.marks
+    run.close()
+    resumed = loop_mod.ModeRLRun.resume(tmp_path / "r")
+    assert resumed.state.marks == state["marks"]
+    built.clear()
+    resumed.run_episode()
+    assert built and max(built) < 1e-9  # episode 1 plans clear of the mark
+    assert [m["marks"] for m in resumed.state.metrics] == [0, len(state["marks"])]
+    resumed.close()
+    from moderl_ocp.plotting.figures import plot_episode_panels
+
+    fig = plot_episode_panels(tmp_path / "r", episodes=[0, 1])
+    drawn = [[ln.get_label() for ln in ax.get_lines()] for ax in fig.axes[:2]]
+    assert "violation marks" not in drawn[0] and "violation marks" in drawn[1]

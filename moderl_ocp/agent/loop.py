@@ -298,6 +298,7 @@ class ModeRLRun:
             risk_budget=None if lv.budget is None else float(lv.budget), held=False,
             lost_footing=bool(getattr(policy, "lost_footing", False)),
             fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
+            marks=len(self.planner.marks),
         )  # fmt: skip
         r = plan.result
         write.write_episode(

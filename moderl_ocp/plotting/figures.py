@@ -103,6 +103,9 @@ def plot_episode_panels(
     if bad:
         raise ValueError(f"episodes {bad} are not among the run's completed episodes 0..{n - 1}")
     fig, axes = _subplots(1, len(episodes), figsize=(4.2 * len(episodes), 4.4), squeeze=False)
+    state = run_dir / runfiles.CHECKPOINT / runfiles.STATE_FILE
+    marks = np.asarray(runfiles.read_json(state).get("marks", []) if state.exists() else [])
+    marks = marks.reshape(-1, len(scenario.start)) if marks.size else np.zeros((0, 2))
     cs = None
     for ax, ep in zip(axes[0], episodes, strict=True):
         snap = runfiles.read_snapshot(runfiles.snapshot_dir(run_dir, ep))
@@ -117,6 +120,10 @@ def plot_episode_panels(
         cs = draw_mode_probability(ax, snap, scenario, delta_t)
         draw_scenario(ax, scenario, initial_region=False, world=world)
         draw_plan(ax, *_plane(scenario, data["pred_means"], data["pred_covs"], data["states"]))
+        planned = marks[: int(m.get("marks", 0))]  # the marks the episode planned with
+        if len(planned):
+            planned = Projection.of(scenario).points(planned)
+            ax.plot(planned[:, 0], planned[:, 1], "kx", markersize=6, label="violation marks")
         ax.set_title(
             f"episode {ep}: return {m['return']:.0f}" + (" (violated)" if m["violated"] else ""),
             fontsize=9,
