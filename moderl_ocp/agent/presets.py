@@ -19,7 +19,12 @@ PAPER: dict[str, dict[str, Any]] = {
     "run": {"solved_consecutive": 3},
     "schedule": {"delta": 0.3},
     "model": {"gating_variance": 1.0, "gating_kernel": "fixed", "refresh_inducing": False},
-    "plan": {"use_mpc": False, "mode_probability": "paper", "mode_margin": 0.0},
+    "plan": {
+        "use_mpc": False,
+        "mode_probability": "paper",
+        "mode_margin": 0.0,
+        "violation_marks": None,
+    },  # fmt: skip
     "probe": {"terminal_probe": False, "probe_steps": 1},
     "exploit": {
         "exploit_after": None,
@@ -35,7 +40,8 @@ PAPER: dict[str, dict[str, Any]] = {
 #: the safe preset (the field defaults): MPC, a dwell of four hover actions at the final
 #: state (the gating sees more evidence where a plan meets the frontier), a gating variance
 #: of 9 (one violating episode already marks its region), an inducing-input refresh, a
-#: margin round the learned boundary, an exploit phase from the first arrival
+#: margin round the learned boundary, violation marks (every plan keeps clear of the
+#: states the agent attributed to another mode), an exploit phase from the first arrival
 #: (or as soon as an exploit-level plan reaches the target) that repeats its own
 #: successes, and the two guards (violation budget, lost footing)
 SAFE: dict[str, dict[str, Any]] = {
@@ -46,7 +52,12 @@ SAFE: dict[str, dict[str, Any]] = {
         "gating_kernel": "learned_after_reached",
         "refresh_inducing": True,
     },  # fmt: skip
-    "plan": {"use_mpc": True, "mode_probability": "integrated", "mode_margin": 0.2},
+    "plan": {
+        "use_mpc": True,
+        "mode_probability": "integrated",
+        "mode_margin": 0.2,
+        "violation_marks": 0.15,
+    },  # fmt: skip
     "probe": {"terminal_probe": True, "probe_steps": 4},
     "exploit": {
         "exploit_after": "reached",

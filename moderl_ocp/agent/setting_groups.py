@@ -166,7 +166,7 @@ class PlanSettings:
             probability is multiplied by the chance of keeping clear of each state where
             the agent attributed a transition to another mode (a Gaussian bump of width ℓ
             round it, :mod:`moderl_ocp.ocp.marks`), so a spot once seen turbulent stays
-            marked whatever a later retraining believes.
+            marked whatever a later retraining believes (``safe`` and ``strict``: 0.15).
     """
 
     GROUP: ClassVar[str] = "plan"
@@ -179,7 +179,7 @@ class PlanSettings:
     risk: str = "per_step"
     state_margin: float = SCENARIO_STATE_MARGIN
     state_backoff: float = SCENARIO_STATE_BACKOFF
-    violation_marks: float | None = None
+    violation_marks: float | None = 0.15
 
     def __post_init__(self) -> None:
         check_group(self)
