@@ -468,6 +468,20 @@ def test_settings_files_written_before_exploit_patience_read_without_it():
     assert AgentSettings.from_dict(no_group).exploit.exploit_patience is None
 
 
+def test_settings_files_written_before_violation_marks_read_without_them():
+    """A settings.json without ``violation_marks`` ran without them: it reads with them off,
+    in version 3 (nested) and 2 (flat), and the resume's warning names the field."""
+    from moderl_ocp.agent.settings import missing_field_values
+
+    new = AgentSettings().to_dict()
+    assert new["plan"]["violation_marks"] == 0.15
+    del new["plan"]["violation_marks"]
+    assert AgentSettings.from_dict(new).plan.violation_marks is None
+    assert missing_field_values(new, 3) == {"plan.violation_marks": None}
+    flat = {k: v for k, v in AgentSettings().flat().items() if k != "violation_marks"}
+    assert AgentSettings.from_dict({"format_version": 2, **flat}).plan.violation_marks is None
+
+
 def test_the_loop_keeps_violation_marks_and_plans_clear_of_them(tmp_path, monkeypatch):
     """``plan.violation_marks``: the states the agent attributes to another mode become
     marks in the run state (and its checkpoint), every later plan's mode probability is 0
