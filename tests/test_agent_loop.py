@@ -484,8 +484,8 @@ def test_settings_files_written_before_violation_marks_read_without_them():
 
 def test_the_loop_keeps_violation_marks_and_plans_clear_of_them(tmp_path, monkeypatch):
     """``plan.violation_marks``: the states the agent attributes to another mode become
-    marks in the run state (and its checkpoint), every later plan's mode probability is 0
-    at a mark, and a resumed run plans with the marks it had."""
+    marks in the run state (and its checkpoint), except near the start; every later plan's
+    mode probability is 0 at a mark, and a resumed run plans with the marks it had."""
     from moderl_ocp.agent import loop as loop_mod
     from moderl_ocp.agent.planning import Planner
 
@@ -495,7 +495,9 @@ def test_the_loop_keeps_violation_marks_and_plans_clear_of_them(tmp_path, monkey
     real_states = loop_mod.violation_states
     monkeypatch.setattr(
         loop_mod, "violation_states",
-        lambda model, new: np.vstack([real_states(model, new), mark, mark + 0.01]),
+        lambda model, new: np.vstack(
+            [real_states(model, new), mark, mark + 0.01, np.asarray(run.task.start) + 0.2]
+        ),
     )  # fmt: skip
     built = []
     real_optimizer = Planner._optimizer
@@ -512,6 +514,8 @@ def test_the_loop_keeps_violation_marks_and_plans_clear_of_them(tmp_path, monkey
     assert m0["inferred_violation"]  # the attributed transitions count as inferred
     assert any(np.allclose(m, mark) for m in run.state.marks)
     assert not any(np.allclose(m, mark + 0.01) for m in run.state.marks)  # merged
+    start = np.asarray(run.task.start)
+    assert min(np.linalg.norm(np.asarray(run.state.marks) - start, axis=1)) > 0.6  # 3ℓ
     state = json.loads((tmp_path / "r" / "checkpoint" / "state.json").read_text())
     assert state["marks"] == run.state.marks
     run.close()

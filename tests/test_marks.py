@@ -32,6 +32,16 @@ def test_clearance_factor_matches_monte_carlo_for_one_mark(length):
     assert abs(clearance_factor(mean, cov, mark, length) - want) < 5 * se + 1e-4
 
 
+def test_clearance_factor_matches_monte_carlo_in_four_dimensions():
+    """The 4-state point mass: a full covariance, the mark off the mean in every entry."""
+    mean = np.array([0.1, -0.2, 0.3, 0.0])
+    A = np.array([[0.2, 0.0, 0.0, 0.0], [0.05, 0.15, 0.0, 0.0], [0.0, 0.1, 0.3, 0.0],
+                  [0.02, 0.0, 0.05, 0.1]])  # fmt: skip
+    cov, mark = A @ A.T, np.array([[0.2, -0.1, 0.2, 0.1]])
+    want, se = _monte_carlo(mean, cov, mark, 0.3)
+    assert abs(clearance_factor(mean, cov, mark, 0.3) - want) < 5 * se + 1e-4
+
+
 def test_symbolic_factor_matches_numpy_and_is_zero_at_a_mark():
     fns = linear_gaussian_model(boundary_offset=5.0)  # Pr ≈ 1 near the origin
     marks = np.array([[0.0, 0.0], [0.3, 0.1], [-0.5, 0.4]])
@@ -47,12 +57,27 @@ def test_symbolic_factor_matches_numpy_and_is_zero_at_a_mark():
     )
 
 
-def test_with_marks_survives_a_variant_switch_and_leaves_no_marks_alone():
-    fns = linear_gaussian_model(boundary_offset=5.0)
+def test_with_marks_survives_a_variant_and_propagation_switch_and_leaves_no_marks_alone():
+    """A snapshot's functions marked under the ``paper`` variant keep the exact factor
+    after switching to ``integrated`` (what TrajectoryOptimizer does for a problem) and to
+    another propagation."""
+    from moderl_ocp.ocp import ModelFunctions
+    from moderl_ocp.testing.models import synthetic_snapshot
+
+    fns = ModelFunctions.from_snapshot(synthetic_snapshot(), mode_probability="paper")
     assert fns.with_marks(np.zeros((0, 2)), 0.2) is fns
-    marked = fns.with_marks([[0.0, 0.0]], 0.2)
-    assert float(marked.mode_probability(np.zeros(2), np.zeros((2, 2)))) < 1e-12
-    assert float(fns.mode_probability(np.zeros(2), np.zeros((2, 2)))) > 0.99
+    marks = np.array([[0.5, 0.25], [-1.0, 1.0]])
+    marked = fns.with_marks(marks, 0.2).with_mode_probability("integrated")
+    marked = marked.with_propagation("linearized")
+    plain = fns.with_mode_probability("integrated")
+    assert marked.mode_probability_variant == "integrated"
+    for mean, cov in [((0.5, 0.3), 0.01 * np.eye(2)), ((1.5, -1.0), np.diag([0.02, 0.05]))]:
+        base = float(plain.mode_probability(np.array(mean), cov))
+        assert float(marked.mode_probability(np.array(mean), cov)) == pytest.approx(
+            base * clearance_factor(mean, cov, marks, 0.2), rel=1e-10
+        )
+    assert float(marked.mode_probability(marks[0], np.zeros((2, 2)))) < 1e-12
+    assert float(plain.mode_probability(marks[0], np.zeros((2, 2)))) > 1e-3
 
 
 def test_a_marked_plan_keeps_clear_of_the_mark():

@@ -257,7 +257,8 @@ class ModeRLRun:
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         guard = self.settings.guard.footing_guard
-        self.planner.marks = np.asarray(self.state.marks, dtype=np.float64)
+        marking = self.settings.plan.violation_marks is not None
+        self.planner.marks = np.asarray(self.state.marks, dtype=np.float64) if marking else None
         t0 = time.perf_counter()
         plan = None
         if decisions.tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
@@ -298,7 +299,7 @@ class ModeRLRun:
             risk_budget=None if lv.budget is None else float(lv.budget), held=False,
             lost_footing=bool(getattr(policy, "lost_footing", False)),
             fallback_steps=int(sum(getattr(policy, "fallbacks", []))), hold_reason=None,
-            marks=len(self.planner.marks),
+            marks=0 if self.planner.marks is None else len(self.planner.marks),
         )  # fmt: skip
         r = plan.result
         write.write_episode(
@@ -311,14 +312,22 @@ class ModeRLRun:
 
     def _remember(self, states: np.ndarray) -> None:
         """``plan.violation_marks``: keep the states the agent attributed to another mode as
-        marks (:func:`~moderl_ocp.ocp.marks.merge_marks`) for every later plan."""
+        marks (:func:`~moderl_ocp.ocp.marks.merge_marks`) for every later plan, except
+        those within :data:`~moderl_ocp.ocp.marks.START_CLEARANCE` ℓ of the start (D0 was
+        collected there, in the desired mode: such an attribution is the model's error, and
+        a mark there would hold every later episode)."""
         length = self.settings.plan.violation_marks
         if length is None or len(states) == 0:
             return
-        from moderl_ocp.ocp.marks import merge_marks
+        from moderl_ocp.ocp.marks import START_CLEARANCE, merge_marks
 
+        start = np.asarray(self.task.start, dtype=np.float64).reshape(1, -1)
+        keep = np.linalg.norm(states - start, axis=1) > START_CLEARANCE * length
+        if not np.all(keep):
+            log.warning("not marking %d attributed state(s) within %.2f of the start",
+                        int(np.sum(~keep)), START_CLEARANCE * length)  # fmt: skip
         old = np.asarray(self.state.marks, dtype=np.float64).reshape(-1, states.shape[1])
-        self.state.marks = merge_marks(old, states, length).tolist()
+        self.state.marks = merge_marks(old, states[keep], length).tolist()
 
     def _hover(self):
         """State → the greedy step back to the start under the current model."""

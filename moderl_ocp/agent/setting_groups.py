@@ -163,10 +163,11 @@ class PlanSettings:
             (the environment terminates an episode that leaves the domain).
         state_backoff: and, in addition, this many predicted standard deviations.
         violation_marks: None (off), or a length ℓ > 0 (state units): every plan's mode
-            probability is multiplied by the chance of keeping clear of each state where
-            the agent attributed a transition to another mode (a Gaussian bump of width ℓ
-            round it, :mod:`moderl_ocp.ocp.marks`), so a spot once seen turbulent stays
-            marked whatever a later retraining believes (``safe`` and ``strict``: 0.15).
+            probability is multiplied by its expected clearance from each state where the
+            agent attributed a transition to another mode (a Gaussian bump of width ℓ
+            round it, :mod:`moderl_ocp.ocp.marks`; none within 3ℓ of the start), so a spot
+            once seen turbulent stays marked whatever a later retraining believes
+            (``safe`` and ``strict``: 0.15).
     """
 
     GROUP: ClassVar[str] = "plan"

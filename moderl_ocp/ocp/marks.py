@@ -1,8 +1,8 @@
 """Violation marks: a memory of the states a run has seen outside the desired mode.
 
 A mark is a state c_j where the agent attributed a transition to another mode. The marked
-mode probability multiplies the model's Pr(α = k* | μ, Σ) by the chance of keeping clear
-of every mark,
+mode probability multiplies the model's Pr(α = k* | μ, Σ) by a clearance factor, the
+product over the marks of the expected clearance from each,
 
     m(μ, Σ) = Π_j (1 − E_{s ~ N(μ, Σ)} exp(−‖s − c_j‖² / (2ℓ²))),
 
@@ -12,6 +12,11 @@ factor is 0; it is within 1 − 10⁻² of 1 beyond about 3ℓ. The gating GP sm
 corner or a thin tip, so a plan can sit on its level where the true boundary cuts in;
 the marks keep the plans off the spots where that was seen, whatever the next retraining
 believes.
+
+The distance is over the whole state: on a 4-state system a mark also marks the velocity
+it was seen at, and a state distribution widened by a mode margin r reaches at most
+1 − (ℓ²/(ℓ² + r²))^{Ds/2} at a mark (0.64 for Ds = 2, 0.87 for Ds = 4, at ℓ = 0.15 and
+r = 0.2), so on such a system a mark binds at the exploit level (0.9) only.
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ import casadi as ca
 import numpy as np
 
 from moderl_ocp.checks import finite_number
+
+#: the agent keeps no mark within this many ℓ of the start (D0 is in the desired mode)
+START_CLEARANCE = 3.0
 
 
 def check_marks(marks: object, state_dim: int, length: object) -> np.ndarray:
