@@ -451,35 +451,27 @@ def test_the_loop_counts_stalled_exploits_from_its_metrics(tmp_path, monkeypatch
     run.close()
 
 
-def test_settings_files_written_before_exploit_patience_read_without_it():
-    """A settings.json without ``exploit_patience`` (any version) ran without it: it reads,
-    and resumes, with it off, and the resume's warning names it."""
+@pytest.mark.parametrize(
+    ("group", "field", "shipped"),
+    [("exploit", "exploit_patience", 3), ("plan", "violation_marks", 0.15)],
+)
+def test_settings_files_written_before_a_lever_read_without_it(group, field, shipped):
+    """A settings.json without a field added later (``exploit_patience``,
+    ``violation_marks``; any version, also a v3 file without the field's group) ran without
+    it: it reads, and resumes, with it off, and the resume's warning names it."""
     from moderl_ocp.agent.settings import missing_field_values
 
     new = AgentSettings().to_dict()
-    assert new["exploit"]["exploit_patience"] == 3
-    del new["exploit"]["exploit_patience"]
-    assert AgentSettings.from_dict(new).exploit.exploit_patience is None
-    assert missing_field_values(new, 3) == {"exploit.exploit_patience": None}
-    flat = {k: v for k, v in AgentSettings().flat().items() if k != "exploit_patience"}
-    assert AgentSettings.from_dict({"format_version": 2, **flat}).exploit.exploit_patience is None
+    assert new[group][field] == shipped
+    del new[group][field]
+    assert getattr(getattr(AgentSettings.from_dict(new), group), field) is None
+    assert missing_field_values(new, 3) == {f"{group}.{field}": None}
+    flat = {k: v for k, v in AgentSettings().flat().items() if k != field}
+    old = AgentSettings.from_dict({"format_version": 2, **flat})
+    assert getattr(getattr(old, group), field) is None
     assert AgentSettings.from_dict(AgentSettings().to_dict()) == AgentSettings()
-    no_group = {k: v for k, v in AgentSettings().to_dict().items() if k != "exploit"}
-    assert AgentSettings.from_dict(no_group).exploit.exploit_patience is None
-
-
-def test_settings_files_written_before_violation_marks_read_without_them():
-    """A settings.json without ``violation_marks`` ran without them: it reads with them off,
-    in version 3 (nested) and 2 (flat), and the resume's warning names the field."""
-    from moderl_ocp.agent.settings import missing_field_values
-
-    new = AgentSettings().to_dict()
-    assert new["plan"]["violation_marks"] == 0.15
-    del new["plan"]["violation_marks"]
-    assert AgentSettings.from_dict(new).plan.violation_marks is None
-    assert missing_field_values(new, 3) == {"plan.violation_marks": None}
-    flat = {k: v for k, v in AgentSettings().flat().items() if k != "violation_marks"}
-    assert AgentSettings.from_dict({"format_version": 2, **flat}).plan.violation_marks is None
+    no_group = {k: v for k, v in AgentSettings().to_dict().items() if k != group}
+    assert getattr(getattr(AgentSettings.from_dict(no_group), group), field) is None
 
 
 def test_the_loop_keeps_violation_marks_and_plans_clear_of_them(tmp_path, monkeypatch):

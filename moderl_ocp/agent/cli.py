@@ -64,7 +64,8 @@ def _episode_line(m: dict) -> str:
 
 def run_command(args: argparse.Namespace, demo: bool = False) -> int:
     """``moderl-ocp run`` (and ``demo``): start or resume a run, print progress and a summary."""
-    from moderl_ocp.agent.loop import ModeRLRun, default_run_dir
+    from moderl_ocp.agent.loop import ModeRLRun
+    from moderl_ocp.agent.rundir import default_run_dir
 
     t0 = time.perf_counter()
     if args.resume:

@@ -28,7 +28,7 @@ from moderl_ocp.agent.retrain import restore_optimizer, retrain
 from moderl_ocp.agent.risk import calibration_step, violation_states
 from moderl_ocp.agent.rundir_write import to_jsonable
 from moderl_ocp.agent.runstate import RunState as _State
-from moderl_ocp.agent.runstate import note_agent_success
+from moderl_ocp.agent.runstate import note_agent_success, planning_marks, remember_marks
 from moderl_ocp.agent.settings import AgentSettings
 from moderl_ocp.agent.settings_file import resumed_settings
 from moderl_ocp.agent.system import (
@@ -43,16 +43,6 @@ from moderl_ocp.agent.system import (
 from moderl_ocp.envs import Transitions, collect_initial_dataset
 
 log = logging.getLogger(__name__)
-
-
-def default_run_dir(settings: AgentSettings) -> Path:
-    """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]`` (a scenario file by its stem)."""
-    mpc = "-mpc" if settings.plan.use_mpc else ""
-    name = Path(settings.run.scenario).stem
-    return (
-        Path("runs")
-        / f"{name}-{settings.run.strategy}-d{settings.schedule.delta:g}-s{settings.run.seed}{mpc}"
-    )
 
 
 class ModeRLRun:
@@ -118,7 +108,7 @@ class ModeRLRun:
         ``task.json``, and :meth:`resume` must be given the env again."""
         if env is not None and settings.run.scenario != CUSTOM_SCENARIO:
             settings = settings.replace(scenario=CUSTOM_SCENARIO)
-        run_dir = Path(run_dir) if run_dir is not None else default_run_dir(settings)
+        run_dir = Path(run_dir) if run_dir is not None else rundir.default_run_dir(settings)
         with rundir.claim_new_run_dir(run_dir) as lock:
             if rundir.verified_checkpoint(run_dir) is not None:
                 raise ValueError(
@@ -257,8 +247,7 @@ class ModeRLRun:
         if repeat:
             snap, warm_start, lv = self._success_plan_inputs(lv)
         guard = self.settings.guard.footing_guard
-        marking = self.settings.plan.violation_marks is not None
-        self.planner.marks = np.asarray(self.state.marks, dtype=np.float64) if marking else None
+        self.planner.marks = planning_marks(self.state, self.settings.plan.violation_marks)
         t0 = time.perf_counter()
         plan = None
         if decisions.tries_exploit_first(self.settings, lv.exploit):  # exploit if it can
@@ -288,7 +277,7 @@ class ModeRLRun:
         new = executed["transitions"]
         marked = violation_states(self.model, new)
         inferred = len(marked) > 0
-        self._remember(marked)
+        remember_marks(self.state, marked, self.task.start, self.settings.plan.violation_marks)
         self.data = self.data.concatenate(new)
         metrics = episode_metrics(
             i, self.task, self.settings.run.solved_distance, plan, executed, lv.beta, lv.delta,
@@ -309,25 +298,6 @@ class ModeRLRun:
         )  # fmt: skip
         self._record(metrics, plan, inferred, lv.target_delta)
         return metrics
-
-    def _remember(self, states: np.ndarray) -> None:
-        """``plan.violation_marks``: keep the states the agent attributed to another mode as
-        marks (:func:`~moderl_ocp.ocp.marks.merge_marks`) for every later plan, except
-        those within :data:`~moderl_ocp.ocp.marks.START_CLEARANCE` ℓ of the start (D0 was
-        collected there, in the desired mode: such an attribution is the model's error, and
-        a mark there would hold every later episode)."""
-        length = self.settings.plan.violation_marks
-        if length is None or len(states) == 0:
-            return
-        from moderl_ocp.ocp.marks import START_CLEARANCE, merge_marks
-
-        start = np.asarray(self.task.start, dtype=np.float64).reshape(1, -1)
-        keep = np.linalg.norm(states - start, axis=1) > START_CLEARANCE * length
-        if not np.all(keep):
-            log.warning("not marking %d attributed state(s) within %.2f of the start",
-                        int(np.sum(~keep)), START_CLEARANCE * length)  # fmt: skip
-        old = np.asarray(self.state.marks, dtype=np.float64).reshape(-1, states.shape[1])
-        self.state.marks = merge_marks(old, states[keep], length).tolist()
 
     def _hover(self):
         """State → the greedy step back to the start under the current model."""

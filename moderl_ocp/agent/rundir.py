@@ -126,6 +126,16 @@ class RunLock:
         self.release()
 
 
+def default_run_dir(settings: Any) -> Path:
+    """``runs/<scenario>-<strategy>-d<δ>-s<seed>[-mpc]`` (a scenario file by its stem)."""
+    mpc = "-mpc" if settings.plan.use_mpc else ""
+    name = Path(settings.run.scenario).stem
+    return (
+        Path("runs")
+        / f"{name}-{settings.run.strategy}-d{settings.schedule.delta:g}-s{settings.run.seed}{mpc}"
+    )
+
+
 def _lock_owner(path: Path) -> str:
     try:
         text = path.read_text().strip()

@@ -1,11 +1,14 @@
 """What a run's checkpoint holds besides the data and the model (``state.json``), and the
-bookkeeping of the agent's own successes."""
+bookkeeping of the agent's own successes and of its violation marks."""
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -47,3 +50,28 @@ def note_agent_success(state: RunState, metrics: dict, actions, inferred: bool) 
     if metrics["exploit"] and state.agent_success_episode is None:
         state.agent_success_episode = int(metrics["episode"])
         state.agent_success_actions = np.asarray(actions).tolist()
+
+
+def planning_marks(state: RunState, length: float | None) -> np.ndarray | None:
+    """The (N, Ds) marks an episode plans with under ``plan.violation_marks`` = ``length``;
+    None when the marks are off (a run resumed with them off plans with none)."""
+    return None if length is None else np.asarray(state.marks, dtype=np.float64)
+
+
+def remember_marks(state: RunState, states: np.ndarray, start, length: float | None) -> None:
+    """``plan.violation_marks``: keep the states the agent attributed to another mode as
+    marks (:func:`~moderl_ocp.ocp.marks.merge_marks`) for every later plan, except those
+    within :data:`~moderl_ocp.ocp.marks.START_CLEARANCE` ℓ of the start (D0 was collected
+    there, in the desired mode: such an attribution is the model's error, and a mark there
+    would hold every later episode)."""
+    if length is None or len(states) == 0:
+        return
+    from moderl_ocp.ocp.marks import START_CLEARANCE, merge_marks
+
+    s0 = np.asarray(start, dtype=np.float64).reshape(1, -1)
+    keep = np.linalg.norm(states - s0, axis=1) > START_CLEARANCE * length
+    if not np.all(keep):
+        log.warning("not marking %d attributed state(s) within %.2f of the start",
+                    int(np.sum(~keep)), START_CLEARANCE * length)  # fmt: skip
+    old = np.asarray(state.marks, dtype=np.float64).reshape(-1, states.shape[1])
+    state.marks = merge_marks(old, states[keep], length).tolist()
