@@ -58,20 +58,25 @@ def planning_marks(state: RunState, length: float | None) -> np.ndarray | None:
     return None if length is None else np.asarray(state.marks, dtype=np.float64)
 
 
-def remember_marks(state: RunState, states: np.ndarray, start, length: float | None) -> None:
+def remember_marks(
+    state: RunState, states: np.ndarray, start, length: float | None,
+    axes: tuple[int, ...] | None = None,
+) -> None:  # fmt: skip
     """``plan.violation_marks``: keep the states the agent attributed to another mode as
     marks (:func:`~moderl_ocp.ocp.marks.merge_marks`) for every later plan, except those
     within :data:`~moderl_ocp.ocp.marks.START_CLEARANCE` ℓ of the start (D0 was collected
     there, in the desired mode: such an attribution is the model's error, and a mark there
-    would hold every later episode)."""
+    would hold every later episode). Distances are on the task's ``mode_axes`` (None: all
+    coordinates)."""
     if length is None or len(states) == 0:
         return
-    from moderl_ocp.ocp.marks import START_CLEARANCE, merge_marks
+    from moderl_ocp.ocp.marks import START_CLEARANCE, mark_axes, merge_marks
 
+    idx = mark_axes(axes, states.shape[1])
     s0 = np.asarray(start, dtype=np.float64).reshape(1, -1)
-    keep = np.linalg.norm(states - s0, axis=1) > START_CLEARANCE * length
+    keep = np.linalg.norm((states - s0)[:, idx], axis=1) > START_CLEARANCE * length
     if not np.all(keep):
         log.warning("not marking %d attributed state(s) within %.2f of the start",
                     int(np.sum(~keep)), START_CLEARANCE * length)  # fmt: skip
     old = np.asarray(state.marks, dtype=np.float64).reshape(-1, states.shape[1])
-    state.marks = merge_marks(old, states[keep], length).tolist()
+    state.marks = merge_marks(old, states[keep], length, axes).tolist()

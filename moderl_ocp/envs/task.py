@@ -121,6 +121,9 @@ class Task(TaskViews):
         desired_mode: the mode k* the agent must stay in (0 by convention).
         state_names: (Ds,) names of the state coordinates (default s0, s1, ...).
         plot_axes: the two state indices that figures project on (default (0, 1)).
+        mode_axes: the state indices the modes depend on, when the user knows them (e.g. a
+            point mass's position, not its velocity), or None (default: all of them). The
+            agent's violation marks measure distance on these coordinates only.
     """
 
     name: str
@@ -138,6 +141,7 @@ class Task(TaskViews):
     desired_mode: int = 0
     state_names: tuple[str, ...] | None = None
     plot_axes: tuple[int, int] = (0, 1)
+    mode_axes: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         check_task_fields(self, "Task")
@@ -253,6 +257,24 @@ def _check_names_and_axes(obj, owner: str, n: int) -> None:
             f"got {obj.plot_axes!r}"
         )
     object.__setattr__(obj, "plot_axes", axes)
+    object.__setattr__(obj, "mode_axes", check_mode_axes(f"{owner}.mode_axes", obj.mode_axes, n))
+
+
+def check_mode_axes(name: str, axes: object, n: int) -> tuple[int, ...] | None:
+    """``axes`` as distinct state indices in 0..n−1 (None: all coordinates); ValueError
+    naming ``name``, the value and what is accepted."""
+    if axes is None:
+        return None
+    try:
+        out = tuple(int(a) for a in axes)  # type: ignore[union-attr]
+        ok = all(not isinstance(a, bool) and int(a) == a for a in axes)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or not out or len(set(out)) != len(out) or not all(0 <= a < n for a in out):
+        raise ValueError(
+            f"{name} must be distinct state indices in 0..{n - 1} (or None: all); got {axes!r}"
+        )
+    return tuple(sorted(out))
 
 
 def task_field_names() -> tuple[str, ...]:

@@ -13,10 +13,13 @@ corner or a thin tip, so a plan can sit on its level where the true boundary cut
 the marks keep the plans off the spots where that was seen, whatever the next retraining
 believes.
 
-The distance is over the whole state: on a 4-state system a mark also marks the velocity
-it was seen at, and a state distribution widened by a mode margin r reaches at most
-1 − (ℓ²/(ℓ² + r²))^{Ds/2} at a mark (0.64 for Ds = 2, 0.87 for Ds = 4, at ℓ = 0.15 and
-r = 0.2), so on such a system a mark binds at the exploit level (0.9) only.
+The distance is over the coordinates the modes depend on, when the task names them
+(``Task.mode_axes``: a point mass's position), else over the whole state. Over the whole
+state of a 4-state system a mark would also mark the velocity it was seen at, and a state
+distribution widened by a mode margin r reaches at most 1 − (ℓ²/(ℓ² + r²))^{d/2} at a mark
+(0.64 for d = 2 coordinates, 0.87 for d = 4, at ℓ = 0.15 and r = 0.2): on the two position
+coordinates a mark binds at the exploring levels (0.7, 0.9) too, not at the exploit level
+only.
 """
 
 from __future__ import annotations
@@ -46,29 +49,53 @@ def check_marks(marks: object, state_dim: int, length: object) -> np.ndarray:
     return pts
 
 
-def clearance_factor(mean: np.ndarray, cov: np.ndarray, marks: np.ndarray, length: float) -> float:
-    """m(μ, Σ) in NumPy (the reference the symbolic factor is tested against)."""
-    mu = np.asarray(mean, dtype=np.float64).reshape(-1)
-    S = np.asarray(cov, dtype=np.float64) + length**2 * np.eye(mu.size)
+def mark_axes(axes: tuple[int, ...] | None, state_dim: int) -> list[int]:
+    """The state indices a mark's distance is measured on (all for None); ValueError for
+    indices outside 0..state_dim−1 or repeated."""
+    if axes is None:
+        return list(range(state_dim))
+    idx = [int(a) for a in axes]
+    if not idx or len(set(idx)) != len(idx) or not all(0 <= a < state_dim for a in idx):
+        raise ValueError(
+            f"mark axes must be distinct state indices in 0..{state_dim - 1}; got {axes!r}"
+        )
+    return idx
+
+
+def clearance_factor(
+    mean: np.ndarray, cov: np.ndarray, marks: np.ndarray, length: float,
+    axes: tuple[int, ...] | None = None,
+) -> float:  # fmt: skip
+    """m(μ, Σ) in NumPy on the coordinates ``axes`` (None: all), the reference the symbolic
+    factor is tested against."""
+    full = np.asarray(mean, dtype=np.float64).reshape(-1)
+    idx = mark_axes(axes, full.size)
+    mu = full[idx]
+    S = np.asarray(cov, dtype=np.float64)[np.ix_(idx, idx)] + length**2 * np.eye(mu.size)
     coef = np.sqrt(length ** (2 * mu.size) / np.linalg.det(S))
     out = 1.0
-    for c in np.asarray(marks, dtype=np.float64).reshape(-1, mu.size):
+    for c in np.asarray(marks, dtype=np.float64).reshape(-1, full.size)[:, idx]:
         d = mu - c
         out *= 1.0 - coef * np.exp(-0.5 * d @ np.linalg.solve(S, d))
     return float(out)
 
 
-def marked_mode_probability(prob: ca.Function, marks: object, length: float) -> ca.Function:
+def marked_mode_probability(
+    prob: ca.Function, marks: object, length: float, axes: tuple[int, ...] | None = None
+) -> ca.Function:
     """``prob`` ``(mean (Ds,1), cov (Ds,Ds)) -> (1,1)`` times the clearance factor of
-    ``marks`` (N, Ds) at length ``length`` (``prob`` itself for no marks)."""
+    ``marks`` (N, Ds) at length ``length`` on the coordinates ``axes`` (None: all;
+    ``prob`` itself for no marks)."""
     ds = prob.size1_in(0)
     pts = check_marks(marks, ds, length)
     if len(pts) == 0:
         return prob
+    idx = mark_axes(axes, ds)
+    d = len(idx)
     mu, cov = ca.MX.sym("mean", ds, 1), ca.MX.sym("cov", ds, ds)
-    S = cov + length**2 * ca.DM.eye(ds)
-    coef = ca.sqrt(length ** (2 * ds) / ca.det(S))
-    D = ca.repmat(mu, 1, len(pts)) - ca.DM(pts.T)  # (Ds, N)
+    S = cov[idx, idx] + length**2 * ca.DM.eye(d)
+    coef = ca.sqrt(length ** (2 * d) / ca.det(S))
+    D = ca.repmat(mu[idx], 1, len(pts)) - ca.DM(pts[:, idx].T)  # (d, N)
     q = ca.sum1(D * ca.solve(S, D))  # (1, N) squared Mahalanobis distances
     hits = 1.0 - coef * ca.exp(-0.5 * q)
     factor = hits[0]
@@ -79,11 +106,14 @@ def marked_mode_probability(prob: ca.Function, marks: object, length: float) -> 
     )
 
 
-def merge_marks(old: np.ndarray, new: np.ndarray, length: float) -> np.ndarray:
-    """``old`` with the states of ``new`` that lie farther than ℓ/2 from every mark kept so
-    far (nearby marks add little but cost a factor each)."""
+def merge_marks(
+    old: np.ndarray, new: np.ndarray, length: float, axes: tuple[int, ...] | None = None
+) -> np.ndarray:
+    """``old`` with the states of ``new`` that lie farther than ℓ/2 (on ``axes``; None: all)
+    from every mark kept so far (nearby marks add little but cost a factor each)."""
+    idx = mark_axes(axes, new.shape[1])
     out = [np.asarray(m, dtype=np.float64) for m in np.asarray(old).reshape(-1, new.shape[1])]
     for s in np.asarray(new, dtype=np.float64):
-        if all(np.linalg.norm(s - m) > 0.5 * length for m in out):
+        if all(np.linalg.norm(s[idx] - m[idx]) > 0.5 * length for m in out):
             out.append(s)
     return np.asarray(out).reshape(-1, new.shape[1])

@@ -110,21 +110,25 @@ class ModelFunctions:
             )
         return self._replaced(mode_probability=builder(variant), mode_probability_variant=variant)
 
-    def with_marks(self, marks: Any, length: float) -> ModelFunctions:
+    def with_marks(
+        self, marks: Any, length: float, axes: tuple[int, ...] | None = None
+    ) -> ModelFunctions:
         """The same model whose mode probability keeps clear of the violation ``marks``
-        (N, Ds) at length ``length`` (:mod:`moderl_ocp.ocp.marks`); ``self`` for no marks.
-        A later :meth:`with_mode_probability` keeps the marks."""
-        from moderl_ocp.ocp.marks import check_marks, marked_mode_probability
+        (N, Ds) at length ``length``, measured on the state coordinates ``axes`` (None:
+        all; :mod:`moderl_ocp.ocp.marks`); ``self`` for no marks. A later
+        :meth:`with_mode_probability` keeps the marks."""
+        from moderl_ocp.ocp.marks import check_marks, mark_axes, marked_mode_probability
 
         pts = check_marks(marks, self.state_dim, length)
+        mark_axes(axes, self.state_dim)
         if len(pts) == 0:
             return self
         builder = self._cache.get("prob_builder")
         out = self._replaced(mode_probability=marked_mode_probability(
-            self.mode_probability, pts, length))  # fmt: skip
+            self.mode_probability, pts, length, axes))  # fmt: skip
         if builder is not None:
             out._cache["prob_builder"] = lambda variant: marked_mode_probability(
-                builder(variant), pts, length
+                builder(variant), pts, length, axes
             )
         return out
 
