@@ -116,3 +116,101 @@ def test_bad_marks_are_refused_by_name():
         check_marks([[np.nan, 0.0]], 2, 0.2)
     with pytest.raises((TypeError, ValueError), match="marks length"):
         check_marks([[0.0, 0.0]], 2, 0.0)
+
+
+def _constant_probability(ds: int):
+    import casadi as ca
+
+    mu, cov = ca.MX.sym("mean", ds, 1), ca.MX.sym("cov", ds, ds)
+    return ca.Function("one", [mu, cov], [1.0 + 0.0 * mu[0]], ["mean", "cov"], ["prob"])
+
+
+def test_clearance_factor_on_mode_axes_matches_monte_carlo_over_those_coordinates():
+    """``Task.mode_axes`` = (0, 1) on a 4-state system: the factor is the expectation of the
+    clearance on the position only, whatever the velocity entries of the mean, the mark and
+    the covariance."""
+    mean = np.array([0.1, -0.2, 0.3, 0.0])
+    A = np.array([[0.2, 0.0, 0.0, 0.0], [0.05, 0.15, 0.0, 0.0], [0.0, 0.1, 0.3, 0.0],
+                  [0.02, 0.0, 0.05, 0.1]])  # fmt: skip
+    cov, mark = A @ A.T, np.array([[0.2, -0.1, 2.0, -1.5]])
+    want, se = _monte_carlo(mean[:2], cov[:2, :2], mark[:, :2], 0.3)
+    assert abs(clearance_factor(mean, cov, mark, 0.3, axes=(0, 1)) - want) < 5 * se + 1e-4
+    other = mean + np.array([0.0, 0.0, -1.0, 2.0])
+    assert clearance_factor(other, cov, mark, 0.3, axes=(0, 1)) == pytest.approx(
+        clearance_factor(mean, cov, mark, 0.3, axes=(0, 1)), rel=1e-12
+    )
+
+
+def test_symbolic_factor_on_mode_axes_matches_numpy_and_marks_every_velocity():
+    """At a mark's position the factor on (x, y) is 0 at any velocity; over the whole state
+    the same mark hardly counts for a state moving at another velocity."""
+    prob = _constant_probability(4)
+    marks = np.array([[0.5, -0.5, 1.0, 0.0], [-0.3, 0.2, 0.0, 0.0]])
+    on_plane = marked_mode_probability(prob, marks, 0.15, axes=(0, 1))
+    everywhere = marked_mode_probability(prob, marks, 0.15)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        mean, B = rng.normal(size=4) * 0.5, rng.normal(size=(4, 4)) * 0.1
+        cov = B @ B.T + 1e-3 * np.eye(4)
+        assert float(on_plane(mean, cov)) == pytest.approx(
+            clearance_factor(mean, cov, marks, 0.15, axes=(0, 1)), rel=1e-10
+        )
+    moving = np.array([0.5, -0.5, -1.0, 1.0])  # the first mark's position, other velocity
+    assert float(on_plane(moving, np.zeros((4, 4)))) == pytest.approx(0.0, abs=1e-12)
+    assert float(everywhere(moving, np.zeros((4, 4)))) > 0.99
+
+
+def test_a_planner_for_the_point_mass_marks_positions_only():
+    """The agent's planner hands the task's ``mode_axes`` to the marks: on the point mass
+    (mode_axes (0, 1)) the marked mode probability is 0 at a mark's position at any
+    velocity, under a 4-state snapshot."""
+    from moderl_ocp.agent import AgentSettings
+    from moderl_ocp.agent.planning import Planner
+    from moderl_ocp.envs import point_mass_task
+    from moderl_ocp.testing.models import point_mass_snapshot
+
+    task = point_mass_task()
+    assert task.mode_axes == (0, 1)
+    planner = Planner(task, AgentSettings())
+    mark = np.array([0.8, -1.0, 0.5, 0.5])
+    planner.marks = mark[None, :]
+    opt = planner._optimizer(point_mass_snapshot(2), beta=0.0, delta=0.3)
+    elsewhere = np.array([0.8, -1.0, -1.0, 0.0])
+    assert float(opt.model.mode_probability(elsewhere, np.zeros((4, 4)))) < 1e-12
+    planner.marks = None
+    plain = planner._optimizer(point_mass_snapshot(2), beta=0.0, delta=0.3)
+    assert float(plain.model.mode_probability(elsewhere, np.zeros((4, 4)))) > 1e-3
+
+
+def test_merge_marks_and_the_start_clearance_on_mode_axes():
+    """States at one position with other velocities merge into one mark on (x, y), and a
+    state near the start's position is not marked however fast it moves."""
+    from moderl_ocp.agent.runstate import RunState, remember_marks
+
+    new = np.array([[1.0, 1.0, 0.0, 0.0], [1.02, 1.0, 2.0, -2.0], [0.0, -2.0, 2.5, 2.5]])
+    np.testing.assert_array_equal(merge_marks(np.zeros((0, 4)), new, 0.2, axes=(0, 1)), new[[0, 2]])
+    assert len(merge_marks(np.zeros((0, 4)), new, 0.2)) == 3
+    start = np.array([0.0, -2.0, 0.0, 0.0])
+    for axes, want in [((0, 1), 1), (None, 3)]:
+        state = RunState(
+            completed_episodes=0, metrics=[], last_actions=None, env_rng={},
+            consecutive_solved=0, desired_mode=0,
+        )  # fmt: skip
+        remember_marks(state, new, start, 0.2, axes)
+        assert len(state.marks) == want
+
+
+def test_bad_mode_axes_are_refused_by_name():
+    import dataclasses
+
+    from moderl_ocp.envs import Task, point_mass_task
+    from moderl_ocp.ocp.marks import mark_axes
+
+    with pytest.raises(ValueError, match=r"mark axes must be distinct state indices in 0\.\.3"):
+        mark_axes((0, 4), 4)
+    for bad in [(0, 0), (5,), (), ("x",), 1, (True,)]:
+        with pytest.raises(ValueError, match=r"Task\.mode_axes must be distinct state indices"):
+            dataclasses.replace(point_mass_task(), mode_axes=bad)
+    task = dataclasses.replace(point_mass_task(), mode_axes=[1, 0])
+    assert task.mode_axes == (0, 1)
+    assert Task.from_dict(task.to_dict()).mode_axes == (0, 1)
