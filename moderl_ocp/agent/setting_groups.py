@@ -165,9 +165,9 @@ class PlanSettings:
         violation_marks: None (off), or a length ℓ > 0 (state units): every plan's mode
             probability is multiplied by its expected clearance from each state where the
             agent attributed a transition to another mode (a Gaussian bump of width ℓ
-            round it, :mod:`moderl_ocp.ocp.marks`; none within 3ℓ of the start), so a spot
-            once seen turbulent stays marked whatever a later retraining believes
-            (``safe`` and ``strict``: 0.15).
+            round it on the task's ``mode_axes``, :mod:`moderl_ocp.ocp.marks`; none within
+            3ℓ of the start), so a spot once seen turbulent stays marked whatever a later
+            retraining believes (``safe`` and ``strict``: 0.15).
     """
 
     GROUP: ClassVar[str] = "plan"
