@@ -579,3 +579,41 @@ def test_hover_action_cancels_the_predicted_drift_and_the_dwell_uses_it():
     assert m["violated"] == bool(np.any(np.concatenate([ex["modes"], ex["dwell_modes"]]) != 0))
     ex["dwell_modes"] = np.array([0, 1])  # the dwell drifted into the other mode
     assert episode_metrics(0, system.task, 0.25, plan, ex, 1.0, 0.1, 0.0, "ok", 0.0, 1)["violated"]
+
+
+class _PointMassDrift:
+    """A stand-in model whose desired expert predicts the point mass's E[Δs | s, a] =
+    (v·dt, a·dt), dt = 0.2."""
+
+    desired_mode = 0
+
+    def predict_experts_delta(self, inputs):
+        v, a = inputs[:, 2:4], inputs[:, 4:]
+        mean = np.hstack([0.2 * v, 0.2 * a])
+        return np.stack([mean, mean + 1.0]), np.ones((2, *mean.shape))
+
+
+def test_the_dwell_brakes_a_point_mass_on_its_mode_axes():
+    """Without axes the smallest one-step change of a point mass is to coast on (its next
+    position does not depend on the action); holding the position (x, y) over two steps,
+    2v·dt + a·dt², gives a* = −2v/dt inside the box and the full brake beyond it, and
+    ``probe_hover`` uses the task's ``mode_axes``."""
+    from moderl_ocp.agent.episode import probe_hover
+    from moderl_ocp.agent.hover import hover_action
+    from moderl_ocp.envs import point_mass_task
+
+    model, low, high = _PointMassDrift(), np.full(2, -2.0), np.full(2, 2.0)
+    slow = np.array([0.3, -0.2, 0.04, -0.02])
+    np.testing.assert_allclose(hover_action(model, slow, low, high), [0.0, 0.0], atol=0.02)
+    np.testing.assert_allclose(
+        hover_action(model, slow, low, high, hold_axes=(0, 1)), [-0.4, 0.2], atol=0.02
+    )
+    fast = np.array([0.3, -0.2, 0.8, 0.5])
+    np.testing.assert_allclose(
+        hover_action(model, fast, low, high, hold_axes=(0, 1)), [-2.0, -2.0], atol=0.02
+    )
+    task = point_mass_task()
+    rule = probe_hover(AgentSettings(), model, task)
+    np.testing.assert_allclose(rule(fast), [-2.0, -2.0], atol=0.02)
+    coast = probe_hover(AgentSettings(), model, dataclasses.replace(task, mode_axes=None))
+    np.testing.assert_allclose(coast(fast), [0.0, 0.0], atol=0.02)

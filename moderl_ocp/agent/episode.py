@@ -122,11 +122,13 @@ def probe_hover(settings: Any, model: Any, task: Any) -> Callable[[np.ndarray], 
     """The terminal probe's action rule: None (the zero action) for a single probe step,
     else ``state → hover_action(model, state, …)`` on the task's action box, so that a
     dwell of ``probe_steps`` stays at s_T (a zero action may drift: 0.4 per step on the
-    paper task)."""
+    paper task); on a task that names its ``mode_axes`` the dwell holds those coordinates
+    (the point mass brakes instead of coasting on at its arrival velocity)."""
     if probe_count(settings) <= 1:
         return None
     low, high = np.asarray(task.action_low), np.asarray(task.action_high)
-    return lambda state: hover_action(model, state, low, high)
+    axes = getattr(task, "mode_axes", None)
+    return lambda state: hover_action(model, state, low, high, hold_axes=axes)
 
 
 def dwell_rule(settings: Any, model: Any, level: float) -> Callable[[np.ndarray], bool] | None:
