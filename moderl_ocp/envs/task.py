@@ -123,7 +123,8 @@ class Task(TaskViews):
         plot_axes: the two state indices that figures project on (default (0, 1)).
         mode_axes: the state indices the modes depend on, when the user knows them (e.g. a
             point mass's position, not its velocity), or None (default: all of them). The
-            agent's violation marks measure distance on these coordinates only.
+            agent's violation marks measure distance on these coordinates only, and its
+            dwell at s_T holds them (a point mass brakes).
     """
 
     name: str
