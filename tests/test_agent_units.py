@@ -612,8 +612,8 @@ def test_the_dwell_brakes_a_point_mass_on_its_mode_axes():
     np.testing.assert_allclose(
         hover_action(model, fast, low, high, hold_axes=(0, 1)), [-2.0, -2.0], atol=0.02
     )
-    task = point_mass_task()
+    task = dataclasses.replace(point_mass_task(), mode_axes=(0, 1))
     rule = probe_hover(AgentSettings(), model, task)
     np.testing.assert_allclose(rule(fast), [-2.0, -2.0], atol=0.02)
-    coast = probe_hover(AgentSettings(), model, dataclasses.replace(task, mode_axes=None))
+    coast = probe_hover(AgentSettings(), model, point_mass_task())  # the shipped: no axes
     np.testing.assert_allclose(coast(fast), [0.0, 0.0], atol=0.02)

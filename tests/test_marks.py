@@ -161,16 +161,18 @@ def test_symbolic_factor_on_mode_axes_matches_numpy_and_marks_every_velocity():
 
 
 def test_a_planner_for_the_point_mass_marks_positions_only():
-    """The agent's planner hands the task's ``mode_axes`` to the marks: on the point mass
-    (mode_axes (0, 1)) the marked mode probability is 0 at a mark's position at any
+    """The agent's planner hands the task's ``mode_axes`` to the marks: on a point mass
+    with mode_axes (0, 1) the marked mode probability is 0 at a mark's position at any
     velocity, under a 4-state snapshot."""
+    import dataclasses
+
     from moderl_ocp.agent import AgentSettings
     from moderl_ocp.agent.planning import Planner
     from moderl_ocp.envs import point_mass_task
     from moderl_ocp.testing.models import point_mass_snapshot
 
-    task = point_mass_task()
-    assert task.mode_axes == (0, 1)
+    assert point_mass_task().mode_axes is None  # the shipped task leaves it off
+    task = dataclasses.replace(point_mass_task(), mode_axes=(0, 1))
     planner = Planner(task, AgentSettings())
     mark = np.array([0.8, -1.0, 0.5, 0.5])
     planner.marks = mark[None, :]

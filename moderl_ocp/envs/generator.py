@@ -218,7 +218,6 @@ def _spec(seed, system, v, extra, start, target) -> ScenarioSpec:
             action_high=base_task.action_high, domain_low=base_task.domain_low,
             domain_high=base_task.domain_high, Q=base_task.Q, R=base_task.R, H=base_task.H,
             initial_width=base_task.initial_width, state_names=POINT_MASS_STATES,
-            mode_axes=base_task.mode_axes,
         )  # fmt: skip
         mean, var = list(base_world.noise_mean), list(base_world.noise_var)
         dt = base_world.dt

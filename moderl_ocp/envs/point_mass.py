@@ -37,7 +37,6 @@ def point_mass_task() -> Task:
         initial_width=1.0,
         state_names=POINT_MASS_STATES,
         plot_axes=(0, 1),
-        mode_axes=(0, 1),
     )
 
 

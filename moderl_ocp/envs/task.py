@@ -124,7 +124,9 @@ class Task(TaskViews):
         mode_axes: the state indices the modes depend on, when the user knows them (e.g. a
             point mass's position, not its velocity), or None (default: all of them). The
             agent's violation marks measure distance on these coordinates only, and its
-            dwell at s_T holds them (a point mass brakes).
+            dwell at s_T holds them (a point mass brakes). Opt-in: the shipped and
+            generated tasks leave it None (on point masses it cut violations but not the
+            failures; docs/results/safety_suite.md).
     """
 
     name: str
