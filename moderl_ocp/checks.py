@@ -153,6 +153,27 @@ def symmetric_psd(
     return arr
 
 
+def state_indices(name: str, axes: Any, dim: int | None = None) -> tuple[int, ...] | None:
+    """``axes`` as a tuple of distinct state indices ≥ 0 (and < ``dim`` when given), or
+    None for None (all coordinates); ValueError naming ``name``, the value and what is
+    accepted."""
+    if axes is None:
+        return None
+    try:
+        out = tuple(int(a) for a in axes)
+        ok = all(int(a) == a and not isinstance(a, bool) for a in axes)
+    except (TypeError, ValueError):
+        ok = False
+    if dim is not None:
+        ok = ok and all(a < dim for a in out)
+    if not ok or any(a < 0 for a in out) or len(set(out)) != len(out) or not out:
+        where = ">= 0" if dim is None else f"in 0..{dim - 1}"
+        raise ValueError(
+            f"{name} must be distinct state indices {where} (or None: all); got {axes!r}"
+        )
+    return out
+
+
 def in_box(name: str, point: Any, low: Any, high: Any) -> None:
     """ValueError unless ``low ≤ point ≤ high`` element-wise (the closed box)."""
     p, lo, hi = (np.asarray(v, dtype=np.float64) for v in (point, low, high))

@@ -127,8 +127,7 @@ def probe_hover(settings: Any, model: Any, task: Any) -> Callable[[np.ndarray], 
     if probe_count(settings) <= 1:
         return None
     low, high = np.asarray(task.action_low), np.asarray(task.action_high)
-    axes = getattr(task, "mode_axes", None)
-    return lambda state: hover_action(model, state, low, high, hold_axes=axes)
+    return lambda state: hover_action(model, state, low, high, hold_axes=task.mode_axes)
 
 
 def dwell_rule(settings: Any, model: Any, level: float) -> Callable[[np.ndarray], bool] | None:

@@ -278,7 +278,7 @@ class ModeRLRun:
         marked = violation_states(self.model, new)
         inferred = len(marked) > 0
         remember_marks(self.state, marked, self.task.start, self.settings.plan.violation_marks,
-                       getattr(self.task, "mode_axes", None))  # fmt: skip
+                       self.task.mode_axes)  # fmt: skip
         self.data = self.data.concatenate(new)
         metrics = episode_metrics(
             i, self.task, self.settings.run.solved_distance, plan, executed, lv.beta, lv.delta,

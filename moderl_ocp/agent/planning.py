@@ -72,7 +72,7 @@ class Planner:
         )
         length = self.settings.plan.violation_marks
         if length is not None and self.marks is not None and len(self.marks):
-            model = model.with_marks(self.marks, length, getattr(self.task, "mode_axes", None))
+            model = model.with_marks(self.marks, length, self.task.mode_axes)
         return TrajectoryOptimizer(model, self._problem(beta, delta, margin, **changes))
 
     def frontier_target(self, snapshot, delta: float, margin: float | None = None):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from moderl_ocp.checks import as_value_error, finite_vector
+from moderl_ocp.checks import as_value_error, finite_vector, state_indices
 from moderl_ocp.envs.geometry import is_simple_polygon, points_in_polygon, polygon_area
 
 #: the ``type`` words of the serialisable regions
@@ -29,17 +29,9 @@ def _check_mode(kind: str, mode: object) -> int:
 
 
 def _axes(kind: str, axes: object, count: int | None) -> tuple[int, ...] | None:
-    if axes is None:
+    out = state_indices(f"{kind}.axes", axes)
+    if out is None:
         return None
-    try:
-        out = tuple(int(a) for a in axes)  # type: ignore[union-attr]
-        ok = all(int(a) == a and not isinstance(a, bool) for a in axes)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        ok = False
-    if not ok or any(a < 0 for a in out) or len(set(out)) != len(out) or not out:
-        raise ValueError(
-            f"{kind}.axes must be distinct state indices >= 0 (or None: all); got {axes!r}"
-        )
     if count is not None and len(out) != count:
         raise ValueError(f"{kind}.axes must name {count} state coordinates; got {axes!r}")
     return out

@@ -136,6 +136,11 @@ class Scenario(TaskViews):
         """The two state indices figures project on."""
         return (0, 1)
 
+    @property
+    def mode_axes(self) -> None:
+        """The coordinates the modes depend on: all of the quadcopter's (None)."""
+        return None
+
     def signals(self) -> dict:
         """Names and units of the state and action entries and the time unit, as a
         snapshot's metadata carries them (``export.signal_names``): positions in m,

@@ -11,7 +11,7 @@ from dataclasses import MISSING, dataclass, fields
 
 import numpy as np
 
-from moderl_ocp.checks import as_value_error, finite_vector, symmetric_psd
+from moderl_ocp.checks import as_value_error, finite_vector, state_indices, symmetric_psd
 
 Vec = tuple[float, ...]
 
@@ -260,24 +260,8 @@ def _check_names_and_axes(obj, owner: str, n: int) -> None:
             f"got {obj.plot_axes!r}"
         )
     object.__setattr__(obj, "plot_axes", axes)
-    object.__setattr__(obj, "mode_axes", check_mode_axes(f"{owner}.mode_axes", obj.mode_axes, n))
-
-
-def check_mode_axes(name: str, axes: object, n: int) -> tuple[int, ...] | None:
-    """``axes`` as distinct state indices in 0..n−1 (None: all coordinates); ValueError
-    naming ``name``, the value and what is accepted."""
-    if axes is None:
-        return None
-    try:
-        out = tuple(int(a) for a in axes)  # type: ignore[union-attr]
-        ok = all(not isinstance(a, bool) and int(a) == a for a in axes)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        ok = False
-    if not ok or not out or len(set(out)) != len(out) or not all(0 <= a < n for a in out):
-        raise ValueError(
-            f"{name} must be distinct state indices in 0..{n - 1} (or None: all); got {axes!r}"
-        )
-    return tuple(sorted(out))
+    mode_axes = state_indices(f"{owner}.mode_axes", obj.mode_axes, n)
+    object.__setattr__(obj, "mode_axes", None if mode_axes is None else tuple(sorted(mode_axes)))
 
 
 def task_field_names() -> tuple[str, ...]:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from moderl_ocp.checks import finite_number
+from moderl_ocp.checks import finite_number, state_indices
 
 #: the agent keeps no mark within this many ℓ of the start (D0 is in the desired mode)
 START_CLEARANCE = 3.0
@@ -52,14 +52,8 @@ def check_marks(marks: object, state_dim: int, length: object) -> np.ndarray:
 def mark_axes(axes: tuple[int, ...] | None, state_dim: int) -> list[int]:
     """The state indices a mark's distance is measured on (all for None); ValueError for
     indices outside 0..state_dim−1 or repeated."""
-    if axes is None:
-        return list(range(state_dim))
-    idx = [int(a) for a in axes]
-    if not idx or len(set(idx)) != len(idx) or not all(0 <= a < state_dim for a in idx):
-        raise ValueError(
-            f"mark axes must be distinct state indices in 0..{state_dim - 1}; got {axes!r}"
-        )
-    return idx
+    idx = state_indices("mark axes", axes, state_dim)
+    return list(range(state_dim)) if idx is None else list(idx)
 
 
 def clearance_factor(
